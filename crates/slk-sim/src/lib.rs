@@ -1,0 +1,34 @@
+//! Cart-pole plants for slk: exact dynamics, RK4 sampling, the paper's five distinct systems,
+//! the rule-following LQR data controller and seeded, split data sets (SPEC §1).
+//!
+//! ```
+//! use slk_sim::{Dataset, DatasetConfig, Scenario};
+//! let scenario = Scenario::paper(1)?;
+//! let data = Dataset::generate(&scenario, &DatasetConfig { trajectories: 10, ..Default::default() }, 0)?;
+//! assert_eq!(data.train[0].states.len(), 252);
+//! # Ok::<(), slk_sim::Error>(())
+//! ```
+
+pub mod dataset;
+pub mod dynamics;
+pub mod error;
+pub mod io;
+pub mod lqr;
+pub mod params;
+pub mod plant;
+pub mod rk4;
+pub mod rng;
+pub mod scenario;
+pub mod score;
+pub mod system;
+
+pub use dataset::{Dataset, DatasetConfig, Trajectory};
+pub use dynamics::State;
+pub use error::{Error, Result};
+pub use lqr::{Lqr, LqrConfig};
+pub use params::CartPoleParams;
+pub use plant::{CartPole, SimConfig};
+pub use rng::{SimRng, stream_rng};
+pub use scenario::{InitialStateBox, RuleFollower, Scenario};
+pub use score::ScoreConfig;
+pub use system::System;
