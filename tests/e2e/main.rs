@@ -1,1 +1,4 @@
-//! End-to-end tests.
+//! End-to-end tests of slk's public APIs, one binary with a module per area.
+
+mod channel;
+mod sim;
