@@ -17,10 +17,8 @@ fn uplink_outcomes(params: LinkParams, seed: u64, n: usize) -> Vec<bool> {
 /// Mean loss and its standard error by batch means (valid for correlated sequences too).
 fn loss_rate_with_se(outcomes: &[bool], batches: usize) -> (f64, f64) {
     let size = outcomes.len() / batches;
-    let rates: Vec<f64> = outcomes
-        .chunks_exact(size)
-        .map(|c| c.iter().filter(|d| !**d).count() as f64 / size as f64)
-        .collect();
+    let rates: Vec<f64> =
+        outcomes.chunks_exact(size).map(|c| c.iter().filter(|d| !**d).count() as f64 / size as f64).collect();
     let mean = rates.iter().sum::<f64>() / rates.len() as f64;
     let var = rates.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (rates.len() - 1) as f64;
     (mean, (var / rates.len() as f64).sqrt())
@@ -50,8 +48,14 @@ fn correlated_fading_keeps_the_loss_rate_and_lengthens_bursts() {
         let b = uplink_outcomes(corr, 3, n);
         let (rate, se) = loss_rate_with_se(&b, 100);
         assert!((rate - closed).abs() < 3.0 * se.max(1e-4), "{fading:?}: {rate} vs {closed} (se {se})");
-        let (sa, sb) = (LossStats::from_outcomes(a.iter().copied()), LossStats::from_outcomes(b.iter().copied()));
-        assert!(sb.mean_burst > 1.5 * sa.mean_burst, "{fading:?}: bursts {} vs i.i.d. {}", sb.mean_burst, sa.mean_burst);
+        let (sa, sb) =
+            (LossStats::from_outcomes(a.iter().copied()), LossStats::from_outcomes(b.iter().copied()));
+        assert!(
+            sb.mean_burst > 1.5 * sa.mean_burst,
+            "{fading:?}: bursts {} vs i.i.d. {}",
+            sb.mean_burst,
+            sa.mean_burst
+        );
         // The two-state fit says the same thing: leaving a loss burst is rarer.
         assert!(sb.p_bad_to_good < sa.p_bad_to_good);
     }
@@ -65,7 +69,11 @@ fn same_seed_same_bits() {
     let p = LinkParams { fading: Fading::Doppler { doppler_hz: 2.0 }, ..LinkParams::with_snr_db(5.0) };
     let run = |seed| {
         let mut l = Link::new(p, seed).unwrap();
-        (0..1000).map(|i| l.next_slot(if i % 2 == 0 { Direction::Uplink } else { Direction::Downlink }).gain.to_bits()).collect::<Vec<_>>()
+        (0..1000)
+            .map(|i| {
+                l.next_slot(if i % 2 == 0 { Direction::Uplink } else { Direction::Downlink }).gain.to_bits()
+            })
+            .collect::<Vec<_>>()
     };
     assert_eq!(run(8), run(8));
     assert_ne!(run(8), run(9));

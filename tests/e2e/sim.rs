@@ -1,7 +1,9 @@
 //! slk-sim through its public API: physics, integration order, LQR, scores, data.
 
 use slk_sim::dynamics::{energy, momentum};
-use slk_sim::{CartPole, CartPoleParams, Dataset, DatasetConfig, Scenario, SimConfig, State, System, stream_rng};
+use slk_sim::{
+    CartPole, CartPoleParams, Dataset, DatasetConfig, Scenario, SimConfig, State, System, stream_rng,
+};
 
 fn unforced_run(params: CartPoleParams, h: f64, seconds: f64, x0: State) -> Vec<State> {
     let cfg = SimConfig { tau: h, substeps: 1, process_noise_std: 0.0, ..SimConfig::default() };
@@ -84,7 +86,9 @@ fn datasets_are_bit_identical_for_a_seed_and_differ_across_seeds() {
     let b = Dataset::generate(&s, &cfg, 5).unwrap();
     let c = Dataset::generate(&s, &cfg, 6).unwrap();
     let bits = |d: &Dataset| -> Vec<u64> {
-        d.all().flat_map(|t| t.states.iter().flatten().chain(&t.inputs).map(|v| v.to_bits()).collect::<Vec<_>>()).collect()
+        d.all()
+            .flat_map(|t| t.states.iter().flatten().chain(&t.inputs).map(|v| v.to_bits()).collect::<Vec<_>>())
+            .collect()
     };
     assert_eq!(bits(&a), bits(&b));
     assert_ne!(bits(&a), bits(&c));

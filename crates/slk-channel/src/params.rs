@@ -85,7 +85,12 @@ impl LinkParams {
 
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<()> {
-        check("mean_snr_db", self.mean_snr_db, (-100.0..=200.0).contains(&self.mean_snr_db), "must be in [-100, 200] dB")?;
+        check(
+            "mean_snr_db",
+            self.mean_snr_db,
+            (-100.0..=200.0).contains(&self.mean_snr_db),
+            "must be in [-100, 200] dB",
+        )?;
         positive("bandwidth_hz", self.bandwidth_hz)?;
         positive("target_rate_bps", self.target_rate_bps)?;
         check("path_loss_exponent", self.path_loss_exponent, self.path_loss_exponent >= 0.0, "must be >= 0")?;
@@ -174,7 +179,8 @@ mod tests {
         assert!((p.capacity_bps(1.0) - 20e6).abs() < 1e-6);
         // Moving farther away at fixed noise lowers the SNR by the path-loss slope.
         let far = LinkParams { distance_m: 100.0, ..p };
-        let ratio_db = 10.0 * (p.noise_power_w() * p.mean_snr() / (far.noise_power_w() * far.mean_snr())).log10();
+        let ratio_db =
+            10.0 * (p.noise_power_w() * p.mean_snr() / (far.noise_power_w() * far.mean_snr())).log10();
         assert!((ratio_db - 30.0 * 2f64.log10()).abs() < 1e-9);
     }
 
@@ -204,7 +210,9 @@ mod tests {
         assert!((p.draw_correlation() - j0(2.0 * core::f64::consts::PI * 0.05)).abs() < 1e-15);
         let text = serde_json::to_string(&p).unwrap();
         assert_eq!(serde_json::from_str::<LinkParams>(&text).unwrap(), p);
-        let q: LinkParams = serde_json::from_str(r#"{"mean_snr_db": 5, "fading": {"kind": "gauss-markov", "rho": 0.9}}"#).unwrap();
+        let q: LinkParams =
+            serde_json::from_str(r#"{"mean_snr_db": 5, "fading": {"kind": "gauss-markov", "rho": 0.9}}"#)
+                .unwrap();
         assert_eq!(q.fading, Fading::GaussMarkov { rho: 0.9 });
         assert!(serde_json::from_str::<LinkParams>(r#"{"snr": 5}"#).is_err());
     }

@@ -28,7 +28,11 @@ impl Trajectory {
     /// Checks shape and finiteness; `index` names the trajectory in errors.
     pub fn validate(&self, index: usize) -> Result<()> {
         if self.states.len() != self.inputs.len() + 1 {
-            return Err(Error::TrajectoryShape { index, states: self.states.len(), inputs: self.inputs.len() });
+            return Err(Error::TrajectoryShape {
+                index,
+                states: self.states.len(),
+                inputs: self.inputs.len(),
+            });
         }
         if let Some(sample) = self.states.iter().position(|x| !x.iter().all(|v| v.is_finite())) {
             return Err(Error::NonFinite { index, sample });

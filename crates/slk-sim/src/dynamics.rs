@@ -1,30 +1,67 @@
 //! The cart-pole's continuous-time equations of motion and conserved quantities (SPEC §1).
 
 use crate::params::CartPoleParams;
+use crate::rk4::VectorField;
+use crate::trig::sin_cos;
 
 /// Cart-pole state `[p, v, θ, ω]`: position (m), velocity (m/s), angle from upright (rad), rate (rad/s).
 pub type State = [f64; 4];
 
 /// Time derivative of the state under horizontal force `u` (N).
-#[inline]
 pub fn derivative(pp: &CartPoleParams, x: &State, u: f64) -> State {
-    let (m, mc, l, g) = (pp.pole_mass(), pp.cart_mass(), pp.length(), pp.gravity());
-    let (bc, bp) = (pp.cart_friction(), pp.pivot_friction());
-    let [_, v, th, w] = *x;
-    let (s, c) = th.sin_cos();
-    let a = (u - bc * v + m * l * w * w * s - m * g * s * c + bp * w * c / l) / (mc + m * s * s);
-    let alpha = (g * s - a * c) / l - bp * w / (m * l * l);
-    [v, a, w, alpha]
+    Coefficients::new(pp).derivative(x, u)
+}
+
+/// The parameter products the equations of motion use, computed once per plant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coefficients {
+    m: f64,
+    mc: f64,
+    ml: f64,
+    mg: f64,
+    g: f64,
+    inv_l: f64,
+    bc: f64,
+    bp_over_l: f64,
+    bp_over_ml2: f64,
+}
+
+impl Coefficients {
+    /// Precomputes the products of `pp`.
+    pub fn new(pp: &CartPoleParams) -> Self {
+        let (m, l) = (pp.pole_mass(), pp.length());
+        Coefficients {
+            m,
+            mc: pp.cart_mass(),
+            ml: m * l,
+            mg: m * pp.gravity(),
+            g: pp.gravity(),
+            inv_l: 1.0 / l,
+            bc: pp.cart_friction(),
+            bp_over_l: pp.pivot_friction() / l,
+            bp_over_ml2: pp.pivot_friction() / (m * l * l),
+        }
+    }
+
+    /// Time derivative of the state under horizontal force `u` (N), SPEC §1 with friction:
+    /// `a = (u − b_c v + m l ω² sin θ − m g sin θ cos θ + b_p ω cos θ / l) / (M + m sin² θ)`,
+    /// `α = (g sin θ − a cos θ) / l − b_p ω / (m l²)`.
+    #[inline(always)]
+    pub fn derivative(&self, x: &State, u: f64) -> State {
+        let [_, v, th, w] = *x;
+        let (s, c) = sin_cos(th);
+        let num = u - self.bc * v + self.ml * w * w * s - self.mg * s * c + self.bp_over_l * w * c;
+        let a = num / (self.mc + self.m * s * s);
+        let alpha = (self.g * s - a * c) * self.inv_l - self.bp_over_ml2 * w;
+        [v, a, w, alpha]
+    }
 }
 
 /// Total mechanical energy `½(M+m)v² + m l v ω cos θ + ½ m l² ω² + m g l cos θ` (J).
 pub fn energy(pp: &CartPoleParams, x: &State) -> f64 {
     let (m, l, g) = (pp.pole_mass(), pp.length(), pp.gravity());
     let [_, v, th, w] = *x;
-    0.5 * pp.total_mass() * v * v
-        + m * l * v * w * th.cos()
-        + 0.5 * m * l * l * w * w
-        + m * g * l * th.cos()
+    0.5 * pp.total_mass() * v * v + m * l * v * w * th.cos() + 0.5 * m * l * l * w * w + m * g * l * th.cos()
 }
 
 /// Horizontal momentum `(M+m) v + m l ω cos θ` (kg·m/s).
@@ -39,15 +76,26 @@ pub fn upright_jacobian(pp: &CartPoleParams) -> ([[f64; 4]; 4], [f64; 4]) {
     let (bc, bp) = (pp.cart_friction(), pp.pivot_friction());
     // Cart acceleration row, then pole angular acceleration row (α = (gθ − a)/l − b_p ω /(m l²)).
     let da = [0.0, -bc / mc, -m * g / mc, bp / (l * mc)];
-    let dalpha = [
-        0.0,
-        -da[1] / l,
-        (g - da[2]) / l,
-        -da[3] / l - bp / (m * l * l),
-    ];
+    let dalpha = [0.0, -da[1] / l, (g - da[2]) / l, -da[3] / l - bp / (m * l * l)];
     let a = [[0.0, 1.0, 0.0, 0.0], da, [0.0, 0.0, 0.0, 1.0], dalpha];
     let b = [0.0, 1.0 / mc, 0.0, -1.0 / (mc * l)];
     (a, b)
+}
+
+/// The cart-pole under a constant force: the vector field one zero-order-hold period integrates.
+#[derive(Debug, Clone, Copy)]
+pub struct Forced<'a> {
+    /// The plant's coefficients.
+    pub coefficients: &'a Coefficients,
+    /// The held force (N).
+    pub u: f64,
+}
+
+impl VectorField<4> for Forced<'_> {
+    #[inline(always)]
+    fn eval(&self, x: &State) -> State {
+        self.coefficients.derivative(x, self.u)
+    }
 }
 
 #[cfg(test)]

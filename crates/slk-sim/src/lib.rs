@@ -21,6 +21,7 @@ pub mod rng;
 pub mod scenario;
 pub mod score;
 pub mod system;
+pub mod trig;
 
 pub use dataset::{Dataset, DatasetConfig, Trajectory};
 pub use dynamics::State;

@@ -69,7 +69,14 @@ impl Lqr {
                 break;
             }
             if change <= cfg.tolerance * (1.0 + p.amax()) {
-                return Ok(Lqr { gain: [k[0], k[1], k[2], k[3]], setpoint, a, b, riccati: p, iterations: it });
+                return Ok(Lqr {
+                    gain: [k[0], k[1], k[2], k[3]],
+                    setpoint,
+                    a,
+                    b,
+                    riccati: p,
+                    iterations: it,
+                });
             }
         }
         Err(Error::RiccatiNotConverged { iterations: cfg.max_iterations, last_change: change })
@@ -102,11 +109,7 @@ impl Lqr {
     /// The (unsaturated) control `u = −K (x − x*)`.
     #[inline]
     pub fn control(&self, x: &State) -> f64 {
-        let mut u = 0.0;
-        for i in 0..4 {
-            u -= self.gain[i] * (x[i] - self.setpoint[i]);
-        }
-        u
+        -self.gain.iter().zip(x).zip(&self.setpoint).map(|((k, x), s)| k * (x - s)).sum::<f64>()
     }
 
     /// Spectral radius of the closed loop `A − B K` of the design model.

@@ -5,7 +5,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::{State, derivative, upright_jacobian};
+use crate::dynamics::{Coefficients, Forced, State, upright_jacobian};
 use crate::error::{Error, Result, non_negative, positive};
 use crate::params::CartPoleParams;
 use crate::rk4::rk4_step;
@@ -47,6 +47,7 @@ impl SimConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CartPole {
     params: CartPoleParams,
+    coefficients: Coefficients,
     config: SimConfig,
     h: f64,
     u_max: f64,
@@ -58,6 +59,7 @@ impl CartPole {
         config.validate()?;
         Ok(CartPole {
             params,
+            coefficients: Coefficients::new(&params),
             config,
             h: config.tau / f64::from(config.substeps),
             u_max: config.u_max_per_kg * params.total_mass(),
@@ -86,10 +88,10 @@ impl CartPole {
     #[inline]
     pub fn step(&self, x: &State, u: f64) -> State {
         let u = self.saturate(u);
-        let f = |y: &State| derivative(&self.params, y, u);
-        let mut y = rk4_step(f, x, self.h);
+        let f = Forced { coefficients: &self.coefficients, u };
+        let mut y = rk4_step(&f, x, self.h);
         for _ in 1..self.config.substeps {
-            y = rk4_step(f, &y, self.h);
+            y = rk4_step(&f, &y, self.h);
         }
         y
     }

@@ -203,7 +203,10 @@ mod tests {
         assert!(matches!(bad.validate(), Err(Error::InvalidParam { field: "initial.lo[2]", .. })));
         let mut bad = s;
         bad.exploration_std_frac = -0.1;
-        assert!(matches!(bad.rule_follower(), Err(Error::InvalidParam { field: "exploration_std_frac", .. })));
+        assert!(matches!(
+            bad.rule_follower(),
+            Err(Error::InvalidParam { field: "exploration_std_frac", .. })
+        ));
     }
 
     #[test]

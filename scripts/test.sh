@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The whole test suite: formatting, lints, docs, unit and end-to-end tests.
+# Run from anywhere; installs nothing beyond the Rust components it checks for.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+have_component() { rustup component list --installed 2>/dev/null | grep -q "^$1"; }
+for c in rustfmt clippy; do
+  if ! have_component "$c"; then
+    timeout 300 rustup component add "$c"
+  fi
+done
+
+echo "== cargo fmt --check"
+cargo fmt --all -- --check
+echo "== cargo clippy --all-targets -D warnings"
+cargo clippy --workspace --all-targets --locked -- -D warnings
+echo "== cargo doc (warnings are errors)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked --quiet
+echo "== cargo test"
+cargo test --workspace --locked
