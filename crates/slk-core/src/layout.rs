@@ -1,0 +1,197 @@
+//! Dimensions, capacities and the order of the model's parameter sections (file and memory).
+
+use crate::error::ModelError;
+
+/// Largest state dimension p this build holds.
+pub const MAX_P: usize = 16;
+/// Largest input dimension q.
+pub const MAX_Q: usize = 4;
+/// Largest latent dimension d.
+pub const MAX_D: usize = 16;
+/// Largest hidden width h1.
+pub const MAX_H1: usize = 128;
+/// Largest number of stored parameters (weights and statistics), 16 KiB of f32.
+pub const MAX_PARAMS: usize = 4096;
+
+/// Model dimensions: state p, input q, latent d, hidden width h1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Dims {
+    /// State dimension.
+    pub p: usize,
+    /// Input dimension.
+    pub q: usize,
+    /// Latent dimension.
+    pub d: usize,
+    /// Hidden width of encoder and decoder.
+    pub h1: usize,
+}
+
+impl Dims {
+    /// Checks each dimension against this build's capacity.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        for (field, value, max) in
+            [("p", self.p, MAX_P), ("q", self.q, MAX_Q), ("d", self.d, MAX_D), ("h1", self.h1, MAX_H1)]
+        {
+            if value == 0 || value > max {
+                return Err(ModelError::BadDimension { field, value, max });
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of stored parameters, with or without the LSK block.
+    pub fn param_count(&self, lsk: bool) -> usize {
+        Section::ALL.iter().filter(|s| lsk || !s.is_lsk()).map(|s| s.len(self)).sum()
+    }
+}
+
+/// One block of parameters, in file order. Matrices are row-major, `out × in`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Section {
+    /// State means (p).
+    XMean,
+    /// State standard deviations (p), > 0.
+    XStd,
+    /// Input scales (q), > 0: the networks see `u / u_scale`.
+    UScale,
+    /// Encoder first layer weights (h1 × p).
+    EncW1,
+    /// Encoder first layer bias (h1).
+    EncB1,
+    /// Encoder second layer weights (d × h1).
+    EncW2,
+    /// Encoder second layer bias (d).
+    EncB2,
+    /// Decoder first layer weights (h1 × d).
+    DecW1,
+    /// Decoder first layer bias (h1).
+    DecB1,
+    /// Decoder second layer weights (p × h1).
+    DecW2,
+    /// Decoder second layer bias (p).
+    DecB2,
+    /// DSK state matrix D_A (d × d).
+    DA,
+    /// DSK input matrix D_B (d × q), acting on the scaled input.
+    DB,
+    /// LSK state adapter L_A (d × d), optional block.
+    LA,
+    /// LSK input adapter L_B (d × d), optional block.
+    LB,
+}
+
+impl Section {
+    /// Every section in file order.
+    pub const ALL: [Section; 15] = [
+        Section::XMean,
+        Section::XStd,
+        Section::UScale,
+        Section::EncW1,
+        Section::EncB1,
+        Section::EncW2,
+        Section::EncB2,
+        Section::DecW1,
+        Section::DecB1,
+        Section::DecW2,
+        Section::DecB2,
+        Section::DA,
+        Section::DB,
+        Section::LA,
+        Section::LB,
+    ];
+
+    /// Number of values in this section for `dims`.
+    pub fn len(self, dims: &Dims) -> usize {
+        let Dims { p, q, d, h1 } = *dims;
+        match self {
+            Section::XMean | Section::XStd | Section::DecB2 => p,
+            Section::UScale => q,
+            Section::EncW1 => h1 * p,
+            Section::EncB1 | Section::DecB1 => h1,
+            Section::EncW2 | Section::DecW1 => d * h1,
+            Section::EncB2 => d,
+            Section::DecW2 => p * h1,
+            Section::DA | Section::LA | Section::LB => d * d,
+            Section::DB => d * q,
+        }
+    }
+
+    /// Whether the section belongs to the optional LSK block.
+    pub fn is_lsk(self) -> bool {
+        matches!(self, Section::LA | Section::LB)
+    }
+
+    /// The section's name in errors, e.g. `encoder.w1`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Section::XMean => "x_mean",
+            Section::XStd => "x_std",
+            Section::UScale => "u_scale",
+            Section::EncW1 => "encoder.w1",
+            Section::EncB1 => "encoder.b1",
+            Section::EncW2 => "encoder.w2",
+            Section::EncB2 => "encoder.b2",
+            Section::DecW1 => "decoder.w1",
+            Section::DecB1 => "decoder.b1",
+            Section::DecW2 => "decoder.w2",
+            Section::DecB2 => "decoder.b2",
+            Section::DA => "dsk.a",
+            Section::DB => "dsk.b",
+            Section::LA => "lsk.a",
+            Section::LB => "lsk.b",
+        }
+    }
+
+    /// Position in [`Section::ALL`].
+    pub(crate) fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// Start of every section in the parameter buffer (prefix sums in file order).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Layout {
+    start: [usize; 16],
+}
+
+impl Layout {
+    pub(crate) fn new(dims: &Dims, lsk: bool) -> Self {
+        let mut start = [0usize; 16];
+        for (i, s) in Section::ALL.iter().enumerate() {
+            let len = if s.is_lsk() && !lsk { 0 } else { s.len(dims) };
+            start[i + 1] = start[i] + len;
+        }
+        Layout { start }
+    }
+
+    pub(crate) fn range(&self, s: Section) -> core::ops::Range<usize> {
+        self.start[s.index()]..self.start[s.index() + 1]
+    }
+
+    pub(crate) fn total(&self) -> usize {
+        self.start[15]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_and_ranges() {
+        let d = Dims { p: 4, q: 1, d: 2, h1: 32 };
+        d.validate().unwrap();
+        // 4+4+1 + 128+32+64+2 + 64+32+128+4 + 4+2 = 469; LSK adds 8.
+        assert_eq!(d.param_count(false), 469);
+        assert_eq!(d.param_count(true), 477);
+        let l = Layout::new(&d, false);
+        assert_eq!(l.total(), 469);
+        assert_eq!(l.range(Section::EncW1), 9..137);
+        assert!(l.range(Section::LA).is_empty());
+        assert_eq!(
+            Dims { d: 0, ..d }.validate(),
+            Err(ModelError::BadDimension { field: "d", value: 0, max: MAX_D })
+        );
+        assert!(Dims { h1: MAX_H1 + 1, ..d }.validate().is_err());
+    }
+}

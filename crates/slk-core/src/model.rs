@@ -1,0 +1,493 @@
+//! The deployable model: normalisation, encoder Ψ, decoder Ψ⁻¹ and the latent Koopman pair,
+//! held in fixed storage so that every call after loading runs without allocation.
+
+use crate::error::{ModelError, check_len};
+use crate::layout::{Dims, Layout, MAX_D, MAX_H1, MAX_P, MAX_PARAMS, MAX_Q, Section};
+
+/// The parameters of a model as borrowed slices, one per [`Section`] (row-major matrices).
+#[derive(Debug, Clone, Copy)]
+pub struct ModelParts<'a> {
+    /// Dimensions.
+    pub dims: Dims,
+    /// State means (p).
+    pub x_mean: &'a [f32],
+    /// State standard deviations (p), > 0.
+    pub x_std: &'a [f32],
+    /// Input scales (q), > 0.
+    pub u_scale: &'a [f32],
+    /// Encoder layer 1 weights (h1 × p) and bias (h1).
+    pub enc_w1: &'a [f32],
+    /// Encoder layer 1 bias.
+    pub enc_b1: &'a [f32],
+    /// Encoder layer 2 weights (d × h1).
+    pub enc_w2: &'a [f32],
+    /// Encoder layer 2 bias (d).
+    pub enc_b2: &'a [f32],
+    /// Decoder layer 1 weights (h1 × d).
+    pub dec_w1: &'a [f32],
+    /// Decoder layer 1 bias (h1).
+    pub dec_b1: &'a [f32],
+    /// Decoder layer 2 weights (p × h1).
+    pub dec_w2: &'a [f32],
+    /// Decoder layer 2 bias (p).
+    pub dec_b2: &'a [f32],
+    /// DSK D_A (d × d).
+    pub d_a: &'a [f32],
+    /// DSK D_B (d × q), acting on `u / u_scale`.
+    pub d_b: &'a [f32],
+    /// Optional LSK adapters (L_A, L_B), each d × d.
+    pub lsk: Option<(&'a [f32], &'a [f32])>,
+}
+
+impl<'a> ModelParts<'a> {
+    fn section(&self, s: Section) -> &'a [f32] {
+        match s {
+            Section::XMean => self.x_mean,
+            Section::XStd => self.x_std,
+            Section::UScale => self.u_scale,
+            Section::EncW1 => self.enc_w1,
+            Section::EncB1 => self.enc_b1,
+            Section::EncW2 => self.enc_w2,
+            Section::EncB2 => self.enc_b2,
+            Section::DecW1 => self.dec_w1,
+            Section::DecB1 => self.dec_b1,
+            Section::DecW2 => self.dec_w2,
+            Section::DecB2 => self.dec_b2,
+            Section::DA => self.d_a,
+            Section::DB => self.d_b,
+            Section::LA => self.lsk.map_or(&[], |l| l.0),
+            Section::LB => self.lsk.map_or(&[], |l| l.1),
+        }
+    }
+}
+
+/// A loaded model. Construction validates everything; the step functions only check lengths.
+#[derive(Clone)]
+pub struct Model {
+    dims: Dims,
+    has_lsk: bool,
+    layout: Layout,
+    params: [f32; MAX_PARAMS],
+    inv_std: [f32; MAX_P],
+    /// Effective K_A: L_A D_A with an LSK block, D_A otherwise (d × d).
+    k_a: [f32; MAX_D * MAX_D],
+    /// Effective K_B in physical input units: (L_B D_B) diag(1 / u_scale) (d × q).
+    k_b: [f32; MAX_D * MAX_Q],
+}
+
+impl core::fmt::Debug for Model {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Model").field("dims", &self.dims).field("has_lsk", &self.has_lsk).finish_non_exhaustive()
+    }
+}
+
+impl PartialEq for Model {
+    fn eq(&self, o: &Self) -> bool {
+        self.dims == o.dims && self.has_lsk == o.has_lsk && self.stored() == o.stored()
+    }
+}
+
+impl Model {
+    /// Builds a model from its parts; errors name the section and index at fault.
+    pub fn from_parts(parts: &ModelParts<'_>) -> Result<Model, ModelError> {
+        let dims = parts.dims;
+        dims.validate()?;
+        let has_lsk = parts.lsk.is_some();
+        let needed = dims.param_count(has_lsk);
+        if needed > MAX_PARAMS {
+            return Err(ModelError::Capacity { needed, max: MAX_PARAMS });
+        }
+        let layout = Layout::new(&dims, has_lsk);
+        let mut params = [0f32; MAX_PARAMS];
+        for s in Section::ALL {
+            if s.is_lsk() && !has_lsk {
+                continue;
+            }
+            let src = parts.section(s);
+            check_len(s.name(), src.len(), s.len(&dims))?;
+            params[layout.range(s)].copy_from_slice(src);
+        }
+        Self::from_params(dims, has_lsk, layout, params)
+    }
+
+    /// Validates the stored parameters and derives the effective Koopman pair.
+    pub(crate) fn from_params(
+        dims: Dims,
+        has_lsk: bool,
+        layout: Layout,
+        params: [f32; MAX_PARAMS],
+    ) -> Result<Model, ModelError> {
+        for s in Section::ALL {
+            let vals = &params[layout.range(s)];
+            if let Some(index) = vals.iter().position(|v| !v.is_finite()) {
+                return Err(ModelError::NonFinite { section: s.name(), index });
+            }
+            if matches!(s, Section::XStd | Section::UScale) {
+                if let Some(index) = vals.iter().position(|v| *v <= 0.0) {
+                    return Err(ModelError::BadScale { section: s.name(), index });
+                }
+            }
+        }
+        let mut m = Model {
+            dims,
+            has_lsk,
+            layout,
+            params,
+            inv_std: [0.0; MAX_P],
+            k_a: [0.0; MAX_D * MAX_D],
+            k_b: [0.0; MAX_D * MAX_Q],
+        };
+        m.derive();
+        // The composition can overflow even when every factor is finite.
+        if let Some(index) = m.k_a[..dims.d * dims.d].iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite { section: "koopman.a (composed)", index });
+        }
+        if let Some(index) = m.k_b[..dims.d * dims.q].iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite { section: "koopman.b (composed)", index });
+        }
+        Ok(m)
+    }
+
+    fn derive(&mut self) {
+        let Dims { p, q, d, .. } = self.dims;
+        for i in 0..p {
+            self.inv_std[i] = 1.0 / self.section(Section::XStd)[i];
+        }
+        let (da, db) = (self.section(Section::DA), self.section(Section::DB));
+        let mut ka = [0f32; MAX_D * MAX_D];
+        let mut kb = [0f32; MAX_D * MAX_Q];
+        if self.has_lsk {
+            let (la, lb) = (self.section(Section::LA), self.section(Section::LB));
+            matmul(la, da, d, d, d, &mut ka);
+            matmul(lb, db, d, d, q, &mut kb);
+        } else {
+            ka[..d * d].copy_from_slice(da);
+            kb[..d * q].copy_from_slice(db);
+        }
+        let us = self.section(Section::UScale);
+        for i in 0..d {
+            for j in 0..q {
+                kb[i * q + j] /= us[j];
+            }
+        }
+        self.k_a = ka;
+        self.k_b = kb;
+    }
+
+    /// Dimensions.
+    pub fn dims(&self) -> Dims {
+        self.dims
+    }
+
+    /// Whether an LSK block is present (prediction then uses L_A D_A and L_B D_B).
+    pub fn has_lsk(&self) -> bool {
+        self.has_lsk
+    }
+
+    /// The stored values of one section (empty for an absent LSK block).
+    pub fn section(&self, s: Section) -> &[f32] {
+        &self.params[self.layout.range(s)]
+    }
+
+    /// Every stored value in file order.
+    pub fn stored(&self) -> &[f32] {
+        &self.params[..self.layout.total()]
+    }
+
+    /// The effective latent state matrix K_A (d × d, row-major).
+    pub fn koopman_a(&self) -> &[f32] {
+        &self.k_a[..self.dims.d * self.dims.d]
+    }
+
+    /// The effective latent input matrix K_B in physical input units (d × q, row-major).
+    pub fn koopman_b(&self) -> &[f32] {
+        &self.k_b[..self.dims.d * self.dims.q]
+    }
+
+    /// Ψ: state `x` (p) to latent `z` (d).
+    pub fn encode(&self, x: &[f32], z: &mut [f32]) -> Result<(), ModelError> {
+        let Dims { p, d, h1, .. } = self.dims;
+        check_len("x", x.len(), p)?;
+        check_len("z", z.len(), d)?;
+        check_finite("x", x)?;
+        let (mean, w1, b1, w2, b2) = (
+            self.section(Section::XMean),
+            self.section(Section::EncW1),
+            self.section(Section::EncB1),
+            self.section(Section::EncW2),
+            self.section(Section::EncB2),
+        );
+        let mut xn = [0f32; MAX_P];
+        for i in 0..p {
+            xn[i] = (x[i] - mean[i]) * self.inv_std[i];
+        }
+        let mut h = [0f32; MAX_H1];
+        dense(w1, b1, &xn[..p], &mut h[..h1]);
+        relu(&mut h[..h1]);
+        dense(w2, b2, &h[..h1], z);
+        for v in z.iter_mut() {
+            *v = sigmoid(*v);
+        }
+        Ok(())
+    }
+
+    /// Ψ⁻¹: latent `z` (d) to state `x` (p) in physical units.
+    pub fn decode(&self, z: &[f32], x: &mut [f32]) -> Result<(), ModelError> {
+        let Dims { p, d, h1, .. } = self.dims;
+        check_len("z", z.len(), d)?;
+        check_len("x", x.len(), p)?;
+        check_finite("z", z)?;
+        let mut h = [0f32; MAX_H1];
+        dense(self.section(Section::DecW1), self.section(Section::DecB1), z, &mut h[..h1]);
+        relu(&mut h[..h1]);
+        dense(self.section(Section::DecW2), self.section(Section::DecB2), &h[..h1], x);
+        let (mean, std) = (self.section(Section::XMean), self.section(Section::XStd));
+        for i in 0..p {
+            x[i] = x[i] * std[i] + mean[i];
+        }
+        Ok(())
+    }
+
+    /// One latent step `z_next = K_A z + K_B u` (u in physical units).
+    pub fn predict(&self, z: &[f32], u: &[f32], z_next: &mut [f32]) -> Result<(), ModelError> {
+        let Dims { q, d, .. } = self.dims;
+        check_len("z", z.len(), d)?;
+        check_len("u", u.len(), q)?;
+        check_len("z_next", z_next.len(), d)?;
+        check_finite("z", z)?;
+        check_finite("u", u)?;
+        self.step_unchecked(z, u, z_next);
+        Ok(())
+    }
+
+    /// The rollout `z̃_{t+1} = K_A z̃_t + K_B u_t` from `z0` for `us.len() / q` steps into `out`
+    /// (steps × d, row-major).
+    pub fn predict_n(&self, z0: &[f32], us: &[f32], out: &mut [f32]) -> Result<(), ModelError> {
+        let Dims { q, d, .. } = self.dims;
+        check_len("z0", z0.len(), d)?;
+        if us.len() % q != 0 {
+            return Err(ModelError::Length { what: "us", expected: us.len() / q * q, got: us.len() });
+        }
+        let steps = us.len() / q;
+        check_len("out", out.len(), steps * d)?;
+        check_finite("z0", z0)?;
+        check_finite("us", us)?;
+        let mut z = [0f32; MAX_D];
+        z[..d].copy_from_slice(z0);
+        for (t, u) in us.chunks_exact(q).enumerate() {
+            let next = &mut out[t * d..(t + 1) * d];
+            self.step_unchecked(&z[..d], u, next);
+            z[..d].copy_from_slice(next);
+        }
+        Ok(())
+    }
+
+    #[inline]
+    fn step_unchecked(&self, z: &[f32], u: &[f32], z_next: &mut [f32]) {
+        let Dims { q, d, .. } = self.dims;
+        for i in 0..d {
+            let mut acc = 0f32;
+            for j in 0..d {
+                acc += self.k_a[i * d + j] * z[j];
+            }
+            for j in 0..q {
+                acc += self.k_b[i * q + j] * u[j];
+            }
+            z_next[i] = acc;
+        }
+    }
+
+    /// Jacobian ∂Ψ⁻¹/∂z at `z` in physical units, into `jac` (p × d, row-major). At a ReLU kink
+    /// the derivative taken is 0 (the unit counts as inactive).
+    pub fn decoder_jacobian(&self, z: &[f32], jac: &mut [f32]) -> Result<(), ModelError> {
+        let Dims { p, d, h1, .. } = self.dims;
+        check_len("z", z.len(), d)?;
+        check_len("jac", jac.len(), p * d)?;
+        check_finite("z", z)?;
+        let (w1, b1, w2, std) = (
+            self.section(Section::DecW1),
+            self.section(Section::DecB1),
+            self.section(Section::DecW2),
+            self.section(Section::XStd),
+        );
+        let mut pre = [0f32; MAX_H1];
+        dense(w1, b1, z, &mut pre[..h1]);
+        for i in 0..p {
+            for j in 0..d {
+                let mut acc = 0f32;
+                for k in 0..h1 {
+                    if pre[k] > 0.0 {
+                        acc += w2[i * h1 + k] * w1[k * d + j];
+                    }
+                }
+                jac[i * d + j] = std[i] * acc;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `y = W x + b` for row-major `W` (y.len() × x.len()).
+#[inline]
+fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let n = x.len();
+    for (i, yi) in y.iter_mut().enumerate() {
+        let row = &w[i * n..(i + 1) * n];
+        let mut acc = b[i];
+        for (wij, xj) in row.iter().zip(x) {
+            acc += wij * xj;
+        }
+        *yi = acc;
+    }
+}
+
+#[inline]
+fn relu(h: &mut [f32]) {
+    for v in h {
+        *v = v.max(0.0);
+    }
+}
+
+/// Logistic sigmoid, via libm so the bits are the same with and without std.
+#[inline]
+fn sigmoid(v: f32) -> f32 {
+    1.0 / (1.0 + libm::expf(-v))
+}
+
+/// `c = a b` for row-major a (n × k), b (k × m).
+fn matmul(a: &[f32], b: &[f32], n: usize, k: usize, m: usize, c: &mut [f32]) {
+    for i in 0..n {
+        for j in 0..m {
+            let mut acc = 0f32;
+            for l in 0..k {
+                acc += a[i * k + l] * b[l * m + j];
+            }
+            c[i * m + j] = acc;
+        }
+    }
+}
+
+#[inline]
+fn check_finite(what: &'static str, v: &[f32]) -> Result<(), ModelError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(ModelError::NonFiniteInput { what, index }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::random_model;
+
+    /// An independent f64 forward pass over the stored sections.
+    fn encode_f64(m: &Model, x: &[f64]) -> [f64; 16] {
+        let Dims { p, d, h1, .. } = m.dims();
+        let s = |sec| m.section(sec).iter().map(|&v| f64::from(v)).collect::<std::vec::Vec<_>>();
+        let (mean, std, w1, b1, w2, b2) = (
+            s(Section::XMean),
+            s(Section::XStd),
+            s(Section::EncW1),
+            s(Section::EncB1),
+            s(Section::EncW2),
+            s(Section::EncB2),
+        );
+        let xn: std::vec::Vec<f64> = (0..p).map(|i| (x[i] - mean[i]) / std[i]).collect();
+        let h: std::vec::Vec<f64> =
+            (0..h1).map(|k| (b1[k] + (0..p).map(|i| w1[k * p + i] * xn[i]).sum::<f64>()).max(0.0)).collect();
+        let mut z = [0f64; 16];
+        for j in 0..d {
+            let a = b2[j] + (0..h1).map(|k| w2[j * h1 + k] * h[k]).sum::<f64>();
+            z[j] = 1.0 / (1.0 + (-a).exp());
+        }
+        z
+    }
+
+    #[test]
+    fn encode_matches_an_independent_f64_pass() {
+        let m = random_model(Dims { p: 4, q: 1, d: 4, h1: 32 }, false, 11);
+        let x = [0.3f32, -0.2, 0.05, 0.4];
+        let mut z = [0f32; 4];
+        m.encode(&x, &mut z).unwrap();
+        let r = encode_f64(&m, &x.map(f64::from));
+        for j in 0..4 {
+            assert!((f64::from(z[j]) - r[j]).abs() < 1e-6, "z[{j}] {} vs {}", z[j], r[j]);
+        }
+    }
+
+    #[test]
+    fn lsk_composes_and_rollout_equals_repeated_steps() {
+        let m = random_model(Dims { p: 4, q: 1, d: 2, h1: 16 }, true, 4);
+        let (la, da) = (m.section(Section::LA), m.section(Section::DA));
+        let expect = la[0] * da[0] + la[1] * da[2];
+        assert_eq!(m.koopman_a()[0], expect);
+        let us = [1.0f32, -2.0, 0.5];
+        let mut out = [0f32; 6];
+        m.predict_n(&[0.4, 0.6], &us, &mut out).unwrap();
+        let mut z = [0.4f32, 0.6];
+        for t in 0..3 {
+            let mut n = [0f32; 2];
+            m.predict(&z, &us[t..t + 1], &mut n).unwrap();
+            assert_eq!(&out[2 * t..2 * t + 2], &n);
+            z = n;
+        }
+    }
+
+    #[test]
+    fn decoder_jacobian_matches_central_differences() {
+        let m = random_model(Dims { p: 4, q: 1, d: 2, h1: 32 }, false, 9);
+        let z = [0.37f32, 0.61];
+        let mut jac = [0f32; 8];
+        m.decoder_jacobian(&z, &mut jac).unwrap();
+        let h = 1e-3f32;
+        for j in 0..2 {
+            let (mut zp, mut zm) = (z, z);
+            zp[j] += h;
+            zm[j] -= h;
+            let (mut xp, mut xm) = ([0f32; 4], [0f32; 4]);
+            m.decode(&zp, &mut xp).unwrap();
+            m.decode(&zm, &mut xm).unwrap();
+            for i in 0..4 {
+                let fd = (xp[i] - xm[i]) / (2.0 * h);
+                assert!((fd - jac[i * 2 + j]).abs() < 2e-3 * (1.0 + fd.abs()), "J[{i},{j}] {fd} vs {}", jac[i * 2 + j]);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_calls_are_errors() {
+        let m = random_model(Dims { p: 4, q: 1, d: 2, h1: 8 }, false, 1);
+        let mut z = [0f32; 2];
+        assert_eq!(m.encode(&[0.0; 3], &mut z), Err(ModelError::Length { what: "x", expected: 4, got: 3 }));
+        assert_eq!(
+            m.encode(&[0.0, f32::NAN, 0.0, 0.0], &mut z),
+            Err(ModelError::NonFiniteInput { what: "x", index: 1 })
+        );
+        let mut x = [0f32; 4];
+        assert!(m.decode(&[0.0; 3], &mut x).is_err());
+        assert!(m.predict(&[0.0; 2], &[f32::INFINITY], &mut z).is_err());
+        let mut out = [0f32; 3];
+        assert!(m.predict_n(&[0.0; 2], &[0.0; 2], &mut out).is_err());
+        let parts = ModelParts {
+            dims: Dims { p: 4, q: 1, d: 2, h1: 8 },
+            x_mean: &[0.0; 4],
+            x_std: &[1.0; 4],
+            u_scale: &[1.0],
+            enc_w1: &[0.0; 31],
+            enc_b1: &[0.0; 8],
+            enc_w2: &[0.0; 16],
+            enc_b2: &[0.0; 2],
+            dec_w1: &[0.0; 16],
+            dec_b1: &[0.0; 8],
+            dec_w2: &[0.0; 32],
+            dec_b2: &[0.0; 4],
+            d_a: &[0.0; 4],
+            d_b: &[0.0; 2],
+            lsk: None,
+        };
+        assert_eq!(
+            Model::from_parts(&parts),
+            Err(ModelError::Length { what: "encoder.w1", expected: 32, got: 31 })
+        );
+    }
+}
