@@ -3,7 +3,8 @@
 use criterion::{criterion_group, criterion_main};
 
 mod channel;
+mod core;
 mod sim;
 
-criterion_group!(benches, sim::bench, channel::bench);
+criterion_group!(benches, sim::bench, channel::bench, core::bench);
 criterion_main!(benches);

@@ -1,0 +1,601 @@
+//! Latent model-predictive control on Clarabel (SPEC §5), as a sparse QP over latent states
+//! and inputs whose structure is built once; each step only rewrites the initial-state rows,
+//! and the linear cost when the target or the rate penalty's previous input changes.
+//!
+//! Horizon N, variables ordered `[u_0, z_1, u_1, z_2, …, u_{N−1}, z_N]`:
+//!
+//! ```text
+//! minimise  Σ_{t=1..N} (z_t − z*)ᵀ Q_z (z_t − z*) + Σ_{t=0..N−1} r ‖u_t‖² + r_Δ ‖u_t − u_{t−1}‖²
+//! s.t.      z_{t+1} = A z_t + B u_t,  z_0 given,  |u_t| ≤ u_max,  z_lo ≤ z_t ≤ z_hi (optional)
+//! ```
+//!
+//! Clarabel is an interior-point solver and takes no primal–dual warm start: what carries over
+//! between steps is the solver itself, with its equilibration, KKT structure and symbolic
+//! factorisation; only `q` and `b` are overwritten in place. A failed solve applies the
+//! configured fallback (by default the previous input).
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+
+use crate::model::Model;
+
+/// What to apply when the solver fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Fallback {
+    /// The previous input (default).
+    #[default]
+    Hold,
+    /// Zero force.
+    Zero,
+}
+
+/// MPC settings; every field documents its default.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcConfig {
+    /// Horizon N (default 20).
+    pub horizon: usize,
+    /// Input weight r (default 1e-3).
+    pub r: f64,
+    /// Input-rate weight r_Δ (default 0: no rate penalty, no rate terms in the QP).
+    pub r_delta: f64,
+    /// Symmetric input bound |u| ≤ u_max per component (default ∞: unbounded, no rows).
+    pub u_max: f64,
+    /// Optional latent box `(z_lo, z_hi)` for every predicted state (default none).
+    pub latent_box: Option<(Vec<f64>, Vec<f64>)>,
+    /// Interior-point iteration cap (default 50).
+    pub max_iter: u32,
+    /// Absolute and relative duality-gap tolerance (default 1e-8, Clarabel's own).
+    pub tol_gap: f64,
+    /// Input applied when a solve fails (default [`Fallback::Hold`]).
+    pub fallback: Fallback,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        MpcConfig {
+            horizon: 20,
+            r: 1e-3,
+            r_delta: 0.0,
+            u_max: f64::INFINITY,
+            latent_box: None,
+            max_iter: 50,
+            tol_gap: 1e-8,
+            fallback: Fallback::Hold,
+        }
+    }
+}
+
+/// How one solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MpcStatus {
+    /// Solved to tolerance.
+    Solved,
+    /// Solved to Clarabel's reduced tolerance; the input is used.
+    AlmostSolved,
+    /// Iteration or time limit reached; the fallback input is used.
+    MaxIterations,
+    /// The constraints cannot be met (primal infeasible); the fallback input is used.
+    Infeasible,
+    /// Numerical trouble or insufficient progress; the fallback input is used.
+    NumericalError,
+}
+
+impl MpcStatus {
+    /// Whether the solver's input is used (rather than the fallback).
+    pub fn is_ok(self) -> bool {
+        matches!(self, MpcStatus::Solved | MpcStatus::AlmostSolved)
+    }
+}
+
+/// Set-up errors: bad dimensions or values, or a solver that refused the problem.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MpcError {
+    /// A matrix or vector has the wrong length.
+    Length {
+        /// The argument.
+        what: &'static str,
+        /// Length needed.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
+    /// A setting is out of range.
+    InvalidConfig {
+        /// The field.
+        field: &'static str,
+        /// Why.
+        reason: &'static str,
+    },
+    /// A value is NaN or infinite.
+    NonFinite {
+        /// The argument.
+        what: &'static str,
+        /// Index of the first bad value.
+        index: usize,
+    },
+    /// The model could not give the latent target or Jacobian.
+    Model(crate::ModelError),
+    /// Clarabel rejected the problem data.
+    Solver(String),
+}
+
+impl core::fmt::Display for MpcError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            MpcError::Length { what, expected, got } => write!(f, "`{what}` has length {got}, expected {expected}"),
+            MpcError::InvalidConfig { field, reason } => write!(f, "invalid MPC setting `{field}`: {reason}"),
+            MpcError::NonFinite { what, index } => write!(f, "`{what}[{index}]` is not finite"),
+            MpcError::Model(e) => write!(f, "model: {e}"),
+            MpcError::Solver(s) => write!(f, "Clarabel: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for MpcError {}
+
+/// The result of one control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcStep {
+    /// The input to apply now (solver's u_0, or the fallback).
+    pub u: Vec<f64>,
+    /// How the solve ended.
+    pub status: MpcStatus,
+    /// Interior-point iterations taken.
+    pub iterations: u32,
+}
+
+/// A latent MPC controller with a persistent Clarabel solver.
+pub struct Mpc {
+    d: usize,
+    q: usize,
+    n: usize,
+    cfg: MpcConfig,
+    a: Vec<f64>,
+    q_z: Vec<f64>,
+    target: Vec<f64>,
+    q_vec: Vec<f64>,
+    b_vec: Vec<f64>,
+    solver: DefaultSolver<f64>,
+    failures: u64,
+}
+
+impl core::fmt::Debug for Mpc {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Mpc")
+            .field("d", &self.d)
+            .field("q", &self.q)
+            .field("horizon", &self.n)
+            .field("failures", &self.failures)
+            .finish_non_exhaustive()
+    }
+}
+
+fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), MpcError> {
+    if v.len() != expected {
+        return Err(MpcError::Length { what, expected, got: v.len() });
+    }
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(MpcError::NonFinite { what, index }),
+        None => Ok(()),
+    }
+}
+
+/// Column-compressed matrix from (row, col, value) triplets; duplicates are summed, explicit
+/// zeros kept so that the sparsity pattern does not depend on the values.
+fn csc(m: usize, n: usize, mut t: Vec<(usize, usize, f64)>) -> CscMatrix<f64> {
+    t.sort_by_key(|&(r, c, _)| (c, r));
+    let mut colptr = vec![0usize; n + 1];
+    let mut rowval = Vec::with_capacity(t.len());
+    let mut nzval: Vec<f64> = Vec::with_capacity(t.len());
+    let mut last: Option<(usize, usize)> = None;
+    for (r, c, v) in t {
+        if last == Some((r, c)) {
+            *nzval.last_mut().expect("a previous entry") += v;
+            continue;
+        }
+        rowval.push(r);
+        nzval.push(v);
+        colptr[c + 1] += 1;
+        last = Some((r, c));
+    }
+    for c in 0..n {
+        colptr[c + 1] += colptr[c];
+    }
+    CscMatrix::new(m, n, colptr, rowval, nzval)
+}
+
+impl Mpc {
+    /// An MPC for the latent model `z' = A z + B u` (A d×d, B d×q, row-major) with state weight
+    /// `q_z` (d×d, symmetric positive semi-definite) and target z* = 0 until [`Mpc::set_target`].
+    pub fn new(a: &[f64], b: &[f64], q_z: &[f64], d: usize, q: usize, cfg: MpcConfig) -> Result<Mpc, MpcError> {
+        if d == 0 || q == 0 {
+            return Err(MpcError::InvalidConfig { field: "d/q", reason: "dimensions must be >= 1" });
+        }
+        check_len("a", a, d * d)?;
+        check_len("b", b, d * q)?;
+        check_len("q_z", q_z, d * d)?;
+        let bad = |field, reason| Err(MpcError::InvalidConfig { field, reason });
+        if cfg.horizon == 0 {
+            return bad("horizon", "must be >= 1");
+        }
+        if !(cfg.r.is_finite() && cfg.r >= 0.0) {
+            return bad("r", "must be finite and >= 0");
+        }
+        if !(cfg.r_delta.is_finite() && cfg.r_delta >= 0.0) {
+            return bad("r_delta", "must be finite and >= 0");
+        }
+        if cfg.u_max.is_nan() || cfg.u_max <= 0.0 {
+            return bad("u_max", "must be > 0 (infinite for no bound)");
+        }
+        if !(cfg.tol_gap.is_finite() && cfg.tol_gap > 0.0) {
+            return bad("tol_gap", "must be finite and > 0");
+        }
+        if cfg.max_iter == 0 {
+            return bad("max_iter", "must be >= 1");
+        }
+        if let Some((lo, hi)) = &cfg.latent_box {
+            if lo.len() != d || hi.len() != d {
+                return Err(MpcError::Length { what: "latent_box", expected: d, got: lo.len().min(hi.len()) });
+            }
+            if lo.iter().chain(hi).any(|v| v.is_nan()) {
+                return bad("latent_box", "bounds must not be NaN");
+            }
+        }
+        let n = cfg.horizon;
+        let nv = n * (q + d);
+        let ui = |t: usize| t * (q + d);
+        let zi = |t: usize| (t - 1) * (q + d) + q; // t = 1..=n
+
+        // Cost: upper triangle of P.
+        let mut pt = Vec::new();
+        for t in 1..=n {
+            for i in 0..d {
+                for j in i..d {
+                    pt.push((zi(t) + i, zi(t) + j, q_z[i * d + j] + q_z[j * d + i]));
+                }
+            }
+        }
+        for t in 0..n {
+            let rate_terms = if t + 1 < n { 2.0 } else { 1.0 };
+            for k in 0..q {
+                pt.push((ui(t) + k, ui(t) + k, 2.0 * cfg.r + 2.0 * cfg.r_delta * rate_terms));
+                if cfg.r_delta > 0.0 && t > 0 {
+                    pt.push((ui(t - 1) + k, ui(t) + k, -2.0 * cfg.r_delta));
+                }
+            }
+        }
+        let p_mat = csc(nv, nv, pt);
+
+        // Constraints: dynamics (zero cone), then input bounds and latent box (non-negative cone).
+        let mut at = Vec::new();
+        let mut row = 0;
+        for t in 0..n {
+            for i in 0..d {
+                at.push((row + i, zi(t + 1) + i, 1.0));
+                for k in 0..q {
+                    at.push((row + i, ui(t) + k, -b[i * q + k]));
+                }
+                if t > 0 {
+                    for j in 0..d {
+                        at.push((row + i, zi(t) + j, -a[i * d + j]));
+                    }
+                }
+            }
+            row += d;
+        }
+        let n_eq = row;
+        let mut b_vec = vec![0.0; n_eq];
+        if cfg.u_max.is_finite() {
+            for t in 0..n {
+                for k in 0..q {
+                    at.push((row, ui(t) + k, 1.0));
+                    at.push((row + 1, ui(t) + k, -1.0));
+                    b_vec.extend([cfg.u_max, cfg.u_max]);
+                    row += 2;
+                }
+            }
+        }
+        if let Some((lo, hi)) = &cfg.latent_box {
+            for t in 1..=n {
+                for i in 0..d {
+                    if hi[i].is_finite() {
+                        at.push((row, zi(t) + i, 1.0));
+                        b_vec.push(hi[i]);
+                        row += 1;
+                    }
+                    if lo[i].is_finite() {
+                        at.push((row, zi(t) + i, -1.0));
+                        b_vec.push(-lo[i]);
+                        row += 1;
+                    }
+                }
+            }
+        }
+        let a_mat = csc(row, nv, at);
+        let mut cones = vec![SupportedConeT::ZeroConeT(n_eq)];
+        if row > n_eq {
+            cones.push(SupportedConeT::NonnegativeConeT(row - n_eq));
+        }
+        let settings: DefaultSettings<f64> = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .presolve_enable(false)
+            .max_iter(cfg.max_iter)
+            .tol_gap_abs(cfg.tol_gap)
+            .tol_gap_rel(cfg.tol_gap)
+            .build()
+            .map_err(|e| MpcError::Solver(e.to_string()))?;
+        let q_vec = vec![0.0; nv];
+        let solver = DefaultSolver::new(&p_mat, &q_vec, &a_mat, &b_vec, &cones, settings)
+            .map_err(|e| MpcError::Solver(format!("{e:?}")))?;
+        Ok(Mpc {
+            d,
+            q,
+            n,
+            cfg,
+            a: a.to_vec(),
+            q_z: q_z.to_vec(),
+            target: vec![0.0; d],
+            q_vec,
+            b_vec,
+            solver,
+            failures: 0,
+        })
+    }
+
+    /// An MPC on a model's latent dynamics steering towards the state `x_target`, with
+    /// `Q_z = Jᵀ diag(q_x) J` (J the decoder's Jacobian at z* = Ψ(x_target), physical units).
+    pub fn for_model(model: &Model, x_target: &[f32], q_x: &[f64], cfg: MpcConfig) -> Result<Mpc, MpcError> {
+        let dims = model.dims();
+        let (p, d, q) = (dims.p, dims.d, dims.q);
+        check_len("q_x", q_x, p)?;
+        let mut z_star = vec![0f32; d];
+        model.encode(x_target, &mut z_star).map_err(MpcError::Model)?;
+        let mut jac = vec![0f32; p * d];
+        model.decoder_jacobian(&z_star, &mut jac).map_err(MpcError::Model)?;
+        let q_z = weight_from_jacobian(&jac, q_x, p, d);
+        let a: Vec<f64> = model.koopman_a().iter().map(|&v| f64::from(v)).collect();
+        let b: Vec<f64> = model.koopman_b().iter().map(|&v| f64::from(v)).collect();
+        let mut mpc = Mpc::new(&a, &b, &q_z, d, q, cfg)?;
+        mpc.set_target(&z_star.iter().map(|&v| f64::from(v)).collect::<Vec<_>>())?;
+        Ok(mpc)
+    }
+
+    /// The latent weight Q_z in use (d × d).
+    pub fn weight(&self) -> &[f64] {
+        &self.q_z
+    }
+
+    /// The latent target z*.
+    pub fn target(&self) -> &[f64] {
+        &self.target
+    }
+
+    /// Solves that ended in the fallback input.
+    pub fn failures(&self) -> u64 {
+        self.failures
+    }
+
+    /// Sets the latent target z*.
+    pub fn set_target(&mut self, z_star: &[f64]) -> Result<(), MpcError> {
+        check_len("z_star", z_star, self.d)?;
+        self.target.copy_from_slice(z_star);
+        Ok(())
+    }
+
+    /// One control step from the latent estimate `z0`, `u_prev` being the input applied last
+    /// (used by the rate penalty and as the fallback).
+    pub fn step(&mut self, z0: &[f64], u_prev: &[f64]) -> Result<MpcStep, MpcError> {
+        let (d, q, n) = (self.d, self.q, self.n);
+        check_len("z0", z0, d)?;
+        check_len("u_prev", u_prev, q)?;
+        // Linear cost: −(Q_z + Q_zᵀ) z* on every z_t, −2 r_Δ u_prev on u_0.
+        for i in 0..d {
+            let lin = -(0..d).map(|j| (self.q_z[i * d + j] + self.q_z[j * d + i]) * self.target[j]).sum::<f64>();
+            for t in 1..=n {
+                self.q_vec[(t - 1) * (q + d) + q + i] = lin;
+            }
+        }
+        for k in 0..q {
+            self.q_vec[k] = -2.0 * self.cfg.r_delta * u_prev[k];
+        }
+        // Initial-state rows: z_1 − B u_0 = A z0.
+        for i in 0..d {
+            self.b_vec[i] = (0..d).map(|j| self.a[i * d + j] * z0[j]).sum();
+        }
+        self.solver.update_q(&self.q_vec).map_err(|e| MpcError::Solver(e.to_string()))?;
+        self.solver.update_b(&self.b_vec).map_err(|e| MpcError::Solver(e.to_string()))?;
+        self.solver.solve();
+        let sol = &self.solver.solution;
+        let status = match sol.status {
+            SolverStatus::Solved => MpcStatus::Solved,
+            SolverStatus::AlmostSolved => MpcStatus::AlmostSolved,
+            SolverStatus::MaxIterations | SolverStatus::MaxTime => MpcStatus::MaxIterations,
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => MpcStatus::Infeasible,
+            _ => MpcStatus::NumericalError,
+        };
+        let u = if status.is_ok() && sol.x[..q].iter().all(|v| v.is_finite()) {
+            sol.x[..q].iter().map(|v| v.clamp(-self.cfg.u_max, self.cfg.u_max)).collect()
+        } else {
+            self.failures += 1;
+            let held = match self.cfg.fallback {
+                Fallback::Hold => u_prev.to_vec(),
+                Fallback::Zero => vec![0.0; q],
+            };
+            held.into_iter().map(|v| v.clamp(-self.cfg.u_max, self.cfg.u_max)).collect()
+        };
+        Ok(MpcStep { u, status, iterations: sol.iterations })
+    }
+
+    /// The whole optimal input sequence of the last solve (N × q), if it succeeded.
+    pub fn planned_inputs(&self) -> Option<Vec<f64>> {
+        let sol = &self.solver.solution;
+        if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+            return None;
+        }
+        let (q, d) = (self.q, self.d);
+        Some((0..self.n).flat_map(|t| sol.x[t * (q + d)..t * (q + d) + q].iter().copied()).collect())
+    }
+
+    /// The predicted latent trajectory of the last solve (N × d), if it succeeded.
+    pub fn planned_latents(&self) -> Option<Vec<f64>> {
+        let sol = &self.solver.solution;
+        if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+            return None;
+        }
+        let (q, d) = (self.q, self.d);
+        Some((1..=self.n).flat_map(|t| sol.x[(t - 1) * (q + d) + q..t * (q + d)].iter().copied()).collect())
+    }
+}
+
+/// `Jᵀ diag(q_x) J` for a p × d Jacobian (row-major f32), as d × d f64.
+pub fn weight_from_jacobian(jac: &[f32], q_x: &[f64], p: usize, d: usize) -> Vec<f64> {
+    let mut w = vec![0.0; d * d];
+    for i in 0..d {
+        for j in 0..d {
+            w[i * d + j] = (0..p).map(|k| f64::from(jac[k * d + i]) * q_x[k] * f64::from(jac[k * d + j])).sum();
+        }
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type Mat = Vec<Vec<f64>>;
+
+    fn mat(v: &[f64], r: usize, c: usize) -> Mat {
+        (0..r).map(|i| v[i * c..(i + 1) * c].to_vec()).collect()
+    }
+    fn mul(a: &Mat, b: &Mat) -> Mat {
+        let (n, k, m) = (a.len(), b.len(), b[0].len());
+        (0..n).map(|i| (0..m).map(|j| (0..k).map(|l| a[i][l] * b[l][j]).sum()).collect()).collect()
+    }
+    fn tr(a: &Mat) -> Mat {
+        (0..a[0].len()).map(|j| (0..a.len()).map(|i| a[i][j]).collect()).collect()
+    }
+    fn sub(a: &Mat, b: &Mat) -> Mat {
+        a.iter().zip(b).map(|(x, y)| x.iter().zip(y).map(|(p, q)| p - q).collect()).collect()
+    }
+    fn add(a: &Mat, b: &Mat) -> Mat {
+        a.iter().zip(b).map(|(x, y)| x.iter().zip(y).map(|(p, q)| p + q).collect()).collect()
+    }
+
+    /// Finite-horizon LQR by the backward Riccati recursion (q = 1), rolled forward from z0.
+    fn riccati_inputs(a: &[f64], b: &[f64], qz: &[f64], r: f64, d: usize, n: usize, z0: &[f64]) -> Vec<f64> {
+        let (am, bm, qm) = (mat(a, d, d), mat(b, d, 1), mat(qz, d, d));
+        let mut p = qm.clone();
+        let mut gains = vec![];
+        for _ in 0..n {
+            let pb = mul(&p, &bm);
+            let s = r + mul(&tr(&bm), &pb)[0][0];
+            let k: Mat = mul(&tr(&pb), &am).into_iter().map(|row| row.into_iter().map(|v| v / s).collect()).collect();
+            let next = add(&qm, &mul(&mul(&tr(&am), &p), &sub(&am, &mul(&bm, &k))));
+            gains.push(k);
+            p = next;
+        }
+        gains.reverse();
+        let mut z: Mat = z0.iter().map(|&v| vec![v]).collect();
+        let mut us = vec![];
+        for k in &gains {
+            let u = -mul(k, &z)[0][0];
+            us.push(u);
+            z = add(&mul(&am, &z), &mul(&bm, &vec![vec![u]]));
+        }
+        us
+    }
+
+    #[test]
+    fn unconstrained_solution_is_the_finite_horizon_lqr() {
+        let b = [0.5, -0.3, 1.0];
+        let qz = [2.0, 0.3, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 0.5];
+        for a in [
+            [0.9, 0.1, 0.0, 0.0, 0.8, 0.2, 0.1, 0.0, 0.7],  // stable
+            [1.2, 0.1, 0.0, 0.0, 1.05, 0.3, 0.2, 0.0, 0.9], // unstable
+        ] {
+            let cfg = MpcConfig { horizon: 12, r: 0.1, tol_gap: 1e-12, ..Default::default() };
+            let mut mpc = Mpc::new(&a, &b, &qz, 3, 1, cfg).unwrap();
+            let z0 = [1.0, -0.5, 0.3];
+            let step = mpc.step(&z0, &[0.0]).unwrap();
+            assert_eq!(step.status, MpcStatus::Solved);
+            let plan = mpc.planned_inputs().unwrap();
+            let reference = riccati_inputs(&a, &b, &qz, 0.1, 3, 12, &z0);
+            for (t, (u, v)) in plan.iter().zip(&reference).enumerate() {
+                assert!((u - v).abs() < 1e-6, "a = {a:?}, t = {t}: {u} vs {v}");
+            }
+            assert!((step.u[0] - reference[0]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn input_bounds_hold_and_bind() {
+        let a = [1.1, 0.2, 0.0, 0.95];
+        let b = [0.0, 1.0];
+        let cfg = MpcConfig { horizon: 15, u_max: 0.5, ..Default::default() };
+        let mut mpc = Mpc::new(&a, &b, &[1.0, 0.0, 0.0, 1.0], 2, 1, cfg).unwrap();
+        let step = mpc.step(&[3.0, -2.0], &[0.0]).unwrap();
+        assert!(step.status.is_ok());
+        let plan = mpc.planned_inputs().unwrap();
+        assert!(plan.iter().all(|u| u.abs() <= 0.5 + 1e-7), "{plan:?}");
+        assert!(plan.iter().any(|u| u.abs() > 0.5 - 1e-4), "the bound should be active: {plan:?}");
+    }
+
+    #[test]
+    fn infeasible_latent_box_gives_the_status_and_the_fallback() {
+        let a = [0.9, 0.0, 0.0, 0.9];
+        let b = [0.1, 0.1];
+        let cfg = MpcConfig {
+            horizon: 10,
+            u_max: 1.0,
+            latent_box: Some((vec![5.0, 5.0], vec![6.0, 6.0])),
+            ..Default::default()
+        };
+        let mut mpc = Mpc::new(&a, &b, &[1.0, 0.0, 0.0, 1.0], 2, 1, cfg).unwrap();
+        let step = mpc.step(&[0.0, 0.0], &[0.7]).unwrap();
+        assert_eq!(step.status, MpcStatus::Infeasible);
+        assert_eq!(step.u, vec![0.7], "the held input");
+        assert_eq!(mpc.failures(), 1);
+        assert!(mpc.planned_inputs().is_none());
+    }
+
+    #[test]
+    fn target_rate_penalty_and_data_updates() {
+        // A pure integrator reaches a target; the rate penalty smooths the inputs.
+        let cfg = |r_delta| MpcConfig { horizon: 20, r: 1e-3, r_delta, u_max: 2.0, ..Default::default() };
+        let mut rough = Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, cfg(0.0)).unwrap();
+        let mut smooth = Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, cfg(5.0)).unwrap();
+        for m in [&mut rough, &mut smooth] {
+            m.set_target(&[3.0]).unwrap();
+            m.step(&[0.0], &[0.0]).unwrap();
+        }
+        let lat = rough.planned_latents().unwrap();
+        assert!((lat[19] - 3.0).abs() < 1e-3, "{lat:?}");
+        let jumps = |m: &Mpc| {
+            let u = m.planned_inputs().unwrap();
+            u.windows(2).map(|w| (w[1] - w[0]).abs()).fold(u[0].abs(), f64::max)
+        };
+        assert!(jumps(&smooth) < 0.5 * jumps(&rough), "{} vs {}", jumps(&smooth), jumps(&rough));
+        // A second step from another state reuses the solver and gives that state's answer.
+        let u1 = rough.step(&[2.0], &[0.0]).unwrap().u[0];
+        assert!((u1 - 1.0).abs() < 1e-3, "one step to the target: {u1}");
+    }
+
+    #[test]
+    fn bad_setups_are_errors() {
+        let ok = MpcConfig::default();
+        assert!(matches!(Mpc::new(&[1.0; 3], &[1.0], &[1.0], 1, 1, ok.clone()), Err(MpcError::Length { what: "a", .. })));
+        assert!(matches!(
+            Mpc::new(&[f64::NAN], &[1.0], &[1.0], 1, 1, ok.clone()),
+            Err(MpcError::NonFinite { what: "a", index: 0 })
+        ));
+        let bad = MpcConfig { horizon: 0, ..ok.clone() };
+        assert!(matches!(Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, bad), Err(MpcError::InvalidConfig { field: "horizon", .. })));
+        let bad = MpcConfig { u_max: -1.0, ..ok.clone() };
+        assert!(Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, bad).is_err());
+        let mut m = Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, ok).unwrap();
+        assert!(matches!(m.step(&[f64::INFINITY], &[0.0]), Err(MpcError::NonFinite { what: "z0", .. })));
+        assert!(m.set_target(&[1.0, 2.0]).is_err());
+    }
+}

@@ -1,0 +1,91 @@
+//! slk-core through its public API: allocation-free inference, files, MPC on the cart-pole.
+
+use slk_core::mpc::{Mpc, MpcConfig};
+use slk_core::testing::random_model;
+use slk_core::{Dims, Model, Predictor};
+use slk_sim::{Scenario, stream_rng};
+
+use crate::alloc_count::allocations;
+
+#[test]
+fn encode_predict_decode_allocate_nothing_after_set_up() {
+    for d in [2, 4] {
+        let model = random_model(Dims { p: 4, q: 1, d, h1: 32 }, d == 4, 42);
+        let bytes = model.to_bytes();
+        let model = Model::from_bytes(&bytes).unwrap();
+        let mut pred = Predictor::new(&model);
+        let (mut z, mut zn, mut x, mut jac, mut roll) = ([0f32; 4], [0f32; 4], [0f32; 4], [0f32; 16], [0f32; 200]);
+        let us = [0.5f32; 50];
+        let before = allocations();
+        for k in 0..1000 {
+            let s = [0.01 * k as f32, 0.0, 0.02, -0.1];
+            model.encode(&s, &mut z[..d]).unwrap();
+            model.predict(&z[..d], &[1.0], &mut zn[..d]).unwrap();
+            model.decode(&zn[..d], &mut x).unwrap();
+            model.decoder_jacobian(&z[..d], &mut jac[..4 * d]).unwrap();
+            model.predict_n(&z[..d], &us, &mut roll[..50 * d]).unwrap();
+            if k % 3 == 0 {
+                pred.observe(&z[..d]).unwrap();
+            } else {
+                pred.propagate(&model, &[1.0]).unwrap();
+            }
+            // Errors are values, not allocations either.
+            assert!(model.encode(&s[..3], &mut z[..d]).is_err());
+        }
+        assert_eq!(allocations() - before, 0, "d = {d}: the step path allocated");
+        assert!(x.iter().all(|v| v.is_finite()));
+    }
+}
+
+#[test]
+fn written_and_reloaded_models_predict_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("slk-e2e-core-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = random_model(Dims { p: 4, q: 1, d: 4, h1: 32 }, true, 8);
+    let path = dir.join("m.slk");
+    m.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    let (mut a, mut b) = ([0f32; 200], [0f32; 200]);
+    let us: Vec<f32> = (0..50).map(|t| (t as f32 * 0.3).sin() * 5.0).collect();
+    m.predict_n(&[0.2, 0.4, 0.6, 0.8], &us, &mut a).unwrap();
+    back.predict_n(&[0.2, 0.4, 0.6, 0.8], &us, &mut b).unwrap();
+    assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn mpc_on_the_linearised_model_drives_system_1_to_its_target() {
+    // Identity encoder/decoder: the latent is the state deviation from the set-point.
+    let s = Scenario::paper(1).unwrap();
+    let rf = s.rule_follower().unwrap();
+    let (a, b) = rf.plant.linearize_upright();
+    let a: Vec<f64> = (0..4).flat_map(|i| (0..4).map(move |j| a[(i, j)])).collect();
+    let b: Vec<f64> = b.iter().copied().collect();
+    let q_x = [1.0, 0.1, 10.0, 0.1];
+    let q_z: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { q_x[k / 5] } else { 0.0 }).collect();
+    let cfg = MpcConfig { horizon: 20, r: 1e-3, u_max: rf.plant.u_max(), ..Default::default() };
+    let mut mpc = Mpc::new(&a, &b, &q_z, 4, 1, cfg).unwrap();
+    let xs = s.setpoint();
+    let mut total = 0.0;
+    let episodes = 5;
+    for e in 0..episodes {
+        let mut rng = stream_rng(7, e);
+        let mut x = s.initial.sample(&mut rng);
+        let mut u = 0.0;
+        let mut states = vec![x];
+        for _ in 0..s.steps {
+            let dev: Vec<f64> = (0..4).map(|i| x[i] - xs[i]).collect();
+            let step = mpc.step(&dev, &[u]).unwrap();
+            assert!(step.status.is_ok(), "{:?}", step.status);
+            u = step.u[0];
+            assert!(u.abs() <= rf.plant.u_max() + 1e-9);
+            x = rf.plant.step_noisy(&x, u, &mut rng);
+            states.push(x);
+        }
+        total += s.score.score(&states, s.system.beta);
+        assert!((x[0] - s.system.beta).abs() < 0.05, "episode {e}: final position {}", x[0]);
+    }
+    let score = total / episodes as f64;
+    assert!(score >= 0.95, "MPC score {score}");
+    assert_eq!(mpc.failures(), 0);
+}
