@@ -45,7 +45,11 @@ impl Dims {
     }
 }
 
-/// One block of parameters, in file order. Matrices are row-major, `out × in`.
+/// One block of parameters, in file order.
+///
+/// Layer weights are stored input-major: `w[i * n_out + o]` is the weight from input `i` to
+/// output `o` (the transpose of the row-major `out × in` matrix), so a layer runs as one
+/// contiguous multiply-add per input. Koopman matrices are row-major `d × d` / `d × q`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Section {
     /// State means (p).
@@ -54,19 +58,19 @@ pub enum Section {
     XStd,
     /// Input scales (q), > 0: the networks see `u / u_scale`.
     UScale,
-    /// Encoder first layer weights (h1 × p).
+    /// Encoder first layer weights (p inputs × h1 outputs, input-major).
     EncW1,
     /// Encoder first layer bias (h1).
     EncB1,
-    /// Encoder second layer weights (d × h1).
+    /// Encoder second layer weights (h1 inputs × d outputs, input-major).
     EncW2,
     /// Encoder second layer bias (d).
     EncB2,
-    /// Decoder first layer weights (h1 × d).
+    /// Decoder first layer weights (d inputs × h1 outputs, input-major).
     DecW1,
     /// Decoder first layer bias (h1).
     DecB1,
-    /// Decoder second layer weights (p × h1).
+    /// Decoder second layer weights (h1 inputs × p outputs, input-major).
     DecW2,
     /// Decoder second layer bias (p).
     DecB2,

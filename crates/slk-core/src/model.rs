@@ -4,7 +4,8 @@
 use crate::error::{ModelError, check_len};
 use crate::layout::{Dims, Layout, MAX_D, MAX_H1, MAX_P, MAX_PARAMS, MAX_Q, Section};
 
-/// The parameters of a model as borrowed slices, one per [`Section`] (row-major matrices).
+/// The parameters of a model as borrowed slices, one per [`Section`] (layer weights
+/// input-major, Koopman matrices row-major; see [`Section`]).
 #[derive(Debug, Clone, Copy)]
 pub struct ModelParts<'a> {
     /// Dimensions.
@@ -15,19 +16,19 @@ pub struct ModelParts<'a> {
     pub x_std: &'a [f32],
     /// Input scales (q), > 0.
     pub u_scale: &'a [f32],
-    /// Encoder layer 1 weights (h1 × p) and bias (h1).
+    /// Encoder layer 1 weights (p × h1, input-major).
     pub enc_w1: &'a [f32],
     /// Encoder layer 1 bias.
     pub enc_b1: &'a [f32],
-    /// Encoder layer 2 weights (d × h1).
+    /// Encoder layer 2 weights (h1 × d, input-major).
     pub enc_w2: &'a [f32],
     /// Encoder layer 2 bias (d).
     pub enc_b2: &'a [f32],
-    /// Decoder layer 1 weights (h1 × d).
+    /// Decoder layer 1 weights (d × h1, input-major).
     pub dec_w1: &'a [f32],
     /// Decoder layer 1 bias (h1).
     pub dec_b1: &'a [f32],
-    /// Decoder layer 2 weights (p × h1).
+    /// Decoder layer 2 weights (h1 × p, input-major).
     pub dec_w2: &'a [f32],
     /// Decoder layer 2 bias (p).
     pub dec_b2: &'a [f32],
@@ -284,11 +285,36 @@ impl Model {
 
     #[inline]
     fn step_unchecked(&self, z: &[f32], u: &[f32], z_next: &mut [f32]) {
-        let Dims { q, d, .. } = self.dims;
-        for i in 0..d {
+        match self.dims.d {
+            1 => self.step_fixed::<1>(z, u, z_next),
+            2 => self.step_fixed::<2>(z, u, z_next),
+            3 => self.step_fixed::<3>(z, u, z_next),
+            4 => self.step_fixed::<4>(z, u, z_next),
+            d => {
+                let q = self.dims.q;
+                for i in 0..d {
+                    let mut acc = 0f32;
+                    for j in 0..d {
+                        acc += self.k_a[i * d + j] * z[j];
+                    }
+                    for j in 0..q {
+                        acc += self.k_b[i * q + j] * u[j];
+                    }
+                    z_next[i] = acc;
+                }
+            }
+        }
+    }
+
+    /// `step_unchecked` for a latent width known at compile time (same order of additions).
+    #[inline(always)]
+    fn step_fixed<const D: usize>(&self, z: &[f32], u: &[f32], z_next: &mut [f32]) {
+        let q = self.dims.q;
+        let z: &[f32; D] = z.try_into().expect("length checked by the caller");
+        for i in 0..D {
             let mut acc = 0f32;
-            for j in 0..d {
-                acc += self.k_a[i * d + j] * z[j];
+            for j in 0..D {
+                acc += self.k_a[i * D + j] * z[j];
             }
             for j in 0..q {
                 acc += self.k_b[i * q + j] * u[j];
@@ -317,7 +343,7 @@ impl Model {
                 let mut acc = 0f32;
                 for k in 0..h1 {
                     if pre[k] > 0.0 {
-                        acc += w2[i * h1 + k] * w1[k * d + j];
+                        acc += w2[k * p + i] * w1[j * h1 + k];
                     }
                 }
                 jac[i * d + j] = std[i] * acc;
@@ -327,18 +353,41 @@ impl Model {
     }
 }
 
-/// `y = W x + b` for row-major `W` (y.len() × x.len()).
+/// `y = b + Σ_i x_i W[i, :]` for input-major `W` (x.len() × y.len()): every output sums its
+/// terms in input order, one contiguous multiply-add per input. Common widths get a fixed-size
+/// accumulator (unrolled, vectorised); every path adds in the same order, so results agree.
 #[inline]
 fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let n = x.len();
-    for (i, yi) in y.iter_mut().enumerate() {
-        let row = &w[i * n..(i + 1) * n];
-        let mut acc = b[i];
-        for (wij, xj) in row.iter().zip(x) {
-            acc += wij * xj;
+    match y.len() {
+        1 => dense_fixed::<1>(w, b, x, y),
+        2 => dense_fixed::<2>(w, b, x, y),
+        3 => dense_fixed::<3>(w, b, x, y),
+        4 => dense_fixed::<4>(w, b, x, y),
+        8 => dense_fixed::<8>(w, b, x, y),
+        16 => dense_fixed::<16>(w, b, x, y),
+        32 => dense_fixed::<32>(w, b, x, y),
+        64 => dense_fixed::<64>(w, b, x, y),
+        n => {
+            y.copy_from_slice(b);
+            for (col, &xi) in w.chunks_exact(n).zip(x) {
+                for (yo, wo) in y.iter_mut().zip(col) {
+                    *yo += wo * xi;
+                }
+            }
         }
-        *yi = acc;
     }
+}
+
+#[inline(always)]
+fn dense_fixed<const N: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let mut acc = [0f32; N];
+    acc.copy_from_slice(b);
+    for (col, &xi) in w.chunks_exact(N).zip(x) {
+        for o in 0..N {
+            acc[o] += col[o] * xi;
+        }
+    }
+    y.copy_from_slice(&acc);
 }
 
 #[inline]
@@ -394,10 +443,10 @@ mod tests {
         );
         let xn: std::vec::Vec<f64> = (0..p).map(|i| (x[i] - mean[i]) / std[i]).collect();
         let h: std::vec::Vec<f64> =
-            (0..h1).map(|k| (b1[k] + (0..p).map(|i| w1[k * p + i] * xn[i]).sum::<f64>()).max(0.0)).collect();
+            (0..h1).map(|k| (b1[k] + (0..p).map(|i| w1[i * h1 + k] * xn[i]).sum::<f64>()).max(0.0)).collect();
         let mut z = [0f64; 16];
         for j in 0..d {
-            let a = b2[j] + (0..h1).map(|k| w2[j * h1 + k] * h[k]).sum::<f64>();
+            let a = b2[j] + (0..h1).map(|k| w2[k * d + j] * h[k]).sum::<f64>();
             z[j] = 1.0 / (1.0 + (-a).exp());
         }
         z
