@@ -43,7 +43,8 @@ pub fn bench(c: &mut Criterion) {
             let cfg = MpcConfig { horizon: n, r: 1e-3, u_max, ..Default::default() };
             let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, cfg).unwrap();
             // Share of the benchmark's states whose first input sits on the bound.
-            let active = states.iter().filter(|z| mpc.step(z, &[0.0]).unwrap().u[0].abs() >= u_max - 1e-6).count();
+            let active =
+                states.iter().filter(|z| mpc.step(z, &[0.0]).unwrap().u[0].abs() >= u_max - 1e-6).count();
             eprintln!("mpc d={d} N={n}: |u| bound active in {active} of {} steps", states.len());
             let mut k = 0;
             g.bench_function(BenchmarkId::new(format!("step_d{d}"), n), |bch| {
@@ -59,8 +60,8 @@ pub fn bench(c: &mut Criterion) {
 
 /// The reference cart-pole's linearisation as a latent model: d = 4 is the full state, d = 2 the
 /// pole's own (θ, ω) block, which does not depend on the cart in the linearisation. The states
-/// are those of closed-loop episodes from the paper's initial states, so the bound binds in
-/// the early steps of each episode as it would in use.
+/// are the first 8 closed-loop steps of 25 episodes from tripled initial angles: the transient,
+/// where the |u| bound binds, which is the hard case for the solver.
 fn mpc_problem(d: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, f64, Vec<Vec<f64>>) {
     let s = Scenario::paper(1).unwrap();
     let rf = s.rule_follower().unwrap();
@@ -72,13 +73,14 @@ fn mpc_problem(d: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, f64, Vec<Vec<f64>>) {
     let q_z: Vec<f64> =
         idx.iter().flat_map(|&i| idx.iter().map(move |&j| if i == j { q_x[i] } else { 0.0 })).collect();
     let u_max = 10.0;
-    let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { horizon: 20, u_max, ..Default::default() }).unwrap();
+    let mut mpc =
+        Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { horizon: 20, u_max, ..Default::default() }).unwrap();
     let mut states = Vec::new();
-    for e in 0..8 {
+    for e in 0..25 {
         let mut rng = stream_rng(3, e);
         let mut x = s.initial.sample(&mut rng);
-        x[2] *= 3.0; // a harder start, so the bound binds for a while
-        for _ in 0..25 {
+        x[2] *= 3.0;
+        for _ in 0..8 {
             let z: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
             let u = mpc.step(&z, &[0.0]).unwrap().u[0];
             states.push(z);

@@ -14,7 +14,8 @@ fn encode_predict_decode_allocate_nothing_after_set_up() {
         let bytes = model.to_bytes();
         let model = Model::from_bytes(&bytes).unwrap();
         let mut pred = Predictor::new(&model);
-        let (mut z, mut zn, mut x, mut jac, mut roll) = ([0f32; 4], [0f32; 4], [0f32; 4], [0f32; 16], [0f32; 200]);
+        let (mut z, mut zn, mut x, mut jac, mut roll) =
+            ([0f32; 4], [0f32; 4], [0f32; 4], [0f32; 16], [0f32; 200]);
         let us = [0.5f32; 50];
         let before = allocations();
         for k in 0..1000 {

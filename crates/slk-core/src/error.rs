@@ -129,9 +129,13 @@ impl fmt::Display for ModelError {
                 f,
                 "model dimensions imply {implied} bytes but the header states {stated}: inconsistent dimensions"
             ),
-            Capacity { needed, max } => write!(f, "model has {needed} parameters; this build holds at most {max}"),
+            Capacity { needed, max } => {
+                write!(f, "model has {needed} parameters; this build holds at most {max}")
+            }
             NonFinite { section, index } => write!(f, "model weight {section}[{index}] is not finite"),
-            BadScale { section, index } => write!(f, "normalisation {section}[{index}] must be finite and > 0"),
+            BadScale { section, index } => {
+                write!(f, "normalisation {section}[{index}] must be finite and > 0")
+            }
             Length { what, expected, got } => write!(f, "`{what}` has length {got}, expected {expected}"),
             NonFiniteInput { what, index } => write!(f, "`{what}[{index}]` is not finite"),
             #[cfg(feature = "std")]

@@ -135,7 +135,8 @@ impl Model {
     #[cfg(feature = "std")]
     pub fn save(&self, path: &std::path::Path) -> Result<(), ModelError> {
         use std::io::Write;
-        let io = |e: std::io::Error| ModelError::Io { path: path.display().to_string(), message: e.to_string() };
+        let io =
+            |e: std::io::Error| ModelError::Io { path: path.display().to_string(), message: e.to_string() };
         let name = path.file_name().ok_or_else(|| ModelError::Io {
             path: path.display().to_string(),
             message: "not a file path".into(),
@@ -167,7 +168,10 @@ impl Model {
 pub fn locate(dims: &Dims, lsk: bool, offset: usize) -> Option<(Section, usize)> {
     let layout = Layout::new(dims, lsk);
     let idx = offset.checked_sub(HEADER_LEN)? / 4;
-    Section::ALL.into_iter().find(|s| layout.range(*s).contains(&idx)).map(|s| (s, idx - layout.range(s).start))
+    Section::ALL
+        .into_iter()
+        .find(|s| layout.range(*s).contains(&idx))
+        .map(|s| (s, idx - layout.range(s).start))
 }
 
 #[cfg(all(test, feature = "std"))]

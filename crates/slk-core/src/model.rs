@@ -78,7 +78,10 @@ pub struct Model {
 
 impl core::fmt::Debug for Model {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("Model").field("dims", &self.dims).field("has_lsk", &self.has_lsk).finish_non_exhaustive()
+        f.debug_struct("Model")
+            .field("dims", &self.dims)
+            .field("has_lsk", &self.has_lsk)
+            .finish_non_exhaustive()
     }
 }
 
@@ -498,7 +501,11 @@ mod tests {
             m.decode(&zm, &mut xm).unwrap();
             for i in 0..4 {
                 let fd = (xp[i] - xm[i]) / (2.0 * h);
-                assert!((fd - jac[i * 2 + j]).abs() < 2e-3 * (1.0 + fd.abs()), "J[{i},{j}] {fd} vs {}", jac[i * 2 + j]);
+                assert!(
+                    (fd - jac[i * 2 + j]).abs() < 2e-3 * (1.0 + fd.abs()),
+                    "J[{i},{j}] {fd} vs {}",
+                    jac[i * 2 + j]
+                );
             }
         }
     }

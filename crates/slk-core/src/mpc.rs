@@ -50,6 +50,10 @@ pub struct MpcConfig {
     pub tol_gap: f64,
     /// Input applied when a solve fails (default [`Fallback::Hold`]).
     pub fallback: Fallback,
+    /// Clarabel's iterative refinement of each KKT solve (default false: at these sizes it
+    /// costs about 40 % of the solve, and the unconstrained solution still matches the LQR
+    /// to 1e-6 without it; turn it on for badly conditioned latent models).
+    pub refine: bool,
 }
 
 impl Default for MpcConfig {
@@ -63,6 +67,7 @@ impl Default for MpcConfig {
             max_iter: 50,
             tol_gap: 1e-8,
             fallback: Fallback::Hold,
+            refine: false,
         }
     }
 }
@@ -124,7 +129,9 @@ pub enum MpcError {
 impl core::fmt::Display for MpcError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            MpcError::Length { what, expected, got } => write!(f, "`{what}` has length {got}, expected {expected}"),
+            MpcError::Length { what, expected, got } => {
+                write!(f, "`{what}` has length {got}, expected {expected}")
+            }
             MpcError::InvalidConfig { field, reason } => write!(f, "invalid MPC setting `{field}`: {reason}"),
             MpcError::NonFinite { what, index } => write!(f, "`{what}[{index}]` is not finite"),
             MpcError::Model(e) => write!(f, "model: {e}"),
@@ -209,7 +216,14 @@ fn csc(m: usize, n: usize, mut t: Vec<(usize, usize, f64)>) -> CscMatrix<f64> {
 impl Mpc {
     /// An MPC for the latent model `z' = A z + B u` (A d×d, B d×q, row-major) with state weight
     /// `q_z` (d×d, symmetric positive semi-definite) and target z* = 0 until [`Mpc::set_target`].
-    pub fn new(a: &[f64], b: &[f64], q_z: &[f64], d: usize, q: usize, cfg: MpcConfig) -> Result<Mpc, MpcError> {
+    pub fn new(
+        a: &[f64],
+        b: &[f64],
+        q_z: &[f64],
+        d: usize,
+        q: usize,
+        cfg: MpcConfig,
+    ) -> Result<Mpc, MpcError> {
         if d == 0 || q == 0 {
             return Err(MpcError::InvalidConfig { field: "d/q", reason: "dimensions must be >= 1" });
         }
@@ -237,7 +251,11 @@ impl Mpc {
         }
         if let Some((lo, hi)) = &cfg.latent_box {
             if lo.len() != d || hi.len() != d {
-                return Err(MpcError::Length { what: "latent_box", expected: d, got: lo.len().min(hi.len()) });
+                return Err(MpcError::Length {
+                    what: "latent_box",
+                    expected: d,
+                    got: lo.len().min(hi.len()),
+                });
             }
             if lo.iter().chain(hi).any(|v| v.is_nan()) {
                 return bad("latent_box", "bounds must not be NaN");
@@ -324,6 +342,7 @@ impl Mpc {
             .max_iter(cfg.max_iter)
             .tol_gap_abs(cfg.tol_gap)
             .tol_gap_rel(cfg.tol_gap)
+            .iterative_refinement_enable(cfg.refine)
             .build()
             .map_err(|e| MpcError::Solver(e.to_string()))?;
         let q_vec = vec![0.0; nv];
@@ -392,7 +411,8 @@ impl Mpc {
         check_len("u_prev", u_prev, q)?;
         // Linear cost: −(Q_z + Q_zᵀ) z* on every z_t, −2 r_Δ u_prev on u_0.
         for i in 0..d {
-            let lin = -(0..d).map(|j| (self.q_z[i * d + j] + self.q_z[j * d + i]) * self.target[j]).sum::<f64>();
+            let lin =
+                -(0..d).map(|j| (self.q_z[i * d + j] + self.q_z[j * d + i]) * self.target[j]).sum::<f64>();
             for t in 1..=n {
                 self.q_vec[(t - 1) * (q + d) + q + i] = lin;
             }
@@ -454,7 +474,8 @@ pub fn weight_from_jacobian(jac: &[f32], q_x: &[f64], p: usize, d: usize) -> Vec
     let mut w = vec![0.0; d * d];
     for i in 0..d {
         for j in 0..d {
-            w[i * d + j] = (0..p).map(|k| f64::from(jac[k * d + i]) * q_x[k] * f64::from(jac[k * d + j])).sum();
+            w[i * d + j] =
+                (0..p).map(|k| f64::from(jac[k * d + i]) * q_x[k] * f64::from(jac[k * d + j])).sum();
         }
     }
     w
@@ -491,7 +512,8 @@ mod tests {
         for _ in 0..n {
             let pb = mul(&p, &bm);
             let s = r + mul(&tr(&bm), &pb)[0][0];
-            let k: Mat = mul(&tr(&pb), &am).into_iter().map(|row| row.into_iter().map(|v| v / s).collect()).collect();
+            let k: Mat =
+                mul(&tr(&pb), &am).into_iter().map(|row| row.into_iter().map(|v| v / s).collect()).collect();
             let next = add(&qm, &mul(&mul(&tr(&am), &p), &sub(&am, &mul(&bm, &k))));
             gains.push(k);
             p = next;
@@ -511,11 +533,12 @@ mod tests {
     fn unconstrained_solution_is_the_finite_horizon_lqr() {
         let b = [0.5, -0.3, 1.0];
         let qz = [2.0, 0.3, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 0.5];
-        for a in [
-            [0.9, 0.1, 0.0, 0.0, 0.8, 0.2, 0.1, 0.0, 0.7],  // stable
-            [1.2, 0.1, 0.0, 0.0, 1.05, 0.3, 0.2, 0.0, 0.9], // unstable
+        for (a, refine) in [
+            ([0.9, 0.1, 0.0, 0.0, 0.8, 0.2, 0.1, 0.0, 0.7], false), // stable
+            ([1.2, 0.1, 0.0, 0.0, 1.05, 0.3, 0.2, 0.0, 0.9], false), // unstable
+            ([1.2, 0.1, 0.0, 0.0, 1.05, 0.3, 0.2, 0.0, 0.9], true),
         ] {
-            let cfg = MpcConfig { horizon: 12, r: 0.1, tol_gap: 1e-12, ..Default::default() };
+            let cfg = MpcConfig { horizon: 12, r: 0.1, tol_gap: 1e-12, refine, ..Default::default() };
             let mut mpc = Mpc::new(&a, &b, &qz, 3, 1, cfg).unwrap();
             let z0 = [1.0, -0.5, 0.3];
             let step = mpc.step(&z0, &[0.0]).unwrap();
@@ -585,13 +608,19 @@ mod tests {
     #[test]
     fn bad_setups_are_errors() {
         let ok = MpcConfig::default();
-        assert!(matches!(Mpc::new(&[1.0; 3], &[1.0], &[1.0], 1, 1, ok.clone()), Err(MpcError::Length { what: "a", .. })));
+        assert!(matches!(
+            Mpc::new(&[1.0; 3], &[1.0], &[1.0], 1, 1, ok.clone()),
+            Err(MpcError::Length { what: "a", .. })
+        ));
         assert!(matches!(
             Mpc::new(&[f64::NAN], &[1.0], &[1.0], 1, 1, ok.clone()),
             Err(MpcError::NonFinite { what: "a", index: 0 })
         ));
         let bad = MpcConfig { horizon: 0, ..ok.clone() };
-        assert!(matches!(Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, bad), Err(MpcError::InvalidConfig { field: "horizon", .. })));
+        assert!(matches!(
+            Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, bad),
+            Err(MpcError::InvalidConfig { field: "horizon", .. })
+        ));
         let bad = MpcConfig { u_max: -1.0, ..ok.clone() };
         assert!(Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, bad).is_err());
         let mut m = Mpc::new(&[1.0], &[1.0], &[1.0], 1, 1, ok).unwrap();

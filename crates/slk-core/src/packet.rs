@@ -52,7 +52,9 @@ pub enum PacketError {
 impl core::fmt::Display for PacketError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            PacketError::BufferTooSmall { needed, got } => write!(f, "frame buffer has {got} bytes, needs {needed}"),
+            PacketError::BufferTooSmall { needed, got } => {
+                write!(f, "frame buffer has {got} bytes, needs {needed}")
+            }
             PacketError::TooManyValues { n } => write!(f, "{n} values exceed a frame's {MAX_D}"),
             PacketError::Truncated => write!(f, "frame truncated"),
             PacketError::NotALatentFrame => write!(f, "not a latent frame (magic or kind byte)"),
