@@ -17,5 +17,13 @@ echo "== cargo clippy --all-targets -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked --quiet
+echo "== slk-core as no_std (host, then a Cortex-M4F target when rustup can add it)"
+cargo clippy -p slk-core --no-default-features --locked -- -D warnings
+cargo build -p slk-core --no-default-features --locked
+if timeout 120 rustup target add thumbv7em-none-eabihf >/dev/null 2>&1; then
+  cargo build -p slk-core --no-default-features --target thumbv7em-none-eabihf --locked
+else
+  echo "skip: rustup could not add thumbv7em-none-eabihf here; no embedded build"
+fi
 echo "== cargo test"
 cargo test --workspace --locked

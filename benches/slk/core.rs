@@ -39,7 +39,7 @@ pub fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(1));
     for d in [2usize, 4] {
         for n in [10usize, 20, 50] {
-            let (a, b, q_z, u_max, states) = mpc_problem(d);
+            let MpcProblem { a, b, q_z, u_max, states } = mpc_problem(d);
             let cfg = MpcConfig { horizon: n, r: 1e-3, u_max, ..Default::default() };
             let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, cfg).unwrap();
             // Share of the benchmark's states whose first input sits on the bound.
@@ -62,7 +62,15 @@ pub fn bench(c: &mut Criterion) {
 /// pole's own (θ, ω) block, which does not depend on the cart in the linearisation. The states
 /// are the first 8 closed-loop steps of 25 episodes from tripled initial angles: the transient,
 /// where the |u| bound binds, which is the hard case for the solver.
-fn mpc_problem(d: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, f64, Vec<Vec<f64>>) {
+struct MpcProblem {
+    a: Vec<f64>,
+    b: Vec<f64>,
+    q_z: Vec<f64>,
+    u_max: f64,
+    states: Vec<Vec<f64>>,
+}
+
+fn mpc_problem(d: usize) -> MpcProblem {
     let s = Scenario::paper(1).unwrap();
     let rf = s.rule_follower().unwrap();
     let (a4, b4) = rf.plant.linearize_upright();
@@ -87,5 +95,5 @@ fn mpc_problem(d: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, f64, Vec<Vec<f64>>) {
             x = rf.plant.step_noisy(&x, u, &mut rng);
         }
     }
-    (a, b, q_z, u_max, states)
+    MpcProblem { a, b, q_z, u_max, states }
 }

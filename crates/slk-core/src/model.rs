@@ -126,10 +126,9 @@ impl Model {
             if let Some(index) = vals.iter().position(|v| !v.is_finite()) {
                 return Err(ModelError::NonFinite { section: s.name(), index });
             }
-            if matches!(s, Section::XStd | Section::UScale) {
-                if let Some(index) = vals.iter().position(|v| *v <= 0.0) {
-                    return Err(ModelError::BadScale { section: s.name(), index });
-                }
+            let is_scale = matches!(s, Section::XStd | Section::UScale);
+            if let Some(index) = vals.iter().position(|v| is_scale && *v <= 0.0) {
+                return Err(ModelError::BadScale { section: s.name(), index });
             }
         }
         let mut m = Model {
@@ -269,7 +268,7 @@ impl Model {
     pub fn predict_n(&self, z0: &[f32], us: &[f32], out: &mut [f32]) -> Result<(), ModelError> {
         let Dims { q, d, .. } = self.dims;
         check_len("z0", z0.len(), d)?;
-        if us.len() % q != 0 {
+        if !us.len().is_multiple_of(q) {
             return Err(ModelError::Length { what: "us", expected: us.len() / q * q, got: us.len() });
         }
         let steps = us.len() / q;
