@@ -124,14 +124,18 @@ impl Monitor {
         }
     }
 
-    /// Interval semantics over the known samples (unknown future samples: (−∞, +∞)).
+    /// Interval semantics over the known samples. A time index not yet pushed may hold any
+    /// value, or not exist at all if the stream ends: (−∞, +∞) for every node there.
     fn interval(&self, node: usize, i: usize) -> (f64, f64) {
         const ALL: (f64, f64) = (f64::NEG_INFINITY, f64::INFINITY);
+        if i >= self.samples {
+            return ALL;
+        }
         match &self.prog.ops[node] {
             Op::True => (f64::INFINITY, f64::INFINITY),
             Op::False => (f64::NEG_INFINITY, f64::NEG_INFINITY),
             Op::Pred { lhs, rhs, flip } => {
-                if i >= self.samples || i < self.raw_base {
+                if i < self.raw_base {
                     return ALL;
                 }
                 let row = &self.raw[i - self.raw_base];
@@ -155,19 +159,22 @@ impl Monitor {
                     }
                 }
             }
+            Op::Always(a, _, _) | Op::Eventually(a, _, _) | Op::Until(a, _, _, _)
+                if i.saturating_add(*a) >= self.samples =>
+            {
+                ALL
+            }
             Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
                 let is_min = matches!(self.prog.ops[node], Op::Always(..));
                 let init = if is_min { f64::INFINITY } else { f64::NEG_INFINITY };
                 let (mut lo, mut hi) = (init, init);
-                for j in i.saturating_add(*a)..=i.saturating_add(*b).min(self.samples.saturating_add(*b)) {
+                // One index past the known samples stands for the whole unknown tail.
+                for j in i.saturating_add(*a)..=i.saturating_add(*b).min(self.samples) {
                     let (l, h) = self.interval(*c, j);
                     if is_min {
                         (lo, hi) = (lo.min(l), hi.min(h));
                     } else {
                         (lo, hi) = (lo.max(l), hi.max(h));
-                    }
-                    if j >= self.samples && (is_min && lo == f64::NEG_INFINITY || !is_min && hi == f64::INFINITY) {
-                        break;
                     }
                 }
                 (lo, hi)
@@ -176,7 +183,7 @@ impl Monitor {
                 let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
                 let (mut plo, mut phi) = (f64::INFINITY, f64::INFINITY);
                 let mut next = i;
-                for j in i.saturating_add(*a)..=i.saturating_add(*b) {
+                for j in i.saturating_add(*a)..=i.saturating_add(*b).min(self.samples) {
                     while next < j {
                         let (l, h) = self.interval(*x, next);
                         (plo, phi) = (plo.min(l), phi.min(h));
@@ -184,9 +191,6 @@ impl Monitor {
                     }
                     let (l, h) = self.interval(*y, j);
                     (lo, hi) = (lo.max(l.min(plo)), hi.max(h.min(phi)));
-                    if j >= self.samples && hi == f64::INFINITY {
-                        break;
-                    }
                 }
                 (lo, hi)
             }
