@@ -5,6 +5,7 @@ use criterion::{criterion_group, criterion_main};
 mod channel;
 mod core;
 mod sim;
+mod stl;
 
-criterion_group!(benches, sim::bench, channel::bench, core::bench);
+criterion_group!(benches, sim::bench, channel::bench, core::bench, stl::bench);
 criterion_main!(benches);

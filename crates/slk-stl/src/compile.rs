@@ -19,6 +19,23 @@ pub(crate) struct BTerm {
     pub src: Src,
 }
 
+impl BTerm {
+    /// `acc[k] = acc[k] ± coef · value[k]` (± by the term's sign) for every k.
+    #[inline]
+    pub fn accumulate(&self, acc: &mut [f64], cols: &[&[f64]]) {
+        let neg = self.negative;
+        let op = |a: &mut f64, v: f64| *a = if neg { *a - v } else { *a + v };
+        match (self.src, self.coef) {
+            (Src::Const(c), coef) => {
+                let v = coef.map_or(c, |k| k * c);
+                acc.iter_mut().for_each(|a| op(a, v));
+            }
+            (Src::Col(i), None) => acc.iter_mut().zip(cols[i]).for_each(|(a, &v)| op(a, v)),
+            (Src::Col(i), Some(k)) => acc.iter_mut().zip(cols[i]).for_each(|(a, &v)| op(a, k * v)),
+        }
+    }
+}
+
 /// A bound linear expression, evaluated left to right.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Lin {
@@ -47,6 +64,28 @@ impl Lin {
         acc
     }
 
+    /// Values at every sample 0..n, the same operations in the same order as [`Lin::eval`],
+    /// one term at a time over the whole signal.
+    pub fn eval_all(&self, cols: &[&[f64]], n: usize) -> Vec<f64> {
+        let first = &self.terms[0];
+        let mut acc: Vec<f64> = Vec::with_capacity(n);
+        let sign = |v: f64| if first.negative { -v } else { v };
+        match (first.src, first.coef) {
+            (Src::Const(c), coef) => acc.resize(n, sign(coef.map_or(c, |k| k * c))),
+            (Src::Col(i), None) => acc.extend(cols[i][..n].iter().map(|&v| sign(v))),
+            (Src::Col(i), Some(k)) => acc.extend(cols[i][..n].iter().map(|&v| sign(k * v))),
+        }
+        for t in &self.terms[1..] {
+            t.accumulate(&mut acc, cols);
+        }
+        acc
+    }
+
+    /// The single term of a one-term expression.
+    pub fn single(&self) -> Option<&BTerm> {
+        if self.terms.len() == 1 { Some(&self.terms[0]) } else { None }
+    }
+
     /// d(value)/d(column) for each column (the expression is linear).
     pub fn add_derivative(&self, scale: f64, d: &mut [f64]) {
         for t in &self.terms {
@@ -64,7 +103,11 @@ pub(crate) enum Op {
     True,
     False,
     /// Robustness `lhs − rhs` (`flip`: `rhs − lhs`).
-    Pred { lhs: Lin, rhs: Lin, flip: bool },
+    Pred {
+        lhs: Lin,
+        rhs: Lin,
+        flip: bool,
+    },
     Not(usize),
     And(usize, usize),
     Or(usize, usize),

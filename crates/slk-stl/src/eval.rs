@@ -1,30 +1,72 @@
 //! Exact quantitative robustness at every time index, O(n) per operator whatever the window.
 
 use crate::ast::Formula;
-use crate::compile::{Op, Program, compile};
+use crate::compile::{BTerm, Op, Program, compile};
 use crate::error::Result;
 use crate::trace::{Params, Trace};
-use crate::window::{sliding, until};
+use crate::window::{sliding_blocks, until};
 
 /// Robustness signals of every node of `prog` over `n` samples of `cols`.
 pub(crate) fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize) -> Vec<Vec<f64>> {
+    eval_with(prog, cols, n, false)
+}
+
+/// Evaluates the nodes in order. With `reuse`, a node takes over its children's buffers (each
+/// child has one parent), so only the root's signal is left; the others come back empty.
+pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) -> Vec<Vec<f64>> {
     let mut out: Vec<Vec<f64>> = Vec::with_capacity(prog.ops.len());
+    let mut scratch = Vec::new();
+    let take =
+        |out: &mut Vec<Vec<f64>>, c: usize| if reuse { core::mem::take(&mut out[c]) } else { out[c].clone() };
     for op in &prog.ops {
         let v = match op {
             Op::True => vec![f64::INFINITY; n],
             Op::False => vec![f64::NEG_INFINITY; n],
-            Op::Pred { lhs, rhs, flip } => (0..n)
-                .map(|k| {
-                    let (l, r) = (lhs.eval(cols, k), rhs.eval(cols, k));
-                    if *flip { r - l } else { l - r }
-                })
-                .collect(),
-            Op::Not(c) => out[*c].iter().map(|v| -v).collect(),
-            Op::And(x, y) => out[*x].iter().zip(&out[*y]).map(|(a, b)| a.min(*b)).collect(),
-            Op::Or(x, y) => out[*x].iter().zip(&out[*y]).map(|(a, b)| a.max(*b)).collect(),
-            Op::Implies(x, y) => out[*x].iter().zip(&out[*y]).map(|(a, b)| (-a).max(*b)).collect(),
-            Op::Always(a, b, c) => sliding(&out[*c], *a, *b, true),
-            Op::Eventually(a, b, c) => sliding(&out[*c], *a, *b, false),
+            Op::Pred { lhs, rhs, flip } => {
+                let mut l = lhs.eval_all(cols, n);
+                match rhs.single() {
+                    // `l − t` with a one-term right side is the term subtracted in place.
+                    Some(t) if !*flip && !t.negative => {
+                        let t = BTerm { negative: true, ..*t };
+                        t.accumulate(&mut l, cols);
+                    }
+                    _ => {
+                        let r = rhs.eval_all(cols, n);
+                        for (l, r) in l.iter_mut().zip(&r) {
+                            *l = if *flip { r - *l } else { *l - r };
+                        }
+                    }
+                }
+                l
+            }
+            Op::Not(c) => {
+                let mut v = take(&mut out, *c);
+                v.iter_mut().for_each(|x| *x = -*x);
+                v
+            }
+            Op::And(x, y) | Op::Or(x, y) | Op::Implies(x, y) => {
+                let mut v = take(&mut out, *x);
+                let w = &out[*y];
+                match op {
+                    Op::And(..) => v.iter_mut().zip(w).for_each(|(a, b)| *a = a.min(*b)),
+                    Op::Or(..) => v.iter_mut().zip(w).for_each(|(a, b)| *a = a.max(*b)),
+                    _ => v.iter_mut().zip(w).for_each(|(a, b)| *a = (-*a).max(*b)),
+                }
+                if reuse {
+                    out[*y] = Vec::new();
+                }
+                v
+            }
+            Op::Always(a, b, c) => {
+                let mut v = take(&mut out, *c);
+                sliding_blocks(&mut v, *a, *b, true, &mut scratch);
+                v
+            }
+            Op::Eventually(a, b, c) => {
+                let mut v = take(&mut out, *c);
+                sliding_blocks(&mut v, *a, *b, false, &mut scratch);
+                v
+            }
             Op::Until(a, b, x, y) => until(&out[*x], &out[*y], *a, *b),
         };
         out.push(v);
@@ -41,7 +83,7 @@ pub(crate) fn columns(trace: &Trace) -> Vec<&[f64]> {
 /// until).
 pub fn robustness(f: &Formula, trace: &Trace, params: &Params) -> Result<Vec<f64>> {
     let prog = compile(f, trace.names(), params)?;
-    let mut nodes = eval_nodes(&prog, &columns(trace), trace.len());
+    let mut nodes = eval_with(&prog, &columns(trace), trace.len(), true);
     Ok(nodes.pop().unwrap_or_default())
 }
 
@@ -85,6 +127,9 @@ mod tests {
             Err(Error::NonFiniteParam { ref name, .. }) if name == "beta"
         ));
         assert_eq!(robustness(&f, &t, &Params::new().with("p", 1.0)), Err(Error::Ambiguous("p".into())));
-        assert_eq!(robustness(&parse("x[3] > 0").unwrap(), &t, &Params::new()), Err(Error::UnknownSignal("x[3]".into())));
+        assert_eq!(
+            robustness(&parse("x[3] > 0").unwrap(), &t, &Params::new()),
+            Err(Error::UnknownSignal("x[3]".into()))
+        );
     }
 }

@@ -18,16 +18,11 @@ pub enum Ties {
 }
 
 /// Distributes `g` among the extreme candidates `(target node, time, sign, value)`.
-fn distribute(
-    adj: &mut [Vec<f64>],
-    cands: &[(usize, usize, f64, f64)],
-    want_min: bool,
-    g: f64,
-    ties: Ties,
-) {
-    let best = cands.iter().map(|c| c.3).fold(if want_min { f64::INFINITY } else { f64::NEG_INFINITY }, |m, v| {
-        if want_min { m.min(v) } else { m.max(v) }
-    });
+fn distribute(adj: &mut [Vec<f64>], cands: &[(usize, usize, f64, f64)], want_min: bool, g: f64, ties: Ties) {
+    let best =
+        cands.iter().map(|c| c.3).fold(if want_min { f64::INFINITY } else { f64::NEG_INFINITY }, |m, v| {
+            if want_min { m.min(v) } else { m.max(v) }
+        });
     if !best.is_finite() {
         return;
     }

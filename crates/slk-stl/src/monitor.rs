@@ -13,8 +13,18 @@ use crate::window::{MonoDeque, UntilAgg, UntilQueue};
 #[derive(Debug, Clone)]
 enum State {
     Plain,
-    Window { dq: MonoDeque, seen: usize },
-    Until { prefix: MonoDeque, phi_hist: VecDeque<f64>, phi_fed: usize, queue: UntilQueue, q_lo: usize, seen: usize },
+    Window {
+        dq: MonoDeque,
+        seen: usize,
+    },
+    Until {
+        prefix: MonoDeque,
+        phi_hist: VecDeque<f64>,
+        phi_fed: usize,
+        queue: UntilQueue,
+        q_lo: usize,
+        seen: usize,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -274,9 +284,18 @@ impl Monitor {
                         })
                         .collect();
                     let produced = self.nodes[id].produced;
-                    if let State::Until { prefix, phi_hist, phi_fed, queue, q_lo, seen } = &mut self.nodes[id].state {
+                    if let State::Until { prefix, phi_hist, phi_fed, queue, q_lo, seen } =
+                        &mut self.nodes[id].state
+                    {
                         let mut k = produced;
-                        let output = |k: usize, total: usize, prefix: &mut MonoDeque, phi_hist: &mut VecDeque<f64>, phi_fed: &mut usize, queue: &mut UntilQueue, q_lo: &mut usize| -> f64 {
+                        let output = |k: usize,
+                                      total: usize,
+                                      prefix: &mut MonoDeque,
+                                      phi_hist: &mut VecDeque<f64>,
+                                      phi_fed: &mut usize,
+                                      queue: &mut UntilQueue,
+                                      q_lo: &mut usize|
+                         -> f64 {
                             let m = match k.checked_add(a).filter(|&m| m < total) {
                                 None => return f64::NEG_INFINITY,
                                 Some(m) => m,

@@ -110,7 +110,11 @@ fn lex(text: &str) -> Result<Vec<(usize, Tok)>> {
                 found: text[start..i].to_string(),
             })?;
             if !v.is_finite() {
-                return Err(Error::Parse { offset: start, expected: "a finite number", found: text[start..i].into() });
+                return Err(Error::Parse {
+                    offset: start,
+                    expected: "a finite number",
+                    found: text[start..i].into(),
+                });
             }
             out.push((start, Tok::Num(v, integer)));
             continue;
@@ -145,7 +149,11 @@ fn lex(text: &str) -> Result<Vec<(usize, Tok)>> {
                 b'*' => Tok::Star,
                 _ => {
                     let ch = text[start..].chars().next().unwrap_or('?');
-                    return Err(Error::Parse { offset: start, expected: "a token", found: format!("`{ch}`") });
+                    return Err(Error::Parse {
+                        offset: start,
+                        expected: "a token",
+                        found: format!("`{ch}`"),
+                    });
                 }
             }
         };
@@ -335,7 +343,9 @@ impl Parser {
             let coef = match first {
                 Atom::Num(v) => Coef::Num(v),
                 Atom::Name(n) => Coef::Param(n),
-                Atom::Index(_) => return self.err("a linear term: the coefficient must be a number or parameter"),
+                Atom::Index(_) => {
+                    return self.err("a linear term: the coefficient must be a number or parameter");
+                }
             };
             self.bump();
             let atom = self.atom()?;
@@ -351,7 +361,8 @@ impl Parser {
                 Ok(Atom::Num(v))
             }
             Tok::Ident(name) => {
-                if is_kw(self.peek(), &["true", "false", "always", "eventually", "until", "and", "or", "not"]) {
+                if is_kw(self.peek(), &["true", "false", "always", "eventually", "until", "and", "or", "not"])
+                {
                     return self.err("a signal, parameter or number");
                 }
                 self.bump();
@@ -415,7 +426,10 @@ mod tests {
         let e = parse("always[5,3] p > 0").unwrap_err();
         assert_eq!(e, Error::Bounds { offset: 6, a: 5, b: 3 });
         let e = parse("p >").unwrap_err();
-        assert!(matches!(e, Error::Parse { offset: 3, expected: "a signal, parameter or number", .. }), "{e}");
+        assert!(
+            matches!(e, Error::Parse { offset: 3, expected: "a signal, parameter or number", .. }),
+            "{e}"
+        );
         let e = parse("(p > 0").unwrap_err();
         assert!(matches!(e, Error::Parse { offset: 6, expected: "`)`", .. }), "{e}");
         let e = parse("p > 0 q").unwrap_err();

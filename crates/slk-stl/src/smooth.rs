@@ -76,8 +76,12 @@ fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize, s: Soft) -> Vec<Vec<f64
             Op::Not(c) => out[*c].iter().map(|v| -v).collect(),
             Op::And(x, y) => (0..n).map(|k| s.reduce([out[*x][k], out[*y][k]].into_iter(), 1.0)).collect(),
             Op::Or(x, y) => (0..n).map(|k| s.reduce([out[*x][k], out[*y][k]].into_iter(), -1.0)).collect(),
-            Op::Implies(x, y) => (0..n).map(|k| s.reduce([-out[*x][k], out[*y][k]].into_iter(), -1.0)).collect(),
-            Op::Always(a, b, c) => (0..n).map(|k| s.reduce(out[*c][window(k, *a, *b, n)].iter().copied(), 1.0)).collect(),
+            Op::Implies(x, y) => {
+                (0..n).map(|k| s.reduce([-out[*x][k], out[*y][k]].into_iter(), -1.0)).collect()
+            }
+            Op::Always(a, b, c) => {
+                (0..n).map(|k| s.reduce(out[*c][window(k, *a, *b, n)].iter().copied(), 1.0)).collect()
+            }
             Op::Eventually(a, b, c) => {
                 (0..n).map(|k| s.reduce(out[*c][window(k, *a, *b, n)].iter().copied(), -1.0)).collect()
             }
@@ -89,7 +93,11 @@ fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize, s: Soft) -> Vec<Vec<f64
 }
 
 fn soft(temperature: f64) -> Result<Soft> {
-    if temperature.is_finite() && temperature > 0.0 { Ok(Soft { tau: temperature }) } else { Err(Error::Temperature(temperature)) }
+    if temperature.is_finite() && temperature > 0.0 {
+        Ok(Soft { tau: temperature })
+    } else {
+        Err(Error::Temperature(temperature))
+    }
 }
 
 /// Smooth robustness at every time index with soft min/max of the given temperature.

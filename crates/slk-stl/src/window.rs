@@ -2,53 +2,71 @@
 //! queue over the bounded-until aggregate. Both work forward in time, so the offline
 //! evaluator and the online monitor share them.
 
-/// A sliding-window min (or max) over (index, value) pairs pushed in index order.
+/// A sliding-window min (or max) over (index, value) pairs pushed in index order: a
+/// monotonic deque in a ring buffer that grows only when the window holds more samples.
 #[derive(Debug, Clone)]
 pub(crate) struct MonoDeque {
     idx: Vec<usize>,
     val: Vec<f64>,
     head: usize,
+    len: usize,
+    mask: usize,
     is_min: bool,
 }
 
 impl MonoDeque {
     pub fn new(is_min: bool) -> Self {
-        MonoDeque { idx: Vec::new(), val: Vec::new(), head: 0, is_min }
+        Self::with_capacity(is_min, 16)
+    }
+
+    pub fn with_capacity(is_min: bool, cap: usize) -> Self {
+        let cap = cap.max(2).next_power_of_two();
+        MonoDeque { idx: vec![0; cap], val: vec![0.0; cap], head: 0, len: 0, mask: cap - 1, is_min }
+    }
+
+    fn grow(&mut self) {
+        let cap = self.idx.len();
+        let (mut idx, mut val) = (vec![0; 2 * cap], vec![0.0; 2 * cap]);
+        for i in 0..self.len {
+            idx[i] = self.idx[(self.head + i) & self.mask];
+            val[i] = self.val[(self.head + i) & self.mask];
+        }
+        (self.idx, self.val, self.head, self.mask) = (idx, val, 0, 2 * cap - 1);
     }
 
     /// Adds sample `j` with value `v`; samples it dominates leave.
     #[inline]
     pub fn push(&mut self, j: usize, v: f64) {
-        while self.val.len() > self.head {
-            let last = self.val[self.val.len() - 1];
+        while self.len > 0 {
+            let last = self.val[(self.head + self.len - 1) & self.mask];
             let dominated = if self.is_min { last >= v } else { last <= v };
             if !dominated {
                 break;
             }
-            self.val.pop();
-            self.idx.pop();
+            self.len -= 1;
         }
-        if self.head > 64 && self.head * 2 > self.val.len() {
-            self.idx.drain(..self.head);
-            self.val.drain(..self.head);
-            self.head = 0;
+        if self.len == self.idx.len() {
+            self.grow();
         }
-        self.idx.push(j);
-        self.val.push(v);
+        let at = (self.head + self.len) & self.mask;
+        self.idx[at] = j;
+        self.val[at] = v;
+        self.len += 1;
     }
 
     /// Drops samples with index below `lo`.
     #[inline]
     pub fn expire(&mut self, lo: usize) {
-        while self.head < self.idx.len() && self.idx[self.head] < lo {
-            self.head += 1;
+        while self.len > 0 && self.idx[self.head] < lo {
+            self.head = (self.head + 1) & self.mask;
+            self.len -= 1;
         }
     }
 
     /// The window's min (max), or +∞ (−∞) when empty.
     #[inline]
     pub fn get(&self) -> f64 {
-        if self.head < self.val.len() {
+        if self.len > 0 {
             self.val[self.head]
         } else if self.is_min {
             f64::INFINITY
@@ -59,10 +77,81 @@ impl MonoDeque {
 }
 
 /// `out[k] = min (max) of x over k+a..=k+b`, the window cut at the end of x; empty → ±∞.
+#[cfg(test)]
 pub(crate) fn sliding(x: &[f64], a: usize, b: usize, is_min: bool) -> Vec<f64> {
+    let mut v = x.to_vec();
+    sliding_in_place(&mut v, a, b, is_min);
+    v
+}
+
+/// [`sliding`] overwriting its input, by the van Herk / Gil–Werman block scheme: with blocks
+/// of the window's length L, a window meets at most two blocks, so its extreme is that of a
+/// block suffix and a block prefix. Three branch-free passes, whatever L; min and max are
+/// exact, so the result equals the deque's (and the naive scan's). `scratch` is reused.
+pub(crate) fn sliding_blocks(x: &mut [f64], a: usize, b: usize, is_min: bool, scratch: &mut Vec<f64>) {
+    if is_min { blocks::<true>(x, a, b, scratch) } else { blocks::<false>(x, a, b, scratch) }
+}
+
+fn blocks<const MIN: bool>(x: &mut [f64], a: usize, b: usize, scratch: &mut Vec<f64>) {
     let n = x.len();
-    let mut out = Vec::with_capacity(n);
-    let mut dq = MonoDeque::new(is_min);
+    if n == 0 {
+        return;
+    }
+    // A plain comparison (one instruction); the signals hold no NaN.
+    let pick = |p: f64, q: f64| {
+        if MIN {
+            if q < p { q } else { p }
+        } else if q > p {
+            q
+        } else {
+            p
+        }
+    };
+    let empty = if MIN { f64::INFINITY } else { f64::NEG_INFINITY };
+    let len = b.saturating_sub(a).saturating_add(1).min(n);
+    if scratch.len() < 2 * n {
+        scratch.resize(2 * n, 0.0);
+    }
+    let (g, h) = scratch[..2 * n].split_at_mut(n);
+    // g: running extreme from each block's start; h: from each block's end (cut at n).
+    for (gb, xb) in g.chunks_mut(len).zip(x.chunks(len)) {
+        let mut acc = xb[0];
+        for (gi, &xi) in gb.iter_mut().zip(xb) {
+            acc = pick(acc, xi);
+            *gi = acc;
+        }
+    }
+    for (hb, xb) in h.chunks_mut(len).zip(x.chunks(len)) {
+        let mut acc = xb[xb.len() - 1];
+        for (hi, &xi) in hb.iter_mut().zip(xb).rev() {
+            acc = pick(acc, xi);
+            *hi = acc;
+        }
+    }
+    // Window k is s..=e with s = k + a. It lies in one block when s starts a block (full
+    // window) or when s is in the last block (window cut at n); then h[s] alone covers it.
+    let last_start = (n - 1) / len * len;
+    let mut r = a % len; // s mod len, kept without dividing
+    for k in 0..n {
+        let s = k.saturating_add(a);
+        if s >= n {
+            x[k..].fill(empty);
+            break;
+        }
+        let one_block = r == 0 || s >= last_start;
+        x[k] = if one_block { h[s] } else { pick(h[s], g[(s + len - 1).min(n - 1)]) };
+        r += 1;
+        if r == len {
+            r = 0;
+        }
+    }
+}
+
+/// [`sliding`] overwriting its input with the monotonic deque: `x[k]` is replaced once every
+/// sample up to k+b has entered the deque, and x[k] itself entered before that.
+pub(crate) fn sliding_in_place(x: &mut [f64], a: usize, b: usize, is_min: bool) {
+    let n = x.len();
+    let mut dq = MonoDeque::with_capacity(is_min, b.saturating_sub(a).saturating_add(2).min(n + 1));
     let mut next = 0usize;
     for k in 0..n {
         let hi = k.saturating_add(b).min(n - 1);
@@ -71,9 +160,8 @@ pub(crate) fn sliding(x: &[f64], a: usize, b: usize, is_min: bool) -> Vec<f64> {
             next += 1;
         }
         dq.expire(k.saturating_add(a));
-        out.push(dq.get());
+        x[k] = dq.get();
     }
-    out
 }
 
 /// Aggregate of a stretch j = s..=e for bounded until: `f = max_j min(ψ_j, min_{s≤i<j} φ_i)`,
@@ -169,7 +257,13 @@ pub(crate) fn until(phi: &[f64], psi: &[f64], a: usize, b: usize) -> Vec<f64> {
         }
         u.push(q.get().f);
     }
-    let prefix = if a > 0 { Some(sliding(phi, 0, a - 1, true)) } else { None };
+    let prefix = if a > 0 {
+        let mut p = phi.to_vec();
+        sliding_in_place(&mut p, 0, a - 1, true);
+        Some(p)
+    } else {
+        None
+    };
     (0..n)
         .map(|k| match k.checked_add(a).filter(|&m| m < n) {
             None => f64::NEG_INFINITY,
@@ -189,7 +283,11 @@ mod tests {
         (0..x.len())
             .map(|k| {
                 let w = x.iter().skip(k + a).take(b - a + 1);
-                if is_min { w.fold(f64::INFINITY, |m, &v| m.min(v)) } else { w.fold(f64::NEG_INFINITY, |m, &v| m.max(v)) }
+                if is_min {
+                    w.fold(f64::INFINITY, |m, &v| m.min(v))
+                } else {
+                    w.fold(f64::NEG_INFINITY, |m, &v| m.max(v))
+                }
             })
             .collect()
     }
@@ -203,6 +301,20 @@ mod tests {
         }
         assert_eq!(sliding(&[1.0, 2.0], 5, 6, true), vec![f64::INFINITY; 2]);
         assert!(sliding(&[], 0, 3, true).is_empty());
+    }
+
+    #[test]
+    fn block_scheme_equals_the_deque() {
+        let x: Vec<f64> = (0..203).map(|i| ((i * 7919 % 101) as f64).sin()).collect();
+        let mut scratch = Vec::new();
+        for (a, b) in [(0, 0), (0, 1), (0, 7), (3, 10), (0, 202), (5, 500), (250, 300), (0, usize::MAX)] {
+            for is_min in [true, false] {
+                let mut v = x.clone();
+                sliding_blocks(&mut v, a, b, is_min, &mut scratch);
+                assert_eq!(v, naive(&x, a, b.min(1000), is_min), "[{a},{b}] min={is_min}");
+                assert_eq!(v, sliding(&x, a, b, is_min));
+            }
+        }
     }
 
     #[test]

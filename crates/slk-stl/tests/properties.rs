@@ -5,8 +5,8 @@
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 use slk_stl::{
-    Atom, Cmp, Coef, Expr, Formula, Monitor, Params, Term, Ties, Trace, parse, robustness, robustness_gradient,
-    smooth_gradient, smooth_robustness,
+    Atom, Cmp, Coef, Expr, Formula, Monitor, Params, Term, Ties, Trace, parse, robustness,
+    robustness_gradient, smooth_gradient, smooth_robustness,
 };
 
 const SIGNALS: [&str; 2] = ["a", "b"];
@@ -55,7 +55,9 @@ fn oracle(f: &Formula, cols: &[Vec<f64>], n: usize, k: usize) -> f64 {
         Formula::Or(x, y) => oracle(x, cols, n, k).max(oracle(y, cols, n, k)),
         Formula::Implies(x, y) => (-oracle(x, cols, n, k)).max(oracle(y, cols, n, k)),
         Formula::Always(a, b, g) => win(*a, *b).map(|j| oracle(g, cols, n, j)).fold(f64::INFINITY, f64::min),
-        Formula::Eventually(a, b, g) => win(*a, *b).map(|j| oracle(g, cols, n, j)).fold(f64::NEG_INFINITY, f64::max),
+        Formula::Eventually(a, b, g) => {
+            win(*a, *b).map(|j| oracle(g, cols, n, j)).fold(f64::NEG_INFINITY, f64::max)
+        }
         Formula::Until(a, b, x, y) => win(*a, *b)
             .map(|j| (k..j).map(|i| oracle(x, cols, n, i)).fold(oracle(y, cols, n, j), f64::min))
             .fold(f64::NEG_INFINITY, f64::max),
@@ -83,7 +85,9 @@ fn sat(f: &Formula, cols: &[Vec<f64>], n: usize, k: usize) -> bool {
         Formula::Implies(x, y) => !sat(x, cols, n, k) || sat(y, cols, n, k),
         Formula::Always(a, b, g) => win(*a, *b).all(|j| sat(g, cols, n, j)),
         Formula::Eventually(a, b, g) => win(*a, *b).any(|j| sat(g, cols, n, j)),
-        Formula::Until(a, b, x, y) => win(*a, *b).any(|j| sat(y, cols, n, j) && (k..j).all(|i| sat(x, cols, n, i))),
+        Formula::Until(a, b, x, y) => {
+            win(*a, *b).any(|j| sat(y, cols, n, j) && (k..j).all(|i| sat(x, cols, n, i)))
+        }
     }
 }
 
@@ -125,8 +129,12 @@ fn formula() -> impl Strategy<Value = Formula> {
             (inner.clone(), inner.clone()).prop_map(|(f, g)| Formula::Implies(Box::new(f), Box::new(g))),
             (bounds.clone(), inner.clone()).prop_map(|((a, b), f)| Formula::Always(a, b, Box::new(f))),
             (bounds.clone(), inner.clone()).prop_map(|((a, b), f)| Formula::Eventually(a, b, Box::new(f))),
-            (bounds.clone(), inner.clone(), inner.clone())
-                .prop_map(|((a, b), f, g)| Formula::Until(a, b, Box::new(f), Box::new(g))),
+            (bounds.clone(), inner.clone(), inner.clone()).prop_map(|((a, b), f, g)| Formula::Until(
+                a,
+                b,
+                Box::new(f),
+                Box::new(g)
+            )),
         ]
     })
 }
