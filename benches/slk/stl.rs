@@ -3,7 +3,7 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput};
-use slk_stl::{Params, Trace, parse, robustness};
+use slk_stl::{Monitor, Params, Trace, parse, robustness};
 
 fn signal(n: usize) -> Vec<f64> {
     // A deterministic, wiggly signal around 2.0 (so the rule's predicates change sign).
@@ -30,6 +30,21 @@ pub fn bench(c: &mut Criterion) {
         g.throughput(Throughput::Elements(n as u64));
         g.bench_with_input(BenchmarkId::new("always_w1000", n), &t, |b, t| {
             b.iter(|| robustness(black_box(&f), t, &Params::new()).unwrap())
+        });
+    }
+    {
+        // The online monitor on the paper's rule: per pushed sample.
+        let n = 100_000;
+        let p = signal(n);
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(BenchmarkId::new("monitor_paper_rule", n), |b| {
+            b.iter(|| {
+                let mut m = Monitor::new(&rule, &["p"], &Params::new()).unwrap();
+                for v in &p {
+                    m.push(std::slice::from_ref(v)).unwrap();
+                }
+                m.finish().len()
+            })
         });
     }
     for n in [1_000usize, 100_000, 1_000_000] {

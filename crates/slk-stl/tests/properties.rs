@@ -12,7 +12,7 @@ use slk_stl::{
 const SIGNALS: [&str; 2] = ["a", "b"];
 
 fn config(cases: u32) -> Config {
-    Config { cases, rng_seed: RngSeed::Fixed(20261212), failure_persistence: None, ..Config::default() }
+    Config { cases, rng_seed: RngSeed::Fixed(20261212), ..Config::default() }
 }
 
 // ---- the oracle -------------------------------------------------------------------------
