@@ -1,0 +1,396 @@
+//! A reverse-mode autodiff tape of dense matrix operations.
+//!
+//! Nodes live in one arena in topological order (every operand before its result); values and
+//! gradients live in two flat buffers. [`Tape::reset`] keeps every buffer's capacity, so a
+//! training step that builds the same graph again allocates nothing. Backward is one `match`
+//! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
+
+use crate::real::Real;
+
+/// A handle to a node of a tape.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Var(usize);
+
+/// What produced a node.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Op<T> {
+    /// A value given from outside (an input or a parameter).
+    Leaf,
+    /// Matrix product `a (m×k) · b (k×n)`.
+    MatMul(Var, Var),
+    /// `a (m×n)` plus the row vector `b (1×n)` on every row.
+    AddBias(Var, Var),
+    /// max(a, 0).
+    Relu(Var),
+    /// 1 / (1 + e^−a).
+    Sigmoid(Var),
+    /// a + b (same shape).
+    Add(Var, Var),
+    /// a − b (same shape).
+    Sub(Var, Var),
+    /// a ⊙ b (same shape).
+    Mul(Var, Var),
+    /// a ⊙ a.
+    Square(Var),
+    /// Sum of all entries (1×1).
+    Sum(Var),
+    /// Mean of all entries (1×1).
+    Mean(Var),
+    /// c · a for a constant c.
+    Scale(Var, T),
+    /// Row-wise soft minimum with temperature τ: `−(1/τ) ln Σ_j e^{−τ a_ij}` (m×1).
+    SoftMin(Var, T),
+    /// Row-wise soft maximum with temperature τ (m×1).
+    SoftMax(Var, T),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Node<T> {
+    rows: usize,
+    cols: usize,
+    off: usize,
+    op: Op<T>,
+}
+
+/// The tape: nodes, their values and (after [`Tape::backward`]) their gradients.
+#[derive(Debug, Clone, Default)]
+pub struct Tape<T> {
+    nodes: Vec<Node<T>>,
+    vals: Vec<T>,
+    grads: Vec<T>,
+}
+
+impl<T: Real> Tape<T> {
+    /// An empty tape.
+    pub fn new() -> Self {
+        Tape { nodes: Vec::new(), vals: Vec::new(), grads: Vec::new() }
+    }
+
+    /// Forgets every node, keeping the buffers' capacity.
+    pub fn reset(&mut self) {
+        self.nodes.clear();
+        self.vals.clear();
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Whether the tape has no nodes.
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+
+    /// (rows, cols) of a node.
+    pub fn shape(&self, v: Var) -> (usize, usize) {
+        let n = &self.nodes[v.0];
+        (n.rows, n.cols)
+    }
+
+    /// A node's value.
+    pub fn value(&self, v: Var) -> &[T] {
+        let n = &self.nodes[v.0];
+        &self.vals[n.off..n.off + n.rows * n.cols]
+    }
+
+    /// A node's gradient after [`Tape::backward`].
+    pub fn grad(&self, v: Var) -> &[T] {
+        let n = &self.nodes[v.0];
+        &self.grads[n.off..n.off + n.rows * n.cols]
+    }
+
+    fn push(&mut self, rows: usize, cols: usize, op: Op<T>) -> Var {
+        let off = self.vals.len();
+        self.vals.resize(off + rows * cols, T::ZERO);
+        self.nodes.push(Node { rows, cols, off, op });
+        Var(self.nodes.len() - 1)
+    }
+
+    fn range(&self, v: Var) -> core::ops::Range<usize> {
+        let n = &self.nodes[v.0];
+        n.off..n.off + n.rows * n.cols
+    }
+
+    /// A leaf with the given values (row-major, rows × cols).
+    pub fn leaf(&mut self, rows: usize, cols: usize, values: &[T]) -> Var {
+        assert_eq!(values.len(), rows * cols, "leaf values must be rows × cols");
+        let v = self.push(rows, cols, Op::Leaf);
+        let r = self.range(v);
+        self.vals[r].copy_from_slice(values);
+        v
+    }
+
+    /// A leaf filled by `fill` (e.g. gathering a batch straight into the tape).
+    pub fn leaf_with(&mut self, rows: usize, cols: usize, fill: impl FnOnce(&mut [T])) -> Var {
+        let v = self.push(rows, cols, Op::Leaf);
+        let r = self.range(v);
+        fill(&mut self.vals[r]);
+        v
+    }
+
+    fn unary(&mut self, a: Var, op: Op<T>, f: impl Fn(T) -> T) -> Var {
+        let (r, c) = self.shape(a);
+        let v = self.push(r, c, op);
+        let (ra, rv) = (self.range(a), self.range(v));
+        let (src, dst) = self.vals.split_at_mut(rv.start);
+        for (d, s) in dst[..rv.len()].iter_mut().zip(&src[ra]) {
+            *d = f(*s);
+        }
+        v
+    }
+
+    fn binary(&mut self, a: Var, b: Var, op: Op<T>, f: impl Fn(T, T) -> T) -> Var {
+        let (r, c) = self.shape(a);
+        assert_eq!((r, c), self.shape(b), "elementwise operands must have one shape");
+        let v = self.push(r, c, op);
+        let (ra, rb, rv) = (self.range(a), self.range(b), self.range(v));
+        let (src, dst) = self.vals.split_at_mut(rv.start);
+        for ((d, x), y) in dst[..rv.len()].iter_mut().zip(&src[ra]).zip(&src[rb]) {
+            *d = f(*x, *y);
+        }
+        v
+    }
+
+    /// a · b.
+    pub fn matmul(&mut self, a: Var, b: Var) -> Var {
+        let ((m, k), (k2, n)) = (self.shape(a), self.shape(b));
+        assert_eq!(k, k2, "matmul inner dimensions");
+        let v = self.push(m, n, Op::MatMul(a, b));
+        let (ra, rb, rv) = (self.range(a), self.range(b), self.range(v));
+        let (src, dst) = self.vals.split_at_mut(rv.start);
+        matmul_acc(&src[ra], &src[rb], &mut dst[..m * n], m, k, n);
+        v
+    }
+
+    /// a + bias on every row.
+    pub fn add_bias(&mut self, a: Var, bias: Var) -> Var {
+        let (m, n) = self.shape(a);
+        assert_eq!(self.shape(bias), (1, n), "bias must be 1 × cols");
+        let v = self.push(m, n, Op::AddBias(a, bias));
+        let (ra, rb, rv) = (self.range(a), self.range(bias), self.range(v));
+        let (src, dst) = self.vals.split_at_mut(rv.start);
+        for (drow, arow) in dst[..m * n].chunks_exact_mut(n).zip(src[ra].chunks_exact(n)) {
+            for ((d, x), b) in drow.iter_mut().zip(arow).zip(&src[rb.clone()]) {
+                *d = *x + *b;
+            }
+        }
+        v
+    }
+
+    /// max(a, 0).
+    pub fn relu(&mut self, a: Var) -> Var {
+        self.unary(a, Op::Relu(a), |x| if x > T::ZERO { x } else { T::ZERO })
+    }
+
+    /// The logistic sigmoid.
+    pub fn sigmoid(&mut self, a: Var) -> Var {
+        self.unary(a, Op::Sigmoid(a), |x| T::ONE / (T::ONE + (-x).exp()))
+    }
+
+    /// a + b.
+    pub fn add(&mut self, a: Var, b: Var) -> Var {
+        self.binary(a, b, Op::Add(a, b), |x, y| x + y)
+    }
+
+    /// a − b.
+    pub fn sub(&mut self, a: Var, b: Var) -> Var {
+        self.binary(a, b, Op::Sub(a, b), |x, y| x - y)
+    }
+
+    /// a ⊙ b.
+    pub fn mul(&mut self, a: Var, b: Var) -> Var {
+        self.binary(a, b, Op::Mul(a, b), |x, y| x * y)
+    }
+
+    /// a ⊙ a.
+    pub fn square(&mut self, a: Var) -> Var {
+        self.unary(a, Op::Square(a), |x| x * x)
+    }
+
+    /// c · a.
+    pub fn scale(&mut self, a: Var, c: T) -> Var {
+        self.unary(a, Op::Scale(a, c), |x| c * x)
+    }
+
+    /// Σ a (1×1).
+    pub fn sum(&mut self, a: Var) -> Var {
+        let s = self.value(a).iter().fold(T::ZERO, |s, &x| s + x);
+        let v = self.push(1, 1, Op::Sum(a));
+        let r = self.range(v);
+        self.vals[r.start] = s;
+        v
+    }
+
+    /// mean(a) (1×1).
+    pub fn mean(&mut self, a: Var) -> Var {
+        let n = self.value(a).len();
+        let s = self.value(a).iter().fold(T::ZERO, |s, &x| s + x);
+        let v = self.push(1, 1, Op::Mean(a));
+        let r = self.range(v);
+        self.vals[r.start] = s / T::from_f64(n as f64);
+        v
+    }
+
+    /// Row-wise soft minimum (temperature τ > 0).
+    pub fn softmin(&mut self, a: Var, tau: T) -> Var {
+        self.soft(a, tau, true)
+    }
+
+    /// Row-wise soft maximum (temperature τ > 0).
+    pub fn softmax(&mut self, a: Var, tau: T) -> Var {
+        self.soft(a, tau, false)
+    }
+
+    fn soft(&mut self, a: Var, tau: T, min: bool) -> Var {
+        let (m, n) = self.shape(a);
+        let op = if min { Op::SoftMin(a, tau) } else { Op::SoftMax(a, tau) };
+        let v = self.push(m, 1, op);
+        let (ra, rv) = (self.range(a), self.range(v));
+        let sign = if min { T::ONE } else { -T::ONE };
+        for i in 0..m {
+            let row = &self.vals[ra.start + i * n..ra.start + (i + 1) * n];
+            // s = sign · (m0 − ln Σ e^{−τ (sign·x − m0)} / τ), m0 = min of sign·x.
+            let m0 = row.iter().map(|&x| sign * x).fold(row[0] * sign, |p, q| if q < p { q } else { p });
+            let sum = row.iter().fold(T::ZERO, |s, &x| s + (-(tau * (sign * x - m0))).exp());
+            self.vals[rv.start + i] = sign * (m0 - sum.ln() / tau);
+        }
+        v
+    }
+
+    /// Fills every gradient by reverse accumulation from `out` (seeded with 1 everywhere, so
+    /// a 1×1 loss gives its gradient).
+    pub fn backward(&mut self, out: Var) {
+        self.grads.clear();
+        self.grads.resize(self.vals.len(), T::ZERO);
+        let r = self.range(out);
+        self.grads[r].iter_mut().for_each(|g| *g = T::ONE);
+        for i in (0..=out.0).rev() {
+            let node = self.nodes[i];
+            let rv = node.off..node.off + node.rows * node.cols;
+            match node.op {
+                Op::Leaf => {}
+                Op::MatMul(a, b) => {
+                    let ((m, k), (_, n)) = (self.shape(a), self.shape(b));
+                    let (ra, rb) = (self.range(a), self.range(b));
+                    // dA += dC · Bᵀ, dB += Aᵀ · dC. Operands come before the result.
+                    let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
+                    let dc = &g_hi[..m * n];
+                    matmul_nt_acc(dc, &self.vals[rb.clone()], &mut g_lo[ra.clone()], m, n, k);
+                    matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n);
+                }
+                Op::AddBias(a, b) => {
+                    let n = node.cols;
+                    let (ra, rb) = (self.range(a), self.range(b));
+                    let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
+                    for (drow, garow) in g_hi[..rv.len()].chunks_exact(n).zip(g_lo[ra].chunks_exact_mut(n)) {
+                        for (ga, d) in garow.iter_mut().zip(drow) {
+                            *ga += *d;
+                        }
+                    }
+                    for drow in g_hi[..rv.len()].chunks_exact(n) {
+                        for (gb, d) in g_lo[rb.clone()].iter_mut().zip(drow) {
+                            *gb += *d;
+                        }
+                    }
+                }
+                Op::Relu(a) => self.back_unary(a, rv, |x, _y, g| if x > T::ZERO { g } else { T::ZERO }),
+                Op::Sigmoid(a) => self.back_unary(a, rv, |_x, y, g| g * y * (T::ONE - y)),
+                Op::Square(a) => self.back_unary(a, rv, |x, _y, g| g * (x + x)),
+                Op::Scale(a, c) => self.back_unary(a, rv, |_x, _y, g| g * c),
+                Op::Add(a, b) | Op::Sub(a, b) => {
+                    let neg = matches!(node.op, Op::Sub(..));
+                    let (ra, rb) = (self.range(a), self.range(b));
+                    let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
+                    for (k, &d) in g_hi[..rv.len()].iter().enumerate() {
+                        g_lo[ra.start + k] += d;
+                        if neg {
+                            g_lo[rb.start + k] -= d;
+                        } else {
+                            g_lo[rb.start + k] += d;
+                        }
+                    }
+                }
+                Op::Mul(a, b) => {
+                    let (ra, rb) = (self.range(a), self.range(b));
+                    let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
+                    for (k, &d) in g_hi[..rv.len()].iter().enumerate() {
+                        let (x, y) = (self.vals[ra.start + k], self.vals[rb.start + k]);
+                        g_lo[ra.start + k] += d * y;
+                        g_lo[rb.start + k] += d * x;
+                    }
+                }
+                Op::Sum(a) | Op::Mean(a) => {
+                    let ra = self.range(a);
+                    let mut d = self.grads[rv.start];
+                    if matches!(node.op, Op::Mean(..)) {
+                        d = d / T::from_f64(ra.len() as f64);
+                    }
+                    self.grads[ra].iter_mut().for_each(|g| *g += d);
+                }
+                Op::SoftMin(a, tau) | Op::SoftMax(a, tau) => {
+                    let sign = if matches!(node.op, Op::SoftMin(..)) { T::ONE } else { -T::ONE };
+                    let (m, n) = self.shape(a);
+                    let ra = self.range(a);
+                    for i in 0..m {
+                        let (s, d) = (self.vals[rv.start + i], self.grads[rv.start + i]);
+                        for j in 0..n {
+                            let x = self.vals[ra.start + i * n + j];
+                            self.grads[ra.start + i * n + j] += d * (-(tau * sign * (x - s))).exp();
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn back_unary(&mut self, a: Var, rv: core::ops::Range<usize>, f: impl Fn(T, T, T) -> T) {
+        let ra = self.range(a);
+        let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
+        for k in 0..rv.len() {
+            g_lo[ra.start + k] += f(self.vals[ra.start + k], self.vals[rv.start + k], g_hi[k]);
+        }
+    }
+}
+
+/// c (m×n) = a (m×k) · b (k×n), c overwritten; row-major, the inner loop over n.
+#[inline]
+pub(crate) fn matmul_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
+    c.iter_mut().for_each(|x| *x = T::ZERO);
+    for i in 0..m {
+        let crow = &mut c[i * n..(i + 1) * n];
+        for l in 0..k {
+            let ail = a[i * k + l];
+            for (cj, bj) in crow.iter_mut().zip(&b[l * n..(l + 1) * n]) {
+                *cj += ail * *bj;
+            }
+        }
+    }
+}
+
+/// da (m×k) += dc (m×n) · bᵀ (b is k×n).
+#[inline]
+fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
+    for i in 0..m {
+        let drow = &dc[i * n..(i + 1) * n];
+        for l in 0..k {
+            let brow = &b[l * n..(l + 1) * n];
+            let s = drow.iter().zip(brow).fold(T::ZERO, |s, (x, y)| s + *x * *y);
+            da[i * k + l] += s;
+        }
+    }
+}
+
+/// db (k×n) += aᵀ (a is m×k) · dc (m×n).
+#[inline]
+fn matmul_tn_acc<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize) {
+    for i in 0..m {
+        let drow = &dc[i * n..(i + 1) * n];
+        for l in 0..k {
+            let ail = a[i * k + l];
+            for (g, d) in db[l * n..(l + 1) * n].iter_mut().zip(drow) {
+                *g += ail * *d;
+            }
+        }
+    }
+}
