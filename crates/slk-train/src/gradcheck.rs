@@ -2,13 +2,38 @@
 
 use crate::tape::{Tape, Var};
 
-/// Largest relative error `|g − fd| / max(|g| + |fd|, 1e-6)` between the tape's gradient of the
+/// The worst entry of a gradient check.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Worst {
+    /// `|g − fd| / max(|g| + |fd|, FLOOR)`.
+    pub rel: f64,
+    /// Which input.
+    pub input: usize,
+    /// Which entry of it.
+    pub index: usize,
+    /// The tape's gradient there.
+    pub grad: f64,
+    /// The central difference there.
+    pub fd: f64,
+}
+
+/// Floor of the relative error's denominator: central differences of an O(1) function with
+/// h = 1e-6 carry about 1e-10 of round-off, so entries smaller than this are judged by an
+/// absolute error of `1e-6 · FLOOR` = 1e-10 instead.
+pub const FLOOR: f64 = 1e-4;
+
+/// Largest relative error `|g − fd| / max(|g| + |fd|, FLOOR)` between the tape's gradient of the
 /// scalar `f(inputs)` and central differences of step `h`, over every input entry.
-pub fn grad_check(
+pub fn grad_check(inputs: &[(usize, usize, Vec<f64>)], h: f64, f: impl Fn(&mut Tape<f64>, &[Var]) -> Var) -> f64 {
+    grad_check_worst(inputs, h, f).rel
+}
+
+/// [`grad_check`] with the location and values of the worst entry.
+pub fn grad_check_worst(
     inputs: &[(usize, usize, Vec<f64>)],
     h: f64,
     f: impl Fn(&mut Tape<f64>, &[Var]) -> Var,
-) -> f64 {
+) -> Worst {
     let eval = |vals: &[Vec<f64>]| -> f64 {
         let mut t = Tape::new();
         let vars: Vec<Var> = inputs.iter().zip(vals).map(|((r, c, _), v)| t.leaf(*r, *c, v)).collect();
@@ -21,7 +46,7 @@ pub fn grad_check(
     assert_eq!(t.shape(out), (1, 1), "grad_check needs a scalar output");
     t.backward(out);
     let mut vals: Vec<Vec<f64>> = inputs.iter().map(|(_, _, v)| v.clone()).collect();
-    let mut worst = 0.0f64;
+    let mut worst = Worst::default();
     for (i, var) in vars.iter().enumerate() {
         let g = t.grad(*var).to_vec();
         for j in 0..vals[i].len() {
@@ -32,8 +57,10 @@ pub fn grad_check(
             let down = eval(&vals);
             vals[i][j] = orig;
             let fd = (up - down) / (2.0 * h);
-            let rel = (g[j] - fd).abs() / (g[j].abs() + fd.abs()).max(1e-6);
-            worst = worst.max(rel);
+            let rel = (g[j] - fd).abs() / (g[j].abs() + fd.abs()).max(FLOOR);
+            if rel > worst.rel {
+                worst = Worst { rel, input: i, index: j, grad: g[j], fd };
+            }
         }
     }
     worst

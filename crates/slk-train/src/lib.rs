@@ -1,9 +1,20 @@
 //! Training for slk (SPEC §4): a hand-written reverse-mode autodiff tape, layers and Adam, the
 //! DSK phase on the reference plant, and the evaluation of §6 with its honest floors.
 
+pub mod adam;
+pub mod data;
+pub mod dsk;
+pub mod error;
+pub mod eval;
 pub mod gradcheck;
+pub mod network;
+pub mod params;
 pub mod real;
 pub mod tape;
 
+pub use adam::{Adam, AdamConfig};
+pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk};
+pub use error::{Error, Result};
+pub use eval::{Dmdc, NrmseTable};
 pub use real::Real;
 pub use tape::{Op, Tape, Var};

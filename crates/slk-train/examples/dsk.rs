@@ -1,0 +1,52 @@
+//! Phase 1 on the reference plant (system 1): train the DSK model for d = 2 and d = 4 and print
+//! the NRMSE table of SPEC §6 beside the persistence and DMDc floors.
+//!
+//! `cargo run --release -p slk-train --example dsk [-- --seed 0 --trajectories 100 --out DIR]`
+
+use slk_sim::{Dataset, DatasetConfig, Scenario};
+use slk_train::{DskConfig, NrmseTable, train_dsk};
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(2);
+    }
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let (mut seed, mut trajectories, mut out) = (0u64, 100usize, None::<std::path::PathBuf>);
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--seed" => seed = value()?.parse()?,
+            "--trajectories" => trajectories = value()?.parse()?,
+            "--out" => out = Some(value()?.into()),
+            other => return Err(format!("unknown argument `{other}`").into()),
+        }
+    }
+    let scenario = Scenario::paper(1)?;
+    let data = Dataset::generate(&scenario, &DatasetConfig { trajectories, ..Default::default() }, seed)?;
+    let depths = [1, 10, 50];
+    let mut table = NrmseTable::floors(&data.train, &data.test, &depths)?;
+    for d in [2usize, 4] {
+        let cfg = DskConfig { latent_dim: d, seed, ..Default::default() };
+        let t0 = std::time::Instant::now();
+        let outcome = train_dsk(&cfg, &data)?;
+        eprintln!(
+            "d = {d}: {} epochs, best {} (val loss {:.3e}), {:.1} s",
+            outcome.history.len(),
+            outcome.best_epoch,
+            outcome.history[outcome.best_epoch].val_loss,
+            t0.elapsed().as_secs_f64()
+        );
+        table.add_model(&format!("DSK d = {d}"), &outcome.model, &data.test);
+        if let Some(dir) = &out {
+            std::fs::create_dir_all(dir)?;
+            outcome.model.save(&dir.join(format!("dsk_d{d}_seed{seed}.slk")))?;
+        }
+    }
+    println!("System 1, {trajectories} trajectories (70/15/15), seed {seed}; NRMSE on the test split:\n");
+    print!("{}", table.markdown());
+    Ok(())
+}

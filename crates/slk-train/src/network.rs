@@ -1,0 +1,304 @@
+//! The encoder Ψ, decoder Ψ⁻¹ and latent Koopman pair of SPEC §4 on the tape, their phase-1
+//! losses, and the export to a deployable `slk_core::Model`.
+//!
+//! Layer weights are stored input-major (in × out), so a batch (rows = samples) multiplies as
+//! `x · W`, and slk-core takes them unchanged. The Koopman pair is stored transposed for the
+//! same reason: `P_A = D_Aᵀ` (d × d), `P_B = D_Bᵀ` (q × d), so `z' = z · P_A + u · P_B`.
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::params::{ParamId, ParamStore, uniform_fan_in};
+use crate::real::Real;
+use crate::tape::{Tape, Var};
+
+/// Network dimensions (SPEC §4: p = 4, q = 1, h1 = 32, d ∈ {2, 4}).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetDims {
+    /// State dimension.
+    pub p: usize,
+    /// Input dimension.
+    pub q: usize,
+    /// Latent dimension.
+    pub d: usize,
+    /// Hidden width.
+    pub h1: usize,
+}
+
+/// Where each block of the network lives in its [`ParamStore`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NetIds {
+    /// Encoder layer 1 weights (p × h1) and bias.
+    pub enc_w1: ParamId,
+    /// Encoder layer 1 bias (1 × h1).
+    pub enc_b1: ParamId,
+    /// Encoder layer 2 weights (h1 × d).
+    pub enc_w2: ParamId,
+    /// Encoder layer 2 bias (1 × d).
+    pub enc_b2: ParamId,
+    /// Decoder layer 1 weights (d × h1).
+    pub dec_w1: ParamId,
+    /// Decoder layer 1 bias (1 × h1).
+    pub dec_b1: ParamId,
+    /// Decoder layer 2 weights (h1 × p).
+    pub dec_w2: ParamId,
+    /// Decoder layer 2 bias (1 × p).
+    pub dec_b2: ParamId,
+    /// P_A = D_Aᵀ (d × d).
+    pub a: ParamId,
+    /// P_B = D_Bᵀ (q × d).
+    pub b: ParamId,
+}
+
+/// The network's parameters as leaves of one tape.
+#[derive(Debug, Clone, Copy)]
+pub struct NetVars {
+    enc: [Var; 4],
+    dec: [Var; 4],
+    /// P_A leaf.
+    pub a: Var,
+    /// P_B leaf.
+    pub b: Var,
+}
+
+impl NetIds {
+    /// A seeded network: PyTorch-default uniform layers, D_A = I + U(−0.01, 0.01),
+    /// D_B ~ U(−0.1, 0.1).
+    pub fn init(dims: NetDims, rng: &mut ChaCha8Rng) -> (ParamStore, NetIds) {
+        let NetDims { p, q, d, h1 } = dims;
+        let mut s = ParamStore::default();
+        let enc_w1 = s.add("encoder.w1", p, h1, uniform_fan_in(rng, p * h1, p), true);
+        let enc_b1 = s.add("encoder.b1", 1, h1, uniform_fan_in(rng, h1, p), false);
+        let enc_w2 = s.add("encoder.w2", h1, d, uniform_fan_in(rng, h1 * d, h1), true);
+        let enc_b2 = s.add("encoder.b2", 1, d, uniform_fan_in(rng, d, h1), false);
+        let dec_w1 = s.add("decoder.w1", d, h1, uniform_fan_in(rng, d * h1, d), true);
+        let dec_b1 = s.add("decoder.b1", 1, h1, uniform_fan_in(rng, h1, d), false);
+        let dec_w2 = s.add("decoder.w2", h1, p, uniform_fan_in(rng, h1 * p, h1), true);
+        let dec_b2 = s.add("decoder.b2", 1, p, uniform_fan_in(rng, p, h1), false);
+        let mut a = uniform_fan_in(rng, d * d, 10_000);
+        for i in 0..d {
+            a[i * d + i] += 1.0;
+        }
+        let a = s.add("dsk.a", d, d, a, true);
+        let b = s.add("dsk.b", q, d, uniform_fan_in(rng, q * d, 100), true);
+        (s, NetIds { enc_w1, enc_b1, enc_w2, enc_b2, dec_w1, dec_b1, dec_w2, dec_b2, a, b })
+    }
+
+    fn all(&self) -> [ParamId; 10] {
+        [
+            self.enc_w1,
+            self.enc_b1,
+            self.enc_w2,
+            self.enc_b2,
+            self.dec_w1,
+            self.dec_b1,
+            self.dec_w2,
+            self.dec_b2,
+            self.a,
+            self.b,
+        ]
+    }
+
+    /// Puts every parameter on `tape` as a leaf (converted to T).
+    pub fn load<T: Real>(&self, tape: &mut Tape<T>, store: &ParamStore) -> NetVars {
+        let mut leaf = |id: ParamId| {
+            let p = store.get(id);
+            tape.leaf_with(p.rows, p.cols, |dst| {
+                for (d, s) in dst.iter_mut().zip(&p.value) {
+                    *d = T::from_f64(f64::from(*s));
+                }
+            })
+        };
+        let v: Vec<Var> = self.all().into_iter().map(&mut leaf).collect();
+        NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9] }
+    }
+
+    /// Adds the tape's gradients of the loaded leaves into the store's gradients.
+    pub fn accumulate<T: Real>(&self, tape: &Tape<T>, vars: &NetVars, store: &mut ParamStore) {
+        let leaves = [
+            vars.enc[0], vars.enc[1], vars.enc[2], vars.enc[3], vars.dec[0], vars.dec[1], vars.dec[2], vars.dec[3], vars.a,
+            vars.b,
+        ];
+        for (id, var) in self.all().into_iter().zip(leaves) {
+            for (g, t) in store.get_mut(id).grad.iter_mut().zip(tape.grad(var)) {
+                *g += t.to_f64() as f32;
+            }
+        }
+    }
+}
+
+/// Ψ(x): `sigmoid(relu(x W1 + b1) W2 + b2)`.
+pub fn encode<T: Real>(t: &mut Tape<T>, v: &NetVars, x: Var) -> Var {
+    let h = t.matmul(x, v.enc[0]);
+    let h = t.add_bias(h, v.enc[1]);
+    let h = t.relu(h);
+    let z = t.matmul(h, v.enc[2]);
+    let z = t.add_bias(z, v.enc[3]);
+    t.sigmoid(z)
+}
+
+/// Ψ⁻¹(z): `relu(z V1 + c1) V2 + c2`.
+pub fn decode<T: Real>(t: &mut Tape<T>, v: &NetVars, z: Var) -> Var {
+    let h = t.matmul(z, v.dec[0]);
+    let h = t.add_bias(h, v.dec[1]);
+    let h = t.relu(h);
+    let x = t.matmul(h, v.dec[2]);
+    t.add_bias(x, v.dec[3])
+}
+
+/// One latent step `z · P_A + u · P_B`.
+pub fn koopman_step<T: Real>(t: &mut Tape<T>, v: &NetVars, z: Var, u: Var) -> Var {
+    let za = t.matmul(z, v.a);
+    let ub = t.matmul(u, v.b);
+    t.add(za, ub)
+}
+
+/// Weights of the phase-1 loss terms (SPEC §4 defaults 0.1, 0.75, 0.75).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LossWeights {
+    /// L1, reconstruction.
+    pub reconstruction: f64,
+    /// L2, latent prediction.
+    pub latent: f64,
+    /// L3, decoded prediction.
+    pub prediction: f64,
+}
+
+impl Default for LossWeights {
+    fn default() -> Self {
+        LossWeights { reconstruction: 0.1, latent: 0.75, prediction: 0.75 }
+    }
+}
+
+/// The phase-1 loss terms of one batch.
+#[derive(Debug, Clone, Copy)]
+pub struct LossVars {
+    /// The weighted total.
+    pub total: Var,
+    /// L1.
+    pub l1: Var,
+    /// L2 (mean over the horizon).
+    pub l2: Var,
+    /// L3 (mean over the horizon).
+    pub l3: Var,
+}
+
+/// `w1 L1 + w2 L2 + w3 L3` for states `xs[0..=H]` and inputs `us[0..H]` (normalised, batch
+/// rows). Each term is a mean over samples and components; L2 and L3 average the H steps of
+/// the true rollout `z̃_{t+1} = z̃_t P_A + u_t P_B` from `z̃_0 = Ψ(x_0)`.
+pub fn phase1_loss<T: Real>(t: &mut Tape<T>, v: &NetVars, xs: &[Var], us: &[Var], w: &LossWeights) -> LossVars {
+    let h = us.len();
+    assert_eq!(xs.len(), h + 1, "H inputs need H + 1 states");
+    let z0 = encode(t, v, xs[0]);
+    let rec = decode(t, v, z0);
+    let e = t.sub(xs[0], rec);
+    let e = t.square(e);
+    let l1 = t.mean(e);
+    let mut z = z0;
+    let (mut l2, mut l3): (Option<Var>, Option<Var>) = (None, None);
+    for step in 0..h {
+        z = koopman_step(t, v, z, us[step]);
+        let zt = encode(t, v, xs[step + 1]);
+        let e = t.sub(zt, z);
+        let e = t.square(e);
+        let m2 = t.mean(e);
+        let xt = decode(t, v, z);
+        let e = t.sub(xs[step + 1], xt);
+        let e = t.square(e);
+        let m3 = t.mean(e);
+        l2 = Some(match l2 {
+            None => m2,
+            Some(acc) => t.add(acc, m2),
+        });
+        l3 = Some(match l3 {
+            None => m3,
+            Some(acc) => t.add(acc, m3),
+        });
+    }
+    let inv_h = T::from_f64(1.0 / h as f64);
+    let l2 = t.scale(l2.expect("H >= 1"), inv_h);
+    let l3 = t.scale(l3.expect("H >= 1"), inv_h);
+    let a = t.scale(l1, T::from_f64(w.reconstruction));
+    let b = t.scale(l2, T::from_f64(w.latent));
+    let c = t.scale(l3, T::from_f64(w.prediction));
+    let ab = t.add(a, b);
+    let total = t.add(ab, c);
+    LossVars { total, l1, l2, l3 }
+}
+
+/// Normalisation stored with the model: `x_n = (x − mean) / std`, `u_n = u / u_scale`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normaliser {
+    /// State means (p).
+    pub x_mean: Vec<f64>,
+    /// State standard deviations (p), > 0.
+    pub x_std: Vec<f64>,
+    /// Input scales (q), > 0.
+    pub u_scale: Vec<f64>,
+}
+
+/// The deployable model of a trained network.
+pub fn to_core_model(
+    store: &ParamStore,
+    ids: &NetIds,
+    dims: NetDims,
+    norm: &Normaliser,
+) -> Result<slk_core::Model, slk_core::ModelError> {
+    let NetDims { q, d, .. } = dims;
+    let v = |id: ParamId| store.get(id).value.as_slice();
+    let transpose = |m: &[f32], rows: usize, cols: usize| -> Vec<f32> {
+        (0..cols).flat_map(|j| (0..rows).map(move |i| m[i * cols + j])).collect()
+    };
+    let d_a = transpose(v(ids.a), d, d);
+    let d_b = transpose(v(ids.b), q, d);
+    let f32s = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<_>>();
+    let (x_mean, x_std, u_scale) = (f32s(&norm.x_mean), f32s(&norm.x_std), f32s(&norm.u_scale));
+    slk_core::Model::from_parts(&slk_core::ModelParts {
+        dims: slk_core::Dims { p: dims.p, q, d, h1: dims.h1 },
+        x_mean: &x_mean,
+        x_std: &x_std,
+        u_scale: &u_scale,
+        enc_w1: v(ids.enc_w1),
+        enc_b1: v(ids.enc_b1),
+        enc_w2: v(ids.enc_w2),
+        enc_b2: v(ids.enc_b2),
+        dec_w1: v(ids.dec_w1),
+        dec_b1: v(ids.dec_b1),
+        dec_w2: v(ids.dec_w2),
+        dec_b2: v(ids.dec_b2),
+        d_a: &d_a,
+        d_b: &d_b,
+        lsk: None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gradcheck::grad_check_worst;
+    use rand::SeedableRng;
+
+    #[test]
+    fn whole_phase1_loss_matches_central_differences() {
+        let dims = NetDims { p: 4, q: 1, d: 2, h1: 6 };
+        let (store, _) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(3));
+        // Inputs: every parameter, then 3 states and 2 inputs of a batch of 5 (H = 2).
+        let mut inputs: Vec<(usize, usize, Vec<f64>)> =
+            store.params.iter().map(|p| (p.rows, p.cols, p.value.iter().map(|&v| f64::from(v)).collect())).collect();
+        let data = |n: usize, c: usize, s: u64| -> (usize, usize, Vec<f64>) {
+            (n, c, (0..n * c).map(|i| (((i as u64 * 7919 + s * 104729) % 997) as f64 / 997.0 - 0.5) * 2.0).collect())
+        };
+        for s in 0..3 {
+            inputs.push(data(5, 4, s));
+        }
+        for s in 3..5 {
+            inputs.push(data(5, 1, s));
+        }
+        let err = grad_check_worst(&inputs, 1e-6, |t, v| {
+            let nv = NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9] };
+            phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
+        });
+        assert!(err.rel < 1e-6, "phase-1 loss gradient: {err:?}");
+    }
+}
