@@ -6,6 +6,7 @@ mod channel;
 mod core;
 mod sim;
 mod stl;
+mod train;
 
-criterion_group!(benches, sim::bench, channel::bench, core::bench, stl::bench);
+criterion_group!(benches, sim::bench, channel::bench, core::bench, stl::bench, train::bench);
 criterion_main!(benches);

@@ -58,12 +58,19 @@ impl Adam {
             let decay = if p.decay { wd } else { 0.0 };
             for i in 0..p.value.len() {
                 let g = p.grad[i] + decay * p.value[i];
-                p.m[i] = b1 * p.m[i] + (1.0 - b1) * g;
-                p.v[i] = b2 * p.v[i] + (1.0 - b2) * g * g;
+                p.m[i] = flush(b1 * p.m[i] + (1.0 - b1) * g);
+                p.v[i] = flush(b2 * p.v[i] + (1.0 - b2) * g * g);
                 p.value[i] -= step * p.m[i] / (p.v[i].sqrt() + eps);
             }
         }
     }
+}
+
+/// Moments of parameters whose gradient is (nearly) always zero, e.g. of a dead ReLU unit,
+/// decay into subnormal floats, which x86 cores compute with a large penalty: flush them to 0.
+#[inline]
+fn flush(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }
 
 #[cfg(test)]

@@ -56,20 +56,22 @@ struct Node<T> {
 #[derive(Debug, Clone, Default)]
 pub struct Tape<T> {
     nodes: Vec<Node<T>>,
+    /// Values; only `..used` belong to the current graph (the rest is kept for reuse).
     vals: Vec<T>,
+    used: usize,
     grads: Vec<T>,
 }
 
 impl<T: Real> Tape<T> {
     /// An empty tape.
     pub fn new() -> Self {
-        Tape { nodes: Vec::new(), vals: Vec::new(), grads: Vec::new() }
+        Tape { nodes: Vec::new(), vals: Vec::new(), used: 0, grads: Vec::new() }
     }
 
     /// Forgets every node, keeping the buffers' capacity.
     pub fn reset(&mut self) {
         self.nodes.clear();
-        self.vals.clear();
+        self.used = 0;
     }
 
     /// Number of nodes.
@@ -100,9 +102,13 @@ impl<T: Real> Tape<T> {
         &self.grads[n.off..n.off + n.rows * n.cols]
     }
 
+    /// Appends a node whose value every op then writes in full (so the buffer is not cleared).
     fn push(&mut self, rows: usize, cols: usize, op: Op<T>) -> Var {
-        let off = self.vals.len();
-        self.vals.resize(off + rows * cols, T::ZERO);
+        let off = self.used;
+        self.used += rows * cols;
+        if self.vals.len() < self.used {
+            self.vals.resize(self.used, T::ZERO);
+        }
         self.nodes.push(Node { rows, cols, off, op });
         Var(self.nodes.len() - 1)
     }
@@ -262,7 +268,7 @@ impl<T: Real> Tape<T> {
     /// a 1×1 loss gives its gradient).
     pub fn backward(&mut self, out: Var) {
         self.grads.clear();
-        self.grads.resize(self.vals.len(), T::ZERO);
+        self.grads.resize(self.used, T::ZERO);
         let r = self.range(out);
         self.grads[r].iter_mut().for_each(|g| *g = T::ONE);
         for i in (0..=out.0).rev() {
@@ -302,23 +308,21 @@ impl<T: Real> Tape<T> {
                     let neg = matches!(node.op, Op::Sub(..));
                     let (ra, rb) = (self.range(a), self.range(b));
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
-                    for (k, &d) in g_hi[..rv.len()].iter().enumerate() {
-                        g_lo[ra.start + k] += d;
-                        if neg {
-                            g_lo[rb.start + k] -= d;
-                        } else {
-                            g_lo[rb.start + k] += d;
-                        }
+                    let d = &g_hi[..rv.len()];
+                    g_lo[ra].iter_mut().zip(d).for_each(|(g, &d)| *g += d);
+                    if neg {
+                        g_lo[rb].iter_mut().zip(d).for_each(|(g, &d)| *g -= d);
+                    } else {
+                        g_lo[rb].iter_mut().zip(d).for_each(|(g, &d)| *g += d);
                     }
                 }
                 Op::Mul(a, b) => {
                     let (ra, rb) = (self.range(a), self.range(b));
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
-                    for (k, &d) in g_hi[..rv.len()].iter().enumerate() {
-                        let (x, y) = (self.vals[ra.start + k], self.vals[rb.start + k]);
-                        g_lo[ra.start + k] += d * y;
-                        g_lo[rb.start + k] += d * x;
-                    }
+                    let d = &g_hi[..rv.len()];
+                    let (x, y) = (&self.vals[ra.clone()], &self.vals[rb.clone()]);
+                    g_lo[ra].iter_mut().zip(d).zip(y).for_each(|((g, &d), &y)| *g += d * y);
+                    g_lo[rb].iter_mut().zip(d).zip(x).for_each(|((g, &d), &x)| *g += d * x);
                 }
                 Op::Sum(a) | Op::Mean(a) => {
                     let ra = self.range(a);
@@ -347,21 +351,50 @@ impl<T: Real> Tape<T> {
     fn back_unary(&mut self, a: Var, rv: core::ops::Range<usize>, f: impl Fn(T, T, T) -> T) {
         let ra = self.range(a);
         let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
-        for k in 0..rv.len() {
-            g_lo[ra.start + k] += f(self.vals[ra.start + k], self.vals[rv.start + k], g_hi[k]);
+        let (x, y) = (&self.vals[ra.clone()], &self.vals[rv.clone()]);
+        for (((ga, &g), &xa), &yv) in g_lo[ra].iter_mut().zip(&g_hi[..rv.len()]).zip(x).zip(y) {
+            *ga += f(xa, yv, g);
         }
     }
+}
+
+/// Calls `$f::<N>` for the common widths and the runtime-width version otherwise; every
+/// version performs the same operations in the same order, so results agree bit for bit.
+macro_rules! by_width {
+    ($n:expr, $f:ident, $dynf:ident, $($arg:expr),*) => {
+        match $n {
+            1 => $f::<T, 1>($($arg),*),
+            2 => $f::<T, 2>($($arg),*),
+            4 => $f::<T, 4>($($arg),*),
+            32 => $f::<T, 32>($($arg),*),
+            _ => $dynf::<T>($($arg),*),
+        }
+    };
 }
 
 /// c (m×n) = a (m×k) · b (k×n), c overwritten; row-major, the inner loop over n.
 #[inline]
 pub(crate) fn matmul_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
+    by_width!(n, mm_fixed, mm_dyn, a, b, c, m, k, n)
+}
+
+fn mm_fixed<T: Real, const N: usize>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, _n: usize) {
+    for (crow, arow) in c.chunks_exact_mut(N).zip(a.chunks_exact(k)).take(m) {
+        let mut acc = [T::ZERO; N];
+        for (&ail, brow) in arow.iter().zip(b.chunks_exact(N)) {
+            for j in 0..N {
+                acc[j] += ail * brow[j];
+            }
+        }
+        crow.copy_from_slice(&acc);
+    }
+}
+
+fn mm_dyn<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
     c.iter_mut().for_each(|x| *x = T::ZERO);
-    for i in 0..m {
-        let crow = &mut c[i * n..(i + 1) * n];
-        for l in 0..k {
-            let ail = a[i * k + l];
-            for (cj, bj) in crow.iter_mut().zip(&b[l * n..(l + 1) * n]) {
+    for (crow, arow) in c.chunks_exact_mut(n).zip(a.chunks_exact(k)).take(m) {
+        for (&ail, brow) in arow.iter().zip(b.chunks_exact(n)) {
+            for (cj, bj) in crow.iter_mut().zip(brow) {
                 *cj += ail * *bj;
             }
         }
@@ -371,12 +404,29 @@ pub(crate) fn matmul_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: us
 /// da (m×k) += dc (m×n) · bᵀ (b is k×n).
 #[inline]
 fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
-    for i in 0..m {
-        let drow = &dc[i * n..(i + 1) * n];
-        for l in 0..k {
-            let brow = &b[l * n..(l + 1) * n];
-            let s = drow.iter().zip(brow).fold(T::ZERO, |s, (x, y)| s + *x * *y);
-            da[i * k + l] += s;
+    by_width!(n, nt_fixed, nt_dyn, dc, b, da, m, n, k)
+}
+
+fn nt_fixed<T: Real, const N: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize, _n: usize, k: usize) {
+    for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(N)).take(m) {
+        for (g, brow) in darow.iter_mut().zip(b.chunks_exact(N)) {
+            let mut s = T::ZERO;
+            for j in 0..N {
+                s += drow[j] * brow[j];
+            }
+            *g += s;
+        }
+    }
+}
+
+fn nt_dyn<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
+    for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(n)).take(m) {
+        for (g, brow) in darow.iter_mut().zip(b.chunks_exact(n)) {
+            let mut s = T::ZERO;
+            for (x, y) in drow.iter().zip(brow) {
+                s += *x * *y;
+            }
+            *g += s;
         }
     }
 }
@@ -384,11 +434,24 @@ fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k
 /// db (k×n) += aᵀ (a is m×k) · dc (m×n).
 #[inline]
 fn matmul_tn_acc<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize) {
-    for i in 0..m {
-        let drow = &dc[i * n..(i + 1) * n];
-        for l in 0..k {
-            let ail = a[i * k + l];
-            for (g, d) in db[l * n..(l + 1) * n].iter_mut().zip(drow) {
+    by_width!(n, tn_fixed, tn_dyn, a, dc, db, m, k, n)
+}
+
+fn tn_fixed<T: Real, const N: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, _n: usize) {
+    for (arow, drow) in a.chunks_exact(k).zip(dc.chunks_exact(N)).take(m) {
+        let d: &[T; N] = drow.try_into().expect("row of width N");
+        for (&ail, grow) in arow.iter().zip(db.chunks_exact_mut(N)) {
+            for j in 0..N {
+                grow[j] += ail * d[j];
+            }
+        }
+    }
+}
+
+fn tn_dyn<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize) {
+    for (arow, drow) in a.chunks_exact(k).zip(dc.chunks_exact(n)).take(m) {
+        for (&ail, grow) in arow.iter().zip(db.chunks_exact_mut(n)) {
+            for (g, d) in grow.iter_mut().zip(drow) {
                 *g += ail * *d;
             }
         }

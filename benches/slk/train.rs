@@ -1,0 +1,29 @@
+//! slk-train: one phase-1 training epoch of 25,100 transitions (100 trajectories), batch 256.
+
+use criterion::{BenchmarkId, Criterion, Throughput};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use slk_sim::{Dataset, DatasetConfig, Scenario};
+use slk_train::data::Windows;
+use slk_train::network::{NetDims, NetIds, Normaliser};
+use slk_train::{Adam, DskConfig, Tape};
+
+pub fn bench(c: &mut Criterion) {
+    let data = Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig::default(), 0).unwrap();
+    let all: Vec<_> = data.all().cloned().collect();
+    let norm = Normaliser::fit(&all).unwrap();
+    let windows = Windows::new(&all, &norm, 1);
+    let mut g = c.benchmark_group("train");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(windows.len() as u64));
+    for d in [2usize, 4] {
+        let cfg = DskConfig { latent_dim: d, ..Default::default() };
+        let (mut store, ids) = NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
+        let mut adam = Adam::new(cfg.adam);
+        let mut tape = Tape::new();
+        g.bench_function(BenchmarkId::new("epoch_25k", d), |b| {
+            b.iter(|| slk_train::dsk::train_epoch(&cfg, &windows, &mut store, &ids, &mut adam, &mut tape))
+        });
+    }
+    g.finish();
+}

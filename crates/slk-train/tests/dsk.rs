@@ -1,0 +1,82 @@
+//! Phase 1 end to end on small data: determinism, the saved model, the floors.
+
+use slk_core::Model;
+use slk_sim::{Dataset, DatasetConfig, Scenario};
+use slk_train::{DskConfig, NrmseTable, train_dsk};
+
+fn small_data() -> Dataset {
+    Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig { trajectories: 12, ..Default::default() }, 4).unwrap()
+}
+
+fn quick(d: usize, seed: u64) -> DskConfig {
+    DskConfig { latent_dim: d, max_epochs: 4, seed, ..Default::default() }
+}
+
+#[test]
+fn training_is_deterministic_for_a_seed() {
+    let data = small_data();
+    let a = train_dsk(&quick(2, 7), &data).unwrap();
+    let b = train_dsk(&quick(2, 7), &data).unwrap();
+    let c = train_dsk(&quick(2, 8), &data).unwrap();
+    let bits = |m: &Model| m.stored().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.model), bits(&b.model));
+    assert_eq!(a.history, b.history);
+    assert_ne!(bits(&a.model), bits(&c.model));
+}
+
+#[test]
+fn training_lowers_the_loss_and_the_saved_model_predicts_as_the_trained_one() {
+    let data = small_data();
+    let out = train_dsk(&DskConfig { latent_dim: 4, max_epochs: 40, patience: 40, ..Default::default() }, &data).unwrap();
+    let first = out.history[0].val_loss;
+    let best = out.history[out.best_epoch].val_loss;
+    assert!(best < 0.5 * first, "validation loss {first} -> {best}");
+    let dir = std::env::temp_dir().join(format!("slk-train-dsk-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("dsk.slk");
+    out.model.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    let t = &data.test[0];
+    for k in 0..20 {
+        let x: Vec<f32> = t.states[k].iter().map(|&v| v as f32).collect();
+        let (mut z1, mut z2, mut n1, mut n2) = ([0f32; 4], [0f32; 4], [0f32; 4], [0f32; 4]);
+        let (mut x1, mut x2) = ([0f32; 4], [0f32; 4]);
+        out.model.encode(&x, &mut z1).unwrap();
+        back.encode(&x, &mut z2).unwrap();
+        out.model.predict(&z1, &[t.inputs[k] as f32], &mut n1).unwrap();
+        back.predict(&z2, &[t.inputs[k] as f32], &mut n2).unwrap();
+        out.model.decode(&n1, &mut x1).unwrap();
+        back.decode(&n2, &mut x2).unwrap();
+        assert_eq!(x1.map(f32::to_bits), x2.map(f32::to_bits));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_table_holds_the_floors_and_the_model() {
+    let data = small_data();
+    let out = train_dsk(&quick(2, 1), &data).unwrap();
+    let mut table = NrmseTable::floors(&data.train, &data.test, &[1, 10]).unwrap();
+    table.add_model("DSK", &out.model, &data.test);
+    assert_eq!(table.rows.len(), 3);
+    assert!(table.rows.iter().all(|r| r.values.len() == 2 && r.values.iter().all(|v| v.is_finite() && *v >= 0.0)));
+    // Persistence at one step is the mean step size over the range: well above zero here.
+    assert!(table.rows[0].values[0] > 1.0);
+    let md = table.markdown();
+    assert!(md.contains("persistence") && md.contains("DMDc") && md.contains("DSK"));
+}
+
+#[test]
+fn bad_configs_and_data_are_errors() {
+    let data = small_data();
+    let e = train_dsk(&DskConfig { latent_dim: 0, ..Default::default() }, &data).unwrap_err();
+    assert!(e.to_string().contains("latent_dim"), "{e}");
+    let adam = slk_train::AdamConfig { lr: -1.0, ..Default::default() };
+    let e = train_dsk(&DskConfig { adam, ..Default::default() }, &data).unwrap_err();
+    assert!(e.to_string().contains("adam.lr"), "{e}");
+    let mut no_val = data.clone();
+    no_val.validation.clear();
+    assert!(train_dsk(&quick(2, 0), &no_val).is_err());
+    let e = train_dsk(&DskConfig { horizon: 300, ..Default::default() }, &data).unwrap_err();
+    assert!(e.to_string().contains("horizon"), "{e}");
+}
