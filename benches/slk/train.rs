@@ -18,7 +18,8 @@ pub fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(windows.len() as u64));
     for d in [2usize, 4] {
         let cfg = DskConfig { latent_dim: d, ..Default::default() };
-        let (mut store, ids) = NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
+        let (mut store, ids) =
+            NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
         let mut adam = Adam::new(cfg.adam);
         let mut tape = Tape::new();
         g.bench_function(BenchmarkId::new("epoch_25k", d), |b| {

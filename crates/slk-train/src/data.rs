@@ -30,7 +30,8 @@ impl Normaliser {
             }
         }
         let u_mean: f64 = trajs.iter().flat_map(|t| &t.inputs).sum::<f64>() / m as f64;
-        let u_var: f64 = trajs.iter().flat_map(|t| &t.inputs).map(|u| (u - u_mean).powi(2)).sum::<f64>() / m as f64;
+        let u_var: f64 =
+            trajs.iter().flat_map(|t| &t.inputs).map(|u| (u - u_mean).powi(2)).sum::<f64>() / m as f64;
         let spread = |v: f64| if v > 0.0 && v.is_finite() { v.sqrt() } else { 1.0 };
         Ok(Normaliser {
             x_mean: mean.to_vec(),

@@ -21,7 +21,12 @@ pub fn state_range(trajs: &[Trajectory]) -> f64 {
 
 /// `100 · sqrt(mean_k ‖x̃_{k+t} − x_{k+t}‖²) / range` over every start k with k + t in the
 /// trajectory, where `predict(x_k, u_k..u_{k+t−1})` gives x̃_{k+t}.
-pub fn nrmse(trajs: &[Trajectory], depth: usize, range: f64, mut predict: impl FnMut(&State, &[f64]) -> State) -> f64 {
+pub fn nrmse(
+    trajs: &[Trajectory],
+    depth: usize,
+    range: f64,
+    mut predict: impl FnMut(&State, &[f64]) -> State,
+) -> f64 {
     let (mut sq, mut n) = (0.0, 0usize);
     for t in trajs {
         for k in 0..t.inputs.len().saturating_sub(depth - 1) {
@@ -136,7 +141,10 @@ impl NrmseTable {
         let range = state_range(test);
         let dmdc = Dmdc::fit(train)?;
         let rows = vec![
-            NrmseRow { method: "persistence".into(), values: depths.iter().map(|&t| nrmse(test, t, range, |x, _| *x)).collect() },
+            NrmseRow {
+                method: "persistence".into(),
+                values: depths.iter().map(|&t| nrmse(test, t, range, |x, _| *x)).collect(),
+            },
             NrmseRow {
                 method: "DMDc (full state)".into(),
                 values: depths.iter().map(|&t| nrmse(test, t, range, |x, us| dmdc.predict(x, us))).collect(),
@@ -148,7 +156,11 @@ impl NrmseTable {
     /// Adds a row for a latent model.
     pub fn add_model(&mut self, name: &str, model: &slk_core::Model, test: &[Trajectory]) {
         let range = state_range(test);
-        let values = self.depths.iter().map(|&t| nrmse(test, t, range, |x, us| latent_predict(model, x, us))).collect();
+        let values = self
+            .depths
+            .iter()
+            .map(|&t| nrmse(test, t, range, |x, us| latent_predict(model, x, us)))
+            .collect();
         self.rows.push(NrmseRow { method: name.into(), values });
     }
 

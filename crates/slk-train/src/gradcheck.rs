@@ -24,7 +24,11 @@ pub const FLOOR: f64 = 1e-4;
 
 /// Largest relative error `|g − fd| / max(|g| + |fd|, FLOOR)` between the tape's gradient of the
 /// scalar `f(inputs)` and central differences of step `h`, over every input entry.
-pub fn grad_check(inputs: &[(usize, usize, Vec<f64>)], h: f64, f: impl Fn(&mut Tape<f64>, &[Var]) -> Var) -> f64 {
+pub fn grad_check(
+    inputs: &[(usize, usize, Vec<f64>)],
+    h: f64,
+    f: impl Fn(&mut Tape<f64>, &[Var]) -> Var,
+) -> f64 {
     grad_check_worst(inputs, h, f).rel
 }
 
@@ -133,11 +137,11 @@ mod tests {
             let m = t.scale(v[0], -2.5);
             wsum(t, m, v[1])
         });
-        check("sum", &[a.clone()], |t, v| {
+        check("sum", std::slice::from_ref(&a), |t, v| {
             let s = t.square(v[0]);
             t.sum(s)
         });
-        check("mean", &[a.clone()], |t, v| {
+        check("mean", std::slice::from_ref(&a), |t, v| {
             let s = t.square(v[0]);
             t.mean(s)
         });
@@ -152,7 +156,7 @@ mod tests {
             });
         }
         // An operand used twice.
-        check("reuse", &[a.clone()], |t, v| {
+        check("reuse", std::slice::from_ref(&a), |t, v| {
             let m = t.mul(v[0], v[0]);
             let s = t.add(m, v[0]);
             t.sum(s)

@@ -116,7 +116,15 @@ impl NetIds {
     /// Adds the tape's gradients of the loaded leaves into the store's gradients.
     pub fn accumulate<T: Real>(&self, tape: &Tape<T>, vars: &NetVars, store: &mut ParamStore) {
         let leaves = [
-            vars.enc[0], vars.enc[1], vars.enc[2], vars.enc[3], vars.dec[0], vars.dec[1], vars.dec[2], vars.dec[3], vars.a,
+            vars.enc[0],
+            vars.enc[1],
+            vars.enc[2],
+            vars.enc[3],
+            vars.dec[0],
+            vars.dec[1],
+            vars.dec[2],
+            vars.dec[3],
+            vars.a,
             vars.b,
         ];
         for (id, var) in self.all().into_iter().zip(leaves) {
@@ -187,7 +195,13 @@ pub struct LossVars {
 /// `w1 L1 + w2 L2 + w3 L3` for states `xs[0..=H]` and inputs `us[0..H]` (normalised, batch
 /// rows). Each term is a mean over samples and components; L2 and L3 average the H steps of
 /// the true rollout `z̃_{t+1} = z̃_t P_A + u_t P_B` from `z̃_0 = Ψ(x_0)`.
-pub fn phase1_loss<T: Real>(t: &mut Tape<T>, v: &NetVars, xs: &[Var], us: &[Var], w: &LossWeights) -> LossVars {
+pub fn phase1_loss<T: Real>(
+    t: &mut Tape<T>,
+    v: &NetVars,
+    xs: &[Var],
+    us: &[Var],
+    w: &LossWeights,
+) -> LossVars {
     let h = us.len();
     assert_eq!(xs.len(), h + 1, "H inputs need H + 1 states");
     let z0 = encode(t, v, xs[0]);
@@ -284,10 +298,19 @@ mod tests {
         let dims = NetDims { p: 4, q: 1, d: 2, h1: 6 };
         let (store, _) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(3));
         // Inputs: every parameter, then 3 states and 2 inputs of a batch of 5 (H = 2).
-        let mut inputs: Vec<(usize, usize, Vec<f64>)> =
-            store.params.iter().map(|p| (p.rows, p.cols, p.value.iter().map(|&v| f64::from(v)).collect())).collect();
+        let mut inputs: Vec<(usize, usize, Vec<f64>)> = store
+            .params
+            .iter()
+            .map(|p| (p.rows, p.cols, p.value.iter().map(|&v| f64::from(v)).collect()))
+            .collect();
         let data = |n: usize, c: usize, s: u64| -> (usize, usize, Vec<f64>) {
-            (n, c, (0..n * c).map(|i| (((i as u64 * 7919 + s * 104729) % 997) as f64 / 997.0 - 0.5) * 2.0).collect())
+            (
+                n,
+                c,
+                (0..n * c)
+                    .map(|i| (((i as u64 * 7919 + s * 104729) % 997) as f64 / 997.0 - 0.5) * 2.0)
+                    .collect(),
+            )
         };
         for s in 0..3 {
             inputs.push(data(5, 4, s));
@@ -296,7 +319,8 @@ mod tests {
             inputs.push(data(5, 1, s));
         }
         let err = grad_check_worst(&inputs, 1e-6, |t, v| {
-            let nv = NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9] };
+            let nv =
+                NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9] };
             phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
         });
         assert!(err.rel < 1e-6, "phase-1 loss gradient: {err:?}");

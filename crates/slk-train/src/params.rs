@@ -39,7 +39,14 @@ pub struct ParamStore {
 
 impl ParamStore {
     /// Adds a parameter with the given values.
-    pub fn add(&mut self, name: &'static str, rows: usize, cols: usize, value: Vec<f32>, decay: bool) -> ParamId {
+    pub fn add(
+        &mut self,
+        name: &'static str,
+        rows: usize,
+        cols: usize,
+        value: Vec<f32>,
+        decay: bool,
+    ) -> ParamId {
         assert_eq!(value.len(), rows * cols);
         let n = value.len();
         self.params.push(Param {
@@ -87,7 +94,12 @@ impl ParamStore {
 
     /// Σ‖W‖² over decayed parameters.
     pub fn decay_norm(&self) -> f64 {
-        self.params.iter().filter(|p| p.decay).flat_map(|p| &p.value).map(|&v| f64::from(v) * f64::from(v)).sum()
+        self.params
+            .iter()
+            .filter(|p| p.decay)
+            .flat_map(|p| &p.value)
+            .map(|&v| f64::from(v) * f64::from(v))
+            .sum()
     }
 }
 

@@ -5,7 +5,12 @@ use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::{DskConfig, NrmseTable, train_dsk};
 
 fn small_data() -> Dataset {
-    Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig { trajectories: 12, ..Default::default() }, 4).unwrap()
+    Dataset::generate(
+        &Scenario::paper(1).unwrap(),
+        &DatasetConfig { trajectories: 12, ..Default::default() },
+        4,
+    )
+    .unwrap()
 }
 
 fn quick(d: usize, seed: u64) -> DskConfig {
@@ -27,7 +32,9 @@ fn training_is_deterministic_for_a_seed() {
 #[test]
 fn training_lowers_the_loss_and_the_saved_model_predicts_as_the_trained_one() {
     let data = small_data();
-    let out = train_dsk(&DskConfig { latent_dim: 4, max_epochs: 40, patience: 40, ..Default::default() }, &data).unwrap();
+    let out =
+        train_dsk(&DskConfig { latent_dim: 4, max_epochs: 40, patience: 40, ..Default::default() }, &data)
+            .unwrap();
     let first = out.history[0].val_loss;
     let best = out.history[out.best_epoch].val_loss;
     assert!(best < 0.5 * first, "validation loss {first} -> {best}");
@@ -59,7 +66,9 @@ fn the_table_holds_the_floors_and_the_model() {
     let mut table = NrmseTable::floors(&data.train, &data.test, &[1, 10]).unwrap();
     table.add_model("DSK", &out.model, &data.test);
     assert_eq!(table.rows.len(), 3);
-    assert!(table.rows.iter().all(|r| r.values.len() == 2 && r.values.iter().all(|v| v.is_finite() && *v >= 0.0)));
+    assert!(
+        table.rows.iter().all(|r| r.values.len() == 2 && r.values.iter().all(|v| v.is_finite() && *v >= 0.0))
+    );
     // Persistence at one step is the mean step size over the range: well above zero here.
     assert!(table.rows[0].values[0] > 1.0);
     let md = table.markdown();
