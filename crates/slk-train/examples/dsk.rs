@@ -2,6 +2,7 @@
 //! the NRMSE table of SPEC §6 beside the persistence and DMDc floors.
 //!
 //! `cargo run --release -p slk-train --example dsk [-- --seed 0 --trajectories 100 --out DIR]`
+//! (`--epochs`, `--horizon`, `--lr` override the paper's defaults for experiments)
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::{DskConfig, NrmseTable, train_dsk};
@@ -15,6 +16,7 @@ fn main() {
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (mut seed, mut trajectories, mut out) = (0u64, 100usize, None::<std::path::PathBuf>);
+    let mut base = DskConfig::default();
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
@@ -22,6 +24,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             "--seed" => seed = value()?.parse()?,
             "--trajectories" => trajectories = value()?.parse()?,
             "--out" => out = Some(value()?.into()),
+            "--epochs" => base.max_epochs = value()?.parse()?,
+            "--horizon" => base.horizon = value()?.parse()?,
+            "--lr" => base.adam.lr = value()?.parse()?,
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
@@ -30,7 +35,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let depths = [1, 10, 50];
     let mut table = NrmseTable::floors(&data.train, &data.test, &depths)?;
     for d in [2usize, 4] {
-        let cfg = DskConfig { latent_dim: d, seed, ..Default::default() };
+        let cfg = DskConfig { latent_dim: d, seed, ..base };
         let t0 = std::time::Instant::now();
         let outcome = train_dsk(&cfg, &data)?;
         eprintln!(

@@ -101,7 +101,7 @@ impl Windows {
         us.clear();
         let b = idx.len();
         for t in 0..=self.horizon {
-            xs.push(tape.leaf_with(b, P, |dst| {
+            xs.push(tape.input_with(b, P, |dst| {
                 for (row, &w) in dst.chunks_exact_mut(P).zip(idx) {
                     let (ti, k) = self.starts[w];
                     let at = self.state_off[ti as usize] + (k as usize + t) * P;
@@ -112,7 +112,7 @@ impl Windows {
             }));
         }
         for t in 0..self.horizon {
-            us.push(tape.leaf_with(b, Q, |dst| {
+            us.push(tape.input_with(b, Q, |dst| {
                 for (d, &w) in dst.iter_mut().zip(idx) {
                     let (ti, k) = self.starts[w];
                     *d = T::from_f64(f64::from(self.inputs[self.input_off[ti as usize] + k as usize + t]));

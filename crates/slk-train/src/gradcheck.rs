@@ -73,6 +73,7 @@ pub fn grad_check_worst(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::tape::Act;
 
     /// Deterministic values away from 0 (so ReLU has no kink within h).
     fn vals(n: usize, seed: u64) -> Vec<f64> {
@@ -105,6 +106,21 @@ mod tests {
             let m = t.matmul(v[0], v[1]);
             wsum(t, m, v[2])
         });
+        for act in [Act::Identity, Act::Relu, Act::Sigmoid] {
+            check("dense", &[a.clone(), (4, 4, vals(16, 9)), bias.clone(), w.clone()], |t, v| {
+                let m = t.dense(v[0], v[1], v[2], act);
+                wsum(t, m, v[3])
+            });
+            // Narrow output, wide input: the transposed backward kernels.
+            check(
+                "dense narrow",
+                &[(3, 10, vals(30, 10)), (10, 2, vals(20, 11)), (1, 2, vals(2, 12)), (3, 2, vals(6, 13))],
+                |t, v| {
+                    let m = t.dense(v[0], v[1], v[2], act);
+                    wsum(t, m, v[3])
+                },
+            );
+        }
         check("add_bias", &[a.clone(), bias.clone(), w.clone()], |t, v| {
             let m = t.add_bias(v[0], v[1]);
             wsum(t, m, v[2])

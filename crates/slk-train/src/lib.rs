@@ -17,4 +17,4 @@ pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk};
 pub use error::{Error, Result};
 pub use eval::{Dmdc, NrmseTable};
 pub use real::Real;
-pub use tape::{Op, Tape, Var};
+pub use tape::{Act, Op, Tape, Var};

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::params::{ParamId, ParamStore, uniform_fan_in};
 use crate::real::Real;
-use crate::tape::{Tape, Var};
+use crate::tape::{Act, Tape, Var};
 
 /// Network dimensions (SPEC §4: p = 4, q = 1, h1 = 32, d ∈ {2, 4}).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -137,21 +137,14 @@ impl NetIds {
 
 /// Ψ(x): `sigmoid(relu(x W1 + b1) W2 + b2)`.
 pub fn encode<T: Real>(t: &mut Tape<T>, v: &NetVars, x: Var) -> Var {
-    let h = t.matmul(x, v.enc[0]);
-    let h = t.add_bias(h, v.enc[1]);
-    let h = t.relu(h);
-    let z = t.matmul(h, v.enc[2]);
-    let z = t.add_bias(z, v.enc[3]);
-    t.sigmoid(z)
+    let h = t.dense(x, v.enc[0], v.enc[1], Act::Relu);
+    t.dense(h, v.enc[2], v.enc[3], Act::Sigmoid)
 }
 
 /// Ψ⁻¹(z): `relu(z V1 + c1) V2 + c2`.
 pub fn decode<T: Real>(t: &mut Tape<T>, v: &NetVars, z: Var) -> Var {
-    let h = t.matmul(z, v.dec[0]);
-    let h = t.add_bias(h, v.dec[1]);
-    let h = t.relu(h);
-    let x = t.matmul(h, v.dec[2]);
-    t.add_bias(x, v.dec[3])
+    let h = t.dense(z, v.dec[0], v.dec[1], Act::Relu);
+    t.dense(h, v.dec[2], v.dec[3], Act::Identity)
 }
 
 /// One latent step `z · P_A + u · P_B`.

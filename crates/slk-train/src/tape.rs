@@ -11,11 +11,24 @@ use crate::real::Real;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Var(usize);
 
+/// The activation fused into a [`Op::Dense`] layer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    /// None: `x W + b`.
+    Identity,
+    /// max(·, 0).
+    Relu,
+    /// 1 / (1 + e^−·).
+    Sigmoid,
+}
+
 /// What produced a node.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Op<T> {
     /// A value given from outside (an input or a parameter).
     Leaf,
+    /// A fused layer `act(x · w + b)` (x m×k, w k×n, b 1×n).
+    Dense(Var, Var, Var, Act),
     /// Matrix product `a (m×k) · b (k×n)`.
     MatMul(Var, Var),
     /// `a (m×n)` plus the row vector `b (1×n)` on every row.
@@ -50,6 +63,8 @@ struct Node<T> {
     cols: usize,
     off: usize,
     op: Op<T>,
+    /// Whether any leaf below it asks for a gradient (data inputs do not).
+    needs_grad: bool,
 }
 
 /// The tape: nodes, their values and (after [`Tape::backward`]) their gradients.
@@ -60,12 +75,21 @@ pub struct Tape<T> {
     vals: Vec<T>,
     used: usize,
     grads: Vec<T>,
+    tmp: Vec<T>,
+    tmp2: Vec<T>,
 }
 
 impl<T: Real> Tape<T> {
     /// An empty tape.
     pub fn new() -> Self {
-        Tape { nodes: Vec::new(), vals: Vec::new(), used: 0, grads: Vec::new() }
+        Tape {
+            nodes: Vec::new(),
+            vals: Vec::new(),
+            used: 0,
+            grads: Vec::new(),
+            tmp: Vec::new(),
+            tmp2: Vec::new(),
+        }
     }
 
     /// Forgets every node, keeping the buffers' capacity.
@@ -104,12 +128,28 @@ impl<T: Real> Tape<T> {
 
     /// Appends a node whose value every op then writes in full (so the buffer is not cleared).
     fn push(&mut self, rows: usize, cols: usize, op: Op<T>) -> Var {
+        let needs = |v: Var| self.nodes[v.0].needs_grad;
+        let needs_grad = match op {
+            Op::Leaf => true,
+            Op::Dense(x, w, b, _) => needs(x) || needs(w) || needs(b),
+            Op::MatMul(a, b) | Op::AddBias(a, b) | Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) => {
+                needs(a) || needs(b)
+            }
+            Op::Relu(a)
+            | Op::Sigmoid(a)
+            | Op::Square(a)
+            | Op::Sum(a)
+            | Op::Mean(a)
+            | Op::Scale(a, _)
+            | Op::SoftMin(a, _)
+            | Op::SoftMax(a, _) => needs(a),
+        };
         let off = self.used;
         self.used += rows * cols;
         if self.vals.len() < self.used {
             self.vals.resize(self.used, T::ZERO);
         }
-        self.nodes.push(Node { rows, cols, off, op });
+        self.nodes.push(Node { rows, cols, off, op, needs_grad });
         Var(self.nodes.len() - 1)
     }
 
@@ -132,6 +172,48 @@ impl<T: Real> Tape<T> {
         let v = self.push(rows, cols, Op::Leaf);
         let r = self.range(v);
         fill(&mut self.vals[r]);
+        v
+    }
+
+    /// A leaf that needs no gradient (data): backward skips everything only it feeds.
+    pub fn input_with(&mut self, rows: usize, cols: usize, fill: impl FnOnce(&mut [T])) -> Var {
+        let v = self.leaf_with(rows, cols, fill);
+        self.nodes[v.0].needs_grad = false;
+        v
+    }
+
+    /// Whether backward computes a gradient for `v`.
+    pub fn needs_grad(&self, v: Var) -> bool {
+        self.nodes[v.0].needs_grad
+    }
+
+    /// The fused layer `act(x · w + b)`: one node instead of three, one pass over its output.
+    pub fn dense(&mut self, x: Var, w: Var, b: Var, act: Act) -> Var {
+        let ((m, k), (k2, n)) = (self.shape(x), self.shape(w));
+        assert_eq!(k, k2, "dense inner dimensions");
+        assert_eq!(self.shape(b), (1, n), "bias must be 1 × cols");
+        let v = self.push(m, n, Op::Dense(x, w, b, act));
+        let (rx, rw, rb, rv) = (self.range(x), self.range(w), self.range(b), self.range(v));
+        let (src, dst) = self.vals.split_at_mut(rv.start);
+        let out = &mut dst[..m * n];
+        matmul_acc(&src[rx], &src[rw], out, m, k, n);
+        let bias = &src[rb];
+        for row in out.chunks_exact_mut(n) {
+            for (y, &bj) in row.iter_mut().zip(bias) {
+                let pre = *y + bj;
+                *y = match act {
+                    Act::Identity => pre,
+                    Act::Relu => {
+                        if pre > T::ZERO {
+                            pre
+                        } else {
+                            T::ZERO
+                        }
+                    }
+                    Act::Sigmoid => T::ONE / (T::ONE + (-pre).exp()),
+                };
+            }
+        }
         v
     }
 
@@ -273,17 +355,70 @@ impl<T: Real> Tape<T> {
         self.grads[r].iter_mut().for_each(|g| *g = T::ONE);
         for i in (0..=out.0).rev() {
             let node = self.nodes[i];
+            if !node.needs_grad {
+                continue;
+            }
             let rv = node.off..node.off + node.rows * node.cols;
             match node.op {
                 Op::Leaf => {}
+                Op::Dense(x, w, b, act) => {
+                    let ((m, k), n) = (self.shape(x), node.cols);
+                    let (rx, rw, rb) = (self.range(x), self.range(w), self.range(b));
+                    // The gradient at the pre-activation, in a scratch buffer.
+                    self.tmp.clear();
+                    let (g, y) = (&self.grads[rv.clone()], &self.vals[rv.clone()]);
+                    match act {
+                        Act::Identity => self.tmp.extend_from_slice(g),
+                        Act::Relu => {
+                            self.tmp.extend(g.iter().zip(y).map(|(&g, &y)| if y > T::ZERO { g } else { T::ZERO }))
+                        }
+                        Act::Sigmoid => self.tmp.extend(g.iter().zip(y).map(|(&g, &y)| g * y * (T::ONE - y))),
+                    }
+                    let dpre = &self.tmp[..];
+                    let g_lo = &mut self.grads[..rv.start];
+                    if self.nodes[w.0].needs_grad {
+                        if n < 8 && k >= 8 {
+                            tn_narrow(
+                                &self.vals[rx.clone()],
+                                dpre,
+                                &mut g_lo[rw.clone()],
+                                m,
+                                k,
+                                n,
+                                &mut self.tmp2,
+                            );
+                        } else {
+                            matmul_tn_acc(&self.vals[rx.clone()], dpre, &mut g_lo[rw.clone()], m, k, n);
+                        }
+                    }
+                    if self.nodes[b.0].needs_grad {
+                        let gb = &mut g_lo[rb];
+                        for row in dpre.chunks_exact(n) {
+                            for (gb, &d) in gb.iter_mut().zip(row) {
+                                *gb += d;
+                            }
+                        }
+                    }
+                    if self.nodes[x.0].needs_grad {
+                        if n < 8 && k >= 8 {
+                            nt_narrow(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k, &mut self.tmp2);
+                        } else {
+                            matmul_nt_acc(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k);
+                        }
+                    }
+                }
                 Op::MatMul(a, b) => {
                     let ((m, k), (_, n)) = (self.shape(a), self.shape(b));
                     let (ra, rb) = (self.range(a), self.range(b));
                     // dA += dC · Bᵀ, dB += Aᵀ · dC. Operands come before the result.
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
                     let dc = &g_hi[..m * n];
-                    matmul_nt_acc(dc, &self.vals[rb.clone()], &mut g_lo[ra.clone()], m, n, k);
-                    matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n);
+                    if self.nodes[a.0].needs_grad {
+                        matmul_nt_acc(dc, &self.vals[rb.clone()], &mut g_lo[ra.clone()], m, n, k);
+                    }
+                    if self.nodes[b.0].needs_grad {
+                        matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n);
+                    }
                 }
                 Op::AddBias(a, b) => {
                     let n = node.cols;
@@ -358,8 +493,8 @@ impl<T: Real> Tape<T> {
     }
 }
 
-/// Calls `$f::<N>` for the common widths and the runtime-width version otherwise; every
-/// version performs the same operations in the same order, so results agree bit for bit.
+/// Calls `$f::<N>` for the common widths and the runtime-width version otherwise; both
+/// perform the same operations in the same order, so results agree bit for bit.
 macro_rules! by_width {
     ($n:expr, $f:ident, $dynf:ident, $($arg:expr),*) => {
         match $n {
@@ -427,6 +562,39 @@ fn nt_dyn<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize
                 s += *x * *y;
             }
             *g += s;
+        }
+    }
+}
+
+/// [`matmul_nt_acc`] for a narrow n (< 8) and a wide k: with bᵀ (n × k) made once, each row
+/// of da gets n contiguous multiply-adds of length k instead of k dot products of length n.
+fn nt_narrow<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize, bt: &mut Vec<T>) {
+    bt.clear();
+    bt.extend((0..n).flat_map(|j| (0..k).map(move |l| b[l * n + j])));
+    for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(n)).take(m) {
+        for (&d, btrow) in drow.iter().zip(bt.chunks_exact(k)) {
+            for (g, &w) in darow.iter_mut().zip(btrow) {
+                *g += d * w;
+            }
+        }
+    }
+}
+
+/// [`matmul_tn_acc`] for a narrow n (< 8) and a wide k: accumulate dbᵀ (n × k) row by row with
+/// contiguous multiply-adds of length k, then add it into db.
+fn tn_narrow<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize, dbt: &mut Vec<T>) {
+    dbt.clear();
+    dbt.resize(n * k, T::ZERO);
+    for (arow, drow) in a.chunks_exact(k).zip(dc.chunks_exact(n)).take(m) {
+        for (&d, trow) in drow.iter().zip(dbt.chunks_exact_mut(k)) {
+            for (g, &x) in trow.iter_mut().zip(arow) {
+                *g += d * x;
+            }
+        }
+    }
+    for l in 0..k {
+        for j in 0..n {
+            db[l * n + j] += dbt[j * k + l];
         }
     }
 }
