@@ -86,12 +86,13 @@ impl Lin {
         if self.terms.len() == 1 { Some(&self.terms[0]) } else { None }
     }
 
-    /// d(value)/d(column) for each column (the expression is linear).
-    pub fn add_derivative(&self, scale: f64, d: &mut [f64]) {
+    /// Adds `scale · d(value)/d(column)` at sample k into `grad[column][k]` (the expression is
+    /// linear, so the derivative is the signed coefficient of each column's terms).
+    pub fn add_gradient(&self, scale: f64, k: usize, grad: &mut [Vec<f64>]) {
         for t in &self.terms {
             if let Src::Col(c) = t.src {
                 let s = if t.negative { -1.0 } else { 1.0 };
-                d[c] += scale * s * t.coef.unwrap_or(1.0);
+                grad[c][k] += scale * s * t.coef.unwrap_or(1.0);
             }
         }
     }

@@ -128,7 +128,6 @@ pub fn smooth_gradient(
     let root = prog.root();
     adj[root][at] = 1.0;
     let mut grad = vec![vec![0.0; n]; prog.columns];
-    let mut dcoef = vec![0.0; prog.columns];
     for node in (0..prog.ops.len()).rev() {
         let ad = core::mem::take(&mut adj[node]);
         for k in (0..n).filter(|&k| ad[k] != 0.0) {
@@ -137,13 +136,9 @@ pub fn smooth_gradient(
             match &prog.ops[node] {
                 Op::True | Op::False => {}
                 Op::Pred { lhs, rhs, flip } => {
-                    dcoef.iter_mut().for_each(|d| *d = 0.0);
-                    let sign = if *flip { -1.0 } else { 1.0 };
-                    lhs.add_derivative(sign, &mut dcoef);
-                    rhs.add_derivative(-sign, &mut dcoef);
-                    for (c, d) in dcoef.iter().enumerate() {
-                        grad[c][k] += g * d;
-                    }
+                    let s = if *flip { -g } else { g };
+                    lhs.add_gradient(s, k, &mut grad);
+                    rhs.add_gradient(-s, k, &mut grad);
                 }
                 Op::Not(c) => adj[*c][k] -= g,
                 Op::And(x, y) | Op::Or(x, y) => {
