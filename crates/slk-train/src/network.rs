@@ -186,8 +186,9 @@ pub struct LossVars {
 }
 
 /// `w1 L1 + w2 L2 + w3 L3` for states `xs[0..=H]` and inputs `us[0..H]` (normalised, batch
-/// rows). Each term is a mean over samples and components; L2 and L3 average the H steps of
-/// the true rollout `z̃_{t+1} = z̃_t P_A + u_t P_B` from `z̃_0 = Ψ(x_0)`.
+/// rows). As SPEC §4 writes them, each term is a squared norm ‖·‖² (summed over components)
+/// averaged over samples; L2 and L3 also average the H steps of the true rollout
+/// `z̃_{t+1} = z̃_t P_A + u_t P_B` from `z̃_0 = Ψ(x_0)`.
 pub fn phase1_loss<T: Real>(
     t: &mut Tape<T>,
     v: &NetVars,
@@ -197,11 +198,14 @@ pub fn phase1_loss<T: Real>(
 ) -> LossVars {
     let h = us.len();
     assert_eq!(xs.len(), h + 1, "H inputs need H + 1 states");
+    // mean over samples of ‖·‖² = (mean over entries) × components.
+    let (p, d) = (T::from_f64(t.shape(xs[0]).1 as f64), T::from_f64(t.shape(v.a).0 as f64));
     let z0 = encode(t, v, xs[0]);
     let rec = decode(t, v, z0);
     let e = t.sub(xs[0], rec);
     let e = t.square(e);
     let l1 = t.mean(e);
+    let l1 = t.scale(l1, p);
     let mut z = z0;
     let (mut l2, mut l3): (Option<Var>, Option<Var>) = (None, None);
     for step in 0..h {
@@ -210,10 +214,12 @@ pub fn phase1_loss<T: Real>(
         let e = t.sub(zt, z);
         let e = t.square(e);
         let m2 = t.mean(e);
+        let m2 = t.scale(m2, d);
         let xt = decode(t, v, z);
         let e = t.sub(xs[step + 1], xt);
         let e = t.square(e);
         let m3 = t.mean(e);
+        let m3 = t.scale(m3, p);
         l2 = Some(match l2 {
             None => m2,
             Some(acc) => t.add(acc, m2),

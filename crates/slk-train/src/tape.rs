@@ -369,9 +369,9 @@ impl<T: Real> Tape<T> {
                     let (g, y) = (&self.grads[rv.clone()], &self.vals[rv.clone()]);
                     match act {
                         Act::Identity => self.tmp.extend_from_slice(g),
-                        Act::Relu => {
-                            self.tmp.extend(g.iter().zip(y).map(|(&g, &y)| if y > T::ZERO { g } else { T::ZERO }))
-                        }
+                        Act::Relu => self
+                            .tmp
+                            .extend(g.iter().zip(y).map(|(&g, &y)| if y > T::ZERO { g } else { T::ZERO })),
                         Act::Sigmoid => self.tmp.extend(g.iter().zip(y).map(|(&g, &y)| g * y * (T::ONE - y))),
                     }
                     let dpre = &self.tmp[..];
