@@ -57,7 +57,7 @@ impl Adam {
         for p in store.params.iter_mut().filter(|p| p.trainable) {
             let decay = if p.decay { wd } else { 0.0 };
             for i in 0..p.value.len() {
-                let g = p.grad[i] + decay * p.value[i];
+                let g = tiny_to_zero(p.grad[i] + decay * p.value[i]);
                 p.m[i] = flush(b1 * p.m[i] + (1.0 - b1) * g);
                 p.v[i] = flush(b2 * p.v[i] + (1.0 - b2) * g * g);
                 p.value[i] -= step * p.m[i] / (p.v[i].sqrt() + eps);
@@ -71,6 +71,12 @@ impl Adam {
 #[inline]
 fn flush(x: f32) -> f32 {
     if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
+}
+
+/// Gradients below 1e-19 square to subnormals: treat them as zero.
+#[inline]
+fn tiny_to_zero(g: f32) -> f32 {
+    if g.abs() < 1e-19 { 0.0 } else { g }
 }
 
 #[cfg(test)]

@@ -210,7 +210,7 @@ impl<T: Real> Tape<T> {
                             T::ZERO
                         }
                     }
-                    Act::Sigmoid => T::ONE / (T::ONE + (-pre).exp()),
+                    Act::Sigmoid => sigmoid(pre),
                 };
             }
         }
@@ -273,7 +273,7 @@ impl<T: Real> Tape<T> {
 
     /// The logistic sigmoid.
     pub fn sigmoid(&mut self, a: Var) -> Var {
-        self.unary(a, Op::Sigmoid(a), |x| T::ONE / (T::ONE + (-x).exp()))
+        self.unary(a, Op::Sigmoid(a), sigmoid)
     }
 
     /// a + b.
@@ -491,6 +491,23 @@ impl<T: Real> Tape<T> {
             *ga += f(xa, yv, g);
         }
     }
+}
+
+/// The logistic sigmoid with its input clamped to [−30, 30], as slk-core's: past ≈ ±87
+/// e^−x and the outputs come out subnormal and stall the FPU, in the forward pass and in the
+/// gradients behind it. In f32 the result is exactly 1 from x ≈ 17 on, and below −30 it
+/// stays at sigmoid(−30) ≈ 9.4e-14 instead of going on towards 0.
+#[inline]
+fn sigmoid<T: Real>(x: T) -> T {
+    let cap = T::from_f64(30.0);
+    let x = if x > cap {
+        cap
+    } else if x < -cap {
+        -cap
+    } else {
+        x
+    };
+    T::ONE / (T::ONE + (-x).exp())
 }
 
 /// Calls `$f::<N>` for the common widths and the runtime-width version otherwise; both
