@@ -59,6 +59,33 @@ pub struct NetVars {
     pub a: Var,
     /// P_B leaf.
     pub b: Var,
+    /// LSK adapters Q_A = L_Aᵀ and Q_B = L_Bᵀ (d × d), when present.
+    pub lsk: Option<(Var, Var)>,
+}
+
+impl NetVars {
+    /// The encoder's second-layer weight leaf.
+    pub fn enc_w2(&self) -> Var {
+        self.enc[2]
+    }
+}
+
+/// Where an LSK block's adapters live: Q_A = L_Aᵀ, Q_B = L_Bᵀ (d × d each), so
+/// `z' = z · P_A · Q_A + u · P_B · Q_B` is `L_A D_A z + L_B D_B u` in row form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LskIds {
+    /// Q_A.
+    pub qa: ParamId,
+    /// Q_B.
+    pub qb: ParamId,
+}
+
+impl LskIds {
+    /// Adds identity adapters (SPEC §4: L_A, L_B start at the identity).
+    pub fn add_identity(store: &mut ParamStore, d: usize) -> LskIds {
+        let eye: Vec<f32> = (0..d * d).map(|i| if i / d == i % d { 1.0 } else { 0.0 }).collect();
+        LskIds { qa: store.add("lsk.a", d, d, eye.clone(), true), qb: store.add("lsk.b", d, d, eye, true) }
+    }
 }
 
 impl NetIds {
@@ -101,6 +128,16 @@ impl NetIds {
 
     /// Puts every parameter on `tape` as a leaf (converted to T).
     pub fn load<T: Real>(&self, tape: &mut Tape<T>, store: &ParamStore) -> NetVars {
+        self.load_with(tape, store, None)
+    }
+
+    /// [`NetIds::load`] with an optional LSK block.
+    pub fn load_with<T: Real>(
+        &self,
+        tape: &mut Tape<T>,
+        store: &ParamStore,
+        lsk: Option<&LskIds>,
+    ) -> NetVars {
         let mut leaf = |id: ParamId| {
             let p = store.get(id);
             tape.leaf_with(p.rows, p.cols, |dst| {
@@ -110,11 +147,30 @@ impl NetIds {
             })
         };
         let v: Vec<Var> = self.all().into_iter().map(&mut leaf).collect();
-        NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9] }
+        let lsk = lsk.map(|l| (leaf(l.qa), leaf(l.qb)));
+        NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9], lsk }
     }
 
     /// Adds the tape's gradients of the loaded leaves into the store's gradients.
     pub fn accumulate<T: Real>(&self, tape: &Tape<T>, vars: &NetVars, store: &mut ParamStore) {
+        self.accumulate_with(tape, vars, store, None)
+    }
+
+    /// [`NetIds::accumulate`] with an optional LSK block.
+    pub fn accumulate_with<T: Real>(
+        &self,
+        tape: &Tape<T>,
+        vars: &NetVars,
+        store: &mut ParamStore,
+        lsk: Option<&LskIds>,
+    ) {
+        if let (Some(ids), Some((qa, qb))) = (lsk, vars.lsk) {
+            for (id, var) in [(ids.qa, qa), (ids.qb, qb)] {
+                for (g, t) in store.get_mut(id).grad.iter_mut().zip(tape.grad(var)) {
+                    *g += t.to_f64() as f32;
+                }
+            }
+        }
         let leaves = [
             vars.enc[0],
             vars.enc[1],
@@ -147,10 +203,14 @@ pub fn decode<T: Real>(t: &mut Tape<T>, v: &NetVars, z: Var) -> Var {
     t.dense(h, v.dec[2], v.dec[3], Act::Identity)
 }
 
-/// One latent step `z · P_A + u · P_B`.
+/// One latent step `z · P_A + u · P_B`, or `z · P_A · Q_A + u · P_B · Q_B` with an LSK block.
 pub fn koopman_step<T: Real>(t: &mut Tape<T>, v: &NetVars, z: Var, u: Var) -> Var {
-    let za = t.matmul(z, v.a);
-    let ub = t.matmul(u, v.b);
+    let mut za = t.matmul(z, v.a);
+    let mut ub = t.matmul(u, v.b);
+    if let Some((qa, qb)) = v.lsk {
+        za = t.matmul(za, qa);
+        ub = t.matmul(ub, qb);
+    }
     t.add(za, ub)
 }
 
@@ -258,6 +318,17 @@ pub fn to_core_model(
     dims: NetDims,
     norm: &Normaliser,
 ) -> Result<slk_core::Model, slk_core::ModelError> {
+    to_core_model_with(store, ids, None, dims, norm)
+}
+
+/// [`to_core_model`] with an optional LSK block (L_A = Q_Aᵀ, L_B = Q_Bᵀ).
+pub fn to_core_model_with(
+    store: &ParamStore,
+    ids: &NetIds,
+    lsk: Option<&LskIds>,
+    dims: NetDims,
+    norm: &Normaliser,
+) -> Result<slk_core::Model, slk_core::ModelError> {
     let NetDims { q, d, .. } = dims;
     let v = |id: ParamId| store.get(id).value.as_slice();
     let transpose = |m: &[f32], rows: usize, cols: usize| -> Vec<f32> {
@@ -265,6 +336,7 @@ pub fn to_core_model(
     };
     let d_a = transpose(v(ids.a), d, d);
     let d_b = transpose(v(ids.b), q, d);
+    let adapters = lsk.map(|l| (transpose(v(l.qa), d, d), transpose(v(l.qb), d, d)));
     let f32s = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<_>>();
     let (x_mean, x_std, u_scale) = (f32s(&norm.x_mean), f32s(&norm.x_std), f32s(&norm.u_scale));
     slk_core::Model::from_parts(&slk_core::ModelParts {
@@ -282,7 +354,7 @@ pub fn to_core_model(
         dec_b2: v(ids.dec_b2),
         d_a: &d_a,
         d_b: &d_b,
-        lsk: None,
+        lsk: adapters.as_ref().map(|(a, b)| (a.as_slice(), b.as_slice())),
     })
 }
 
@@ -318,10 +390,30 @@ mod tests {
             inputs.push(data(5, 1, s));
         }
         let err = grad_check_worst(&inputs, 1e-6, |t, v| {
-            let nv =
-                NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9] };
+            let nv = NetVars {
+                enc: [v[0], v[1], v[2], v[3]],
+                dec: [v[4], v[5], v[6], v[7]],
+                a: v[8],
+                b: v[9],
+                lsk: None,
+            };
             phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
         });
         assert!(err.rel < 1e-6, "phase-1 loss gradient: {err:?}");
+        // The same with an LSK block (adapters away from the identity so they matter).
+        let mut with = inputs.clone();
+        with.push(data(2, 2, 7));
+        with.push(data(2, 2, 8));
+        let err = grad_check_worst(&with, 1e-6, |t, v| {
+            let nv = NetVars {
+                enc: [v[0], v[1], v[2], v[3]],
+                dec: [v[4], v[5], v[6], v[7]],
+                a: v[8],
+                b: v[9],
+                lsk: Some((v[15], v[16])),
+            };
+            phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
+        });
+        assert!(err.rel < 1e-6, "phase-2 loss gradient: {err:?}");
     }
 }

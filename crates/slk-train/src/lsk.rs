@@ -1,0 +1,414 @@
+//! Phase 2 (SPEC §4): per target system, adapt the reference model with identity-initialised
+//! LSK adapters L_A, L_B while D_A, D_B stay frozen, fine-tuning Ψ and Ψ⁻¹ on a tenth of the
+//! data, with the logic loss L4 = ReLU(−ρ(s, φ̃)) of the mined latent rule.
+//!
+//! The latent rule (interpretation, SPEC §4): s is the first latent component of the one-step
+//! predictions along a trajectory; `φ̃ = always[a,b]((s >= β̃ − ε̃) && (s <= β̃ + ε̃))` with β̃ the
+//! median of the encoded first component over the rule window of system j's training data and
+//! ε̃ its `quantile`-th absolute deviation, mined after `mine_after` epochs. The loss gradient
+//! comes from slk-stl (exact sub-gradient or smooth) and enters the tape as the constant
+//! `∂L4/∂s` dotted with the predictions, whose gradient is exactly that.
+
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use slk_sim::{Dataset, Trajectory};
+use slk_stl::{Formula, Params, Ties, Trace};
+
+use crate::adam::{Adam, AdamConfig};
+use crate::data::Windows;
+use crate::dsk::DskOutcome;
+use crate::error::{Error, Result};
+use crate::network::{
+    LossWeights, LskIds, NetIds, NetVars, Normaliser, encode, koopman_step, phase1_loss, to_core_model_with,
+};
+use crate::params::ParamStore;
+use crate::real::Real;
+use crate::tape::{Tape, Var};
+
+/// How the logic loss is differentiated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum LogicGradient {
+    /// Exact robustness, sub-gradient through the arg-min (default); ties to the first.
+    Exact,
+    /// Smooth robustness with this temperature.
+    Smooth {
+        /// Soft min/max temperature.
+        temperature: f64,
+    },
+}
+
+/// Phase-2 settings; defaults follow SPEC §4.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LskConfig {
+    /// L1–L3 weights (default 0.1, 0.75, 0.75).
+    pub weights: LossWeights,
+    /// L4 weight (default 0.1).
+    pub logic_weight: f64,
+    /// How L4 is differentiated (default exact).
+    pub logic_gradient: LogicGradient,
+    /// First and last sample of the rule window (default 151, 251).
+    pub rule_window: (u64, u64),
+    /// Quantile of |s − β̃| giving ε̃ (default 0.95; 0 gives the literal rule ε̃ = 0).
+    pub quantile: f64,
+    /// Epochs before the rule is mined and L4 switched on (default 3).
+    pub mine_after: usize,
+    /// Optimiser (default SPEC §4's).
+    pub adam: AdamConfig,
+    /// Batch size of the windows (default 256).
+    pub batch_size: usize,
+    /// Epoch cap (default 50).
+    pub max_epochs: usize,
+    /// Early-stopping patience (default 10).
+    pub patience: usize,
+    /// Seed of the shuffling (default 0).
+    pub seed: u64,
+}
+
+impl Default for LskConfig {
+    fn default() -> Self {
+        LskConfig {
+            weights: LossWeights::default(),
+            logic_weight: 0.1,
+            logic_gradient: LogicGradient::Exact,
+            rule_window: (151, 251),
+            quantile: 0.95,
+            mine_after: 3,
+            adam: AdamConfig::default(),
+            batch_size: 256,
+            max_epochs: 50,
+            patience: 10,
+            seed: 0,
+        }
+    }
+}
+
+impl LskConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field, reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
+        if !(self.logic_weight.is_finite() && self.logic_weight >= 0.0) {
+            return bad("logic_weight", "must be finite and >= 0");
+        }
+        if let LogicGradient::Smooth { temperature } = self.logic_gradient
+            && !(temperature.is_finite() && temperature > 0.0)
+        {
+            return bad("logic_gradient.temperature", "must be finite and > 0");
+        }
+        if self.rule_window.0 > self.rule_window.1 {
+            return bad("rule_window", "first sample must be <= last");
+        }
+        if !(0.0..=1.0).contains(&self.quantile) {
+            return bad("quantile", "must be in [0, 1]");
+        }
+        if self.batch_size == 0 || self.max_epochs == 0 {
+            return bad("batch_size/max_epochs", "must be >= 1");
+        }
+        Ok(())
+    }
+}
+
+/// The mined latent rule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LatentRule {
+    /// β̃.
+    pub beta: f64,
+    /// ε̃.
+    pub epsilon: f64,
+    /// The rule as STL text over the signal `s`.
+    pub text: String,
+}
+
+impl LatentRule {
+    fn formula(&self) -> Formula {
+        slk_stl::parse(&self.text).expect("the rule text is generated in the grammar")
+    }
+}
+
+/// What phase 2 returns.
+#[derive(Debug, Clone)]
+pub struct LskOutcome {
+    /// The deployable model with its LSK block (best validation weights).
+    pub model: slk_core::Model,
+    /// The parameters (DSK frozen, adapters and fine-tuned networks).
+    pub store: ParamStore,
+    /// Network blocks.
+    pub ids: NetIds,
+    /// Adapter blocks.
+    pub lsk: LskIds,
+    /// The latent rule, once mined.
+    pub rule: Option<LatentRule>,
+    /// Per-epoch (train, validation) loss, L4 included once the rule is mined.
+    pub history: Vec<(f64, f64)>,
+    /// Epoch whose weights were kept.
+    pub best_epoch: usize,
+}
+
+/// One trajectory, normalised, as the logic loss uses it.
+struct NormTraj {
+    x: Vec<f32>,
+    u: Vec<f32>,
+    steps: usize,
+}
+
+fn normalise(t: &Trajectory, norm: &Normaliser) -> NormTraj {
+    let x = t
+        .states
+        .iter()
+        .flat_map(|s| (0..4).map(move |i| ((s[i] - norm.x_mean[i]) / norm.x_std[i]) as f32))
+        .collect();
+    let u = t.inputs.iter().map(|&u| (u / norm.u_scale[0]) as f32).collect();
+    NormTraj { x, u, steps: t.inputs.len() }
+}
+
+/// Builds the one-step latent predictions of a trajectory on the tape: rows k = 0..T−1 hold
+/// z̃_{k+1}; returns them and Ψ(x_0)'s first component.
+fn predictions<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj) -> (Var, T) {
+    let n = tr.steps;
+    let conv =
+        |d: &mut [T], s: &[f32]| d.iter_mut().zip(s).for_each(|(d, &s)| *d = T::from_f64(f64::from(s)));
+    let x = t.input_with(n, 4, |d| conv(d, &tr.x[..n * 4]));
+    let u = t.input_with(n, 1, |d| conv(d, &tr.u));
+    let z = encode(t, nv, x);
+    let s0 = t.value(z)[0];
+    (koopman_step(t, nv, z, u), s0)
+}
+
+/// L4 = ReLU(−ρ) at time 0 and ∂L4/∂s for the signal s = (s_0, z̃_1[0], …, z̃_T[0]).
+fn logic_loss(rule: &Formula, s: Vec<f64>, grad_mode: LogicGradient) -> Result<(f64, Vec<f64>)> {
+    let trace = Trace::new([("s", s)]).map_err(|e| Error::Data(format!("latent trace: {e}")))?;
+    let (rho, g) = match grad_mode {
+        LogicGradient::Exact => slk_stl::robustness_gradient(rule, &trace, &Params::new(), 0, Ties::First),
+        LogicGradient::Smooth { temperature } => {
+            slk_stl::smooth_gradient(rule, &trace, &Params::new(), temperature, 0)
+        }
+    }
+    .map_err(|e| Error::Data(format!("logic loss: {e}")))?;
+    if rho < 0.0 { Ok((-rho, g[0].iter().map(|v| -v).collect())) } else { Ok((0.0, vec![0.0; trace.len()])) }
+}
+
+/// Adds `w · L4` of one trajectory to the tape as `w · Σ_k (∂L4/∂s_k) z̃_k[0]` and returns
+/// (surrogate node, L4 value).
+fn logic_term<T: Real>(
+    t: &mut Tape<T>,
+    nv: &NetVars,
+    tr: &NormTraj,
+    rule: &Formula,
+    cfg: &LskConfig,
+) -> Result<(Var, f64)> {
+    let (pred, s0) = predictions(t, nv, tr);
+    let d = t.shape(pred).1;
+    let mut s = Vec::with_capacity(tr.steps + 1);
+    s.push(s0.to_f64());
+    s.extend(t.value(pred).chunks_exact(d).map(|row| row[0].to_f64()));
+    let (l4, g) = logic_loss(rule, s, cfg.logic_gradient)?;
+    let w = cfg.logic_weight;
+    let gleaf = t.input_with(tr.steps, d, |dst| {
+        dst.iter_mut().for_each(|v| *v = T::ZERO);
+        for k in 0..tr.steps {
+            dst[k * d] = T::from_f64(w * g[k + 1]);
+        }
+    });
+    let prod = t.mul(pred, gleaf);
+    Ok((t.sum(prod), l4))
+}
+
+/// Mines β̃ and ε̃ from the first latent component of Ψ over the rule window of `trajs`.
+fn mine(model: &slk_core::Model, trajs: &[Trajectory], cfg: &LskConfig) -> Result<LatentRule> {
+    let d = model.dims().d;
+    let (a, b) = (cfg.rule_window.0 as usize, cfg.rule_window.1 as usize);
+    let mut z = vec![0f32; d];
+    let mut vals = Vec::new();
+    for t in trajs {
+        for x in t.states.iter().skip(a).take(b + 1 - a) {
+            model.encode(&x.map(|v| v as f32), &mut z)?;
+            vals.push(f64::from(z[0]));
+        }
+    }
+    if vals.is_empty() {
+        return Err(Error::Data("no sample in the rule window to mine the latent rule from".into()));
+    }
+    let quantile = |v: &mut Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q).round() as usize]
+    };
+    let beta = quantile(&mut vals.clone(), 0.5);
+    let mut dev: Vec<f64> = vals.iter().map(|v| (v - beta).abs()).collect();
+    let epsilon = quantile(&mut dev, cfg.quantile);
+    let text = format!("always[{a},{b}]((s >= {}) && (s <= {}))", beta - epsilon, beta + epsilon);
+    Ok(LatentRule { beta, epsilon, text })
+}
+
+/// Phase 2 for one target system from the reference model `dsk` and the system's data.
+pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<LskOutcome> {
+    cfg.validate()?;
+    let dims = dsk.dims;
+    let norm = dsk.norm.clone();
+    let mut store = dsk.store.clone();
+    let ids = dsk.ids;
+    for id in [ids.a, ids.b] {
+        store.get_mut(id).trainable = false;
+    }
+    let lsk = LskIds::add_identity(&mut store, dims.d);
+    let train = Windows::new(&data.train, &norm, 1);
+    let val = Windows::new(&data.validation, &norm, 1);
+    if train.is_empty() || val.is_empty() {
+        return Err(Error::Data("phase 2 needs training and validation windows".into()));
+    }
+    let train_tr: Vec<NormTraj> = data.train.iter().map(|t| normalise(t, &norm)).collect();
+    let val_tr: Vec<NormTraj> = data.validation.iter().map(|t| normalise(t, &norm)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    rng.set_stream(2);
+    let mut adam = Adam::new(cfg.adam);
+    let mut tape = Tape::<f32>::new();
+    let (mut xs, mut us) = (Vec::new(), Vec::new());
+    let mut order: Vec<usize> = (0..train.len()).collect();
+    let (mut rule, mut formula): (Option<LatentRule>, Option<Formula>) = (None, None);
+    let mut history = Vec::new();
+    let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
+    let mut next_traj = 0usize;
+    for epoch in 0..cfg.max_epochs {
+        if epoch == cfg.mine_after && cfg.logic_weight > 0.0 {
+            let m = to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?;
+            let r = mine(&m, &data.train, cfg)?;
+            formula = Some(r.formula());
+            rule = Some(r);
+            // The loss changes from here on: earlier epochs are not comparable.
+            best = f64::INFINITY;
+        }
+        order.shuffle(&mut rng);
+        let mut sum = 0.0;
+        for chunk in order.chunks(cfg.batch_size) {
+            tape.reset();
+            let nv = ids.load_with(&mut tape, &store, Some(&lsk));
+            train.batch(&mut tape, chunk, &mut xs, &mut us);
+            let lv = phase1_loss(&mut tape, &nv, &xs, &us, &cfg.weights);
+            let mut total = lv.total;
+            let mut value = f64::from(tape.value(total)[0]);
+            if let Some(f) = &formula {
+                let tr = &train_tr[next_traj % train_tr.len()];
+                next_traj += 1;
+                let (surrogate, l4) = logic_term(&mut tape, &nv, tr, f, cfg)?;
+                total = tape.add(total, surrogate);
+                value += cfg.logic_weight * l4;
+            }
+            if !value.is_finite() {
+                return Err(Error::Diverged { epoch, loss: value });
+            }
+            sum += value * chunk.len() as f64;
+            tape.backward(total);
+            store.zero_grad();
+            ids.accumulate_with(&tape, &nv, &mut store, Some(&lsk));
+            adam.step(&mut store);
+        }
+        // Validation: L1–L3 over windows, plus the mean L4 over validation trajectories.
+        let mut vsum = 0.0;
+        let idx: Vec<usize> = (0..val.len()).collect();
+        for chunk in idx.chunks(cfg.batch_size) {
+            tape.reset();
+            let nv = ids.load_with(&mut tape, &store, Some(&lsk));
+            val.batch(&mut tape, chunk, &mut xs, &mut us);
+            let lv = phase1_loss(&mut tape, &nv, &xs, &us, &cfg.weights);
+            vsum += f64::from(tape.value(lv.total)[0]) * chunk.len() as f64;
+        }
+        let mut val_loss = vsum / val.len() as f64;
+        if let Some(f) = &formula {
+            let mut l4 = 0.0;
+            for tr in &val_tr {
+                tape.reset();
+                let nv = ids.load_with(&mut tape, &store, Some(&lsk));
+                l4 += logic_term(&mut tape, &nv, tr, f, cfg)?.1;
+            }
+            val_loss += cfg.logic_weight * l4 / val_tr.len().max(1) as f64;
+        }
+        history.push((sum / train.len() as f64, val_loss));
+        if val_loss < best {
+            (best, best_epoch, best_snap) = (val_loss, epoch, store.snapshot());
+        } else if epoch - best_epoch >= cfg.patience {
+            break;
+        }
+    }
+    store.restore(&best_snap);
+    let model = to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?;
+    Ok(LskOutcome { model, store, ids, lsk, rule, history, best_epoch })
+}
+
+/// Robustness of a mined rule on a trajectory's one-step latent predictions by a model.
+pub fn rule_robustness(model: &slk_core::Model, rule: &LatentRule, t: &Trajectory) -> Result<f64> {
+    let d = model.dims().d;
+    let (mut z, mut next) = (vec![0f32; d], vec![0f32; d]);
+    let mut s = Vec::with_capacity(t.states.len());
+    model.encode(&t.states[0].map(|v| v as f32), &mut z)?;
+    s.push(f64::from(z[0]));
+    for (x, &u) in t.states.iter().zip(&t.inputs) {
+        model.encode(&x.map(|v| v as f32), &mut z)?;
+        model.predict(&z, &[u as f32], &mut next)?;
+        s.push(f64::from(next[0]));
+    }
+    let trace = Trace::new([("s", s)]).map_err(|e| Error::Data(format!("latent trace: {e}")))?;
+    let r = slk_stl::robustness(&rule.formula(), &trace, &Params::new())
+        .map_err(|e| Error::Data(e.to_string()))?;
+    Ok(r[0])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::NetDims;
+    use slk_sim::{DatasetConfig, Scenario};
+
+    #[test]
+    fn logic_term_gradient_matches_finite_differences_of_the_smooth_logic_loss() {
+        let data = Dataset::generate(
+            &Scenario::paper(2).unwrap(),
+            &DatasetConfig { trajectories: 3, ..Default::default() },
+            1,
+        )
+        .unwrap();
+        let norm = Normaliser::fit(&data.train).unwrap();
+        let tr = normalise(&data.train[0], &norm);
+        let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
+        let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(5));
+        let lsk = LskIds::add_identity(&mut store, 2);
+        // A rule the current predictions violate, so L4 > 0 and has a gradient.
+        let rule = slk_stl::parse("always[151,251]((s >= 0.9) && (s <= 0.95))").unwrap();
+        let cfg = LskConfig {
+            logic_weight: 1.0,
+            logic_gradient: LogicGradient::Smooth { temperature: 20.0 },
+            ..Default::default()
+        };
+        let value = |store: &ParamStore| -> f64 {
+            let mut t = Tape::<f64>::new();
+            let nv = ids.load_with(&mut t, store, Some(&lsk));
+            logic_term(&mut t, &nv, &tr, &rule, &cfg).unwrap().1
+        };
+        let mut t = Tape::<f64>::new();
+        let nv = ids.load_with(&mut t, &store, Some(&lsk));
+        let (surrogate, l4) = logic_term(&mut t, &nv, &tr, &rule, &cfg).unwrap();
+        assert!(l4 > 0.0, "the rule must be violated for this test: {l4}");
+        t.backward(surrogate);
+        let (qa, _) = nv.lsk.unwrap();
+        let grads = [(ids.enc_w2, t.grad(nv.enc_w2()).to_vec()), (lsk.qa, t.grad(qa).to_vec())];
+        for (id, g) in grads {
+            for j in 0..store.get(id).value.len().min(6) {
+                let h = 1e-3f32;
+                let orig = store.get(id).value[j];
+                store.get_mut(id).value[j] = orig + h;
+                let up = value(&store);
+                store.get_mut(id).value[j] = orig - h;
+                let down = value(&store);
+                store.get_mut(id).value[j] = orig;
+                let fd = (up - down) / (2.0 * f64::from(h));
+                assert!(
+                    (fd - g[j]).abs() <= 2e-3 * (1.0 + fd.abs()),
+                    "{}[{j}]: fd {fd} vs tape {}",
+                    store.get(id).name,
+                    g[j]
+                );
+            }
+        }
+    }
+}
