@@ -111,6 +111,15 @@ mod tests {
                 let m = t.dense(v[0], v[1], v[2], act);
                 wsum(t, m, v[3])
             });
+            // Narrow output, the usual hidden width 32: the register-accumulating kernels.
+            check(
+                "dense narrow 32",
+                &[(2, 32, vals(64, 14)), (32, 4, vals(128, 15)), (1, 4, vals(4, 16)), (2, 4, vals(8, 17))],
+                |t, v| {
+                    let m = t.dense(v[0], v[1], v[2], act);
+                    wsum(t, m, v[3])
+                },
+            );
             // Narrow output, wide input: the transposed backward kernels.
             check(
                 "dense narrow",
