@@ -2,7 +2,7 @@
 //! the NRMSE table of SPEC §6 beside the persistence and DMDc floors.
 //!
 //! `cargo run --release -p slk-train --example dsk [-- --seed 0 --trajectories 100 --out DIR]`
-//! (`--epochs`, `--horizon`, `--lr` override the paper's defaults for experiments)
+//! (`--epochs`, `--horizon`, `--lr`, `--goal` (the L5 weight) override the paper's defaults for experiments)
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::{DskConfig, NrmseTable, train_dsk};
@@ -27,6 +27,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             "--epochs" => base.max_epochs = value()?.parse()?,
             "--horizon" => base.horizon = value()?.parse()?,
             "--lr" => base.adam.lr = value()?.parse()?,
+            "--goal" => base.weights.goal = value()?.parse()?,
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }

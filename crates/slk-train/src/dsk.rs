@@ -77,6 +77,7 @@ impl DskConfig {
             ("weights.reconstruction", w.reconstruction),
             ("weights.latent", w.latent),
             ("weights.prediction", w.prediction),
+            ("weights.goal", w.goal),
             ("adam.weight_decay", self.adam.weight_decay),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -128,11 +129,22 @@ pub struct DskOutcome {
     pub best_epoch: usize,
 }
 
-/// Reusable buffers of a training or evaluation pass.
+/// Reusable buffers of a training or evaluation pass, and L5's gain when it is on.
 struct Scratch {
     tape: Tape<f32>,
     xs: Vec<Var>,
     us: Vec<Var>,
+    goal: Option<[f64; 4]>,
+}
+
+/// Loads the network (and L5's gain) onto a fresh tape.
+fn load(s: &mut Scratch, ids: &NetIds, store: &ParamStore) -> crate::network::NetVars {
+    s.tape.reset();
+    let mut nv = ids.load(&mut s.tape, store);
+    if let Some(k) = s.goal {
+        nv.goal = Some(s.tape.input_with(4, 1, |d| d.iter_mut().zip(k).for_each(|(d, k)| *d = k as f32)));
+    }
+    nv
 }
 
 /// Mean loss over `windows` (batches of `batch`), without gradients.
@@ -140,8 +152,7 @@ fn mean_loss(s: &mut Scratch, w: &Windows, ids: &NetIds, store: &ParamStore, cfg
     let idx: Vec<usize> = (0..w.len()).collect();
     let mut total = 0.0;
     for chunk in idx.chunks(cfg.batch_size) {
-        s.tape.reset();
-        let nv = ids.load(&mut s.tape, store);
+        let nv = load(s, ids, store);
         w.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
         let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
         total += f64::from(s.tape.value(lv.total)[0]) * chunk.len() as f64;
@@ -167,7 +178,9 @@ pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
     shuffle_rng.set_stream(1);
     let (mut store, ids) = NetIds::init(dims, &mut init_rng);
     let mut adam = Adam::new(cfg.adam);
-    let mut s = Scratch { tape: Tape::new(), xs: Vec::new(), us: Vec::new() };
+    let goal =
+        if cfg.weights.goal > 0.0 { Some(crate::network::goal_gain(&data.scenario, &norm)?) } else { None };
+    let mut s = Scratch { tape: Tape::new(), xs: Vec::new(), us: Vec::new(), goal };
     let mut order: Vec<usize> = (0..train.len()).collect();
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
@@ -175,8 +188,7 @@ pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
         order.shuffle(&mut shuffle_rng);
         let mut sum = 0.0;
         for chunk in order.chunks(cfg.batch_size) {
-            s.tape.reset();
-            let nv = ids.load(&mut s.tape, &store);
+            let nv = load(&mut s, &ids, &store);
             train.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
             let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
             let loss = f64::from(s.tape.value(lv.total)[0]);

@@ -270,6 +270,16 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
     let mut next_traj = 0usize;
+    let goal =
+        if cfg.weights.goal > 0.0 { Some(crate::network::goal_gain(&data.scenario, &norm)?) } else { None };
+    let load = |tape: &mut Tape<f32>, store: &ParamStore| {
+        tape.reset();
+        let mut nv = ids.load_with(tape, store, Some(&lsk));
+        if let Some(k) = goal {
+            nv.goal = Some(tape.input_with(4, 1, |d| d.iter_mut().zip(k).for_each(|(d, k)| *d = k as f32)));
+        }
+        nv
+    };
     for epoch in 0..cfg.max_epochs {
         if epoch == cfg.mine_after && cfg.logic_weight > 0.0 {
             let m = to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?;
@@ -282,8 +292,7 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
         order.shuffle(&mut rng);
         let mut sum = 0.0;
         for chunk in order.chunks(cfg.batch_size) {
-            tape.reset();
-            let nv = ids.load_with(&mut tape, &store, Some(&lsk));
+            let nv = load(&mut tape, &store);
             train.batch(&mut tape, chunk, &mut xs, &mut us);
             let lv = phase1_loss(&mut tape, &nv, &xs, &us, &cfg.weights);
             let mut total = lv.total;
@@ -308,8 +317,7 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
         let mut vsum = 0.0;
         let idx: Vec<usize> = (0..val.len()).collect();
         for chunk in idx.chunks(cfg.batch_size) {
-            tape.reset();
-            let nv = ids.load_with(&mut tape, &store, Some(&lsk));
+            let nv = load(&mut tape, &store);
             val.batch(&mut tape, chunk, &mut xs, &mut us);
             let lv = phase1_loss(&mut tape, &nv, &xs, &us, &cfg.weights);
             vsum += f64::from(tape.value(lv.total)[0]) * chunk.len() as f64;

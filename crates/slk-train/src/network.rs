@@ -61,6 +61,8 @@ pub struct NetVars {
     pub b: Var,
     /// LSK adapters Q_A = L_Aᵀ and Q_B = L_Bᵀ (d × d), when present.
     pub lsk: Option<(Var, Var)>,
+    /// The goal-oriented loss's gain K_n (p × 1, normalised units), when L5 is on.
+    pub goal: Option<Var>,
 }
 
 impl NetVars {
@@ -148,7 +150,14 @@ impl NetIds {
         };
         let v: Vec<Var> = self.all().into_iter().map(&mut leaf).collect();
         let lsk = lsk.map(|l| (leaf(l.qa), leaf(l.qb)));
-        NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9], lsk }
+        NetVars {
+            enc: [v[0], v[1], v[2], v[3]],
+            dec: [v[4], v[5], v[6], v[7]],
+            a: v[8],
+            b: v[9],
+            lsk,
+            goal: None,
+        }
     }
 
     /// Adds the tape's gradients of the loaded leaves into the store's gradients.
@@ -214,7 +223,7 @@ pub fn koopman_step<T: Real>(t: &mut Tape<T>, v: &NetVars, z: Var, u: Var) -> Va
     t.add(za, ub)
 }
 
-/// Weights of the phase-1 loss terms (SPEC §4 defaults 0.1, 0.75, 0.75).
+/// Weights of the loss terms (SPEC §4 defaults 0.1, 0.75, 0.75, and 0 for L5: the paper).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LossWeights {
@@ -224,12 +233,21 @@ pub struct LossWeights {
     pub latent: f64,
     /// L3, decoded prediction.
     pub prediction: f64,
+    /// L5, goal-oriented: `‖K (x − Ψ⁻¹(Ψ(x)))‖²` with the system's LQR gain (default 0).
+    pub goal: f64,
 }
 
 impl Default for LossWeights {
     fn default() -> Self {
-        LossWeights { reconstruction: 0.1, latent: 0.75, prediction: 0.75 }
+        LossWeights { reconstruction: 0.1, latent: 0.75, prediction: 0.75, goal: 0.0 }
     }
+}
+
+/// The LQR gain of SPEC §1 in normalised units, `K_n[i] = K[i] · x_std[i] / u_scale`, so that
+/// `K_n · e_n` is the input error (normalised) that a state error `e_n` (normalised) causes.
+pub fn goal_gain(scenario: &slk_sim::Scenario, norm: &Normaliser) -> Result<[f64; 4], slk_sim::Error> {
+    let k = scenario.rule_follower()?.lqr.gain();
+    Ok(core::array::from_fn(|i| k[i] * norm.x_std[i] / norm.u_scale[0]))
 }
 
 /// The phase-1 loss terms of one batch.
@@ -262,10 +280,19 @@ pub fn phase1_loss<T: Real>(
     let (p, d) = (T::from_f64(t.shape(xs[0]).1 as f64), T::from_f64(t.shape(v.a).0 as f64));
     let z0 = encode(t, v, xs[0]);
     let rec = decode(t, v, z0);
-    let e = t.sub(xs[0], rec);
-    let e = t.square(e);
+    let err = t.sub(xs[0], rec);
+    let e = t.square(err);
     let l1 = t.mean(e);
     let l1 = t.scale(l1, p);
+    // L5: the controller's view of the reconstruction error (one input, so the norm is |·|).
+    let l5 = match v.goal {
+        Some(k) if w.goal > 0.0 => {
+            let ke = t.matmul(err, k);
+            let ke = t.square(ke);
+            Some(t.mean(ke))
+        }
+        _ => None,
+    };
     let mut z = z0;
     let (mut l2, mut l3): (Option<Var>, Option<Var>) = (None, None);
     for step in 0..h {
@@ -296,7 +323,11 @@ pub fn phase1_loss<T: Real>(
     let b = t.scale(l2, T::from_f64(w.latent));
     let c = t.scale(l3, T::from_f64(w.prediction));
     let ab = t.add(a, b);
-    let total = t.add(ab, c);
+    let mut total = t.add(ab, c);
+    if let Some(l5) = l5 {
+        let g = t.scale(l5, T::from_f64(w.goal));
+        total = t.add(total, g);
+    }
     LossVars { total, l1, l2, l3 }
 }
 
@@ -396,6 +427,7 @@ mod tests {
                 a: v[8],
                 b: v[9],
                 lsk: None,
+                goal: None,
             };
             phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
         });
@@ -411,9 +443,27 @@ mod tests {
                 a: v[8],
                 b: v[9],
                 lsk: Some((v[15], v[16])),
+                goal: None,
             };
             phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
         });
         assert!(err.rel < 1e-6, "phase-2 loss gradient: {err:?}");
+        // And with the goal-oriented term L5 on.
+        let mut with_goal = inputs.clone();
+        with_goal.push(data(4, 1, 9));
+        // The loss is ~10× larger here, so is the round-off of its differences: a larger step.
+        let err = grad_check_worst(&with_goal, 1e-5, |t, v| {
+            let nv = NetVars {
+                enc: [v[0], v[1], v[2], v[3]],
+                dec: [v[4], v[5], v[6], v[7]],
+                a: v[8],
+                b: v[9],
+                lsk: None,
+                goal: Some(v[15]),
+            };
+            phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights { goal: 10.0, ..Default::default() })
+                .total
+        });
+        assert!(err.rel < 1e-6, "loss with L5 gradient: {err:?}");
     }
 }

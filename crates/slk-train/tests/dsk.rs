@@ -89,3 +89,39 @@ fn bad_configs_and_data_are_errors() {
     let e = train_dsk(&DskConfig { horizon: 300, ..Default::default() }, &data).unwrap_err();
     assert!(e.to_string().contains("horizon"), "{e}");
 }
+
+/// Mean |K (x − Ψ⁻¹(Ψ(x)))| over the test states, in newtons: the force error an LQR acting on
+/// the decoded state makes.
+fn control_error(model: &Model, data: &Dataset) -> f64 {
+    let k = data.scenario.rule_follower().unwrap().lqr.gain();
+    let (mut z, mut xh) = ([0f32; 2], [0f32; 4]);
+    let mut sum = 0.0;
+    let mut n = 0;
+    for t in &data.test {
+        for x in &t.states {
+            model.encode(&x.map(|v| v as f32), &mut z).unwrap();
+            model.decode(&z, &mut xh).unwrap();
+            sum += (0..4).map(|i| k[i] * (x[i] - f64::from(xh[i]))).sum::<f64>().abs();
+            n += 1;
+        }
+    }
+    sum / n as f64
+}
+
+#[test]
+fn the_goal_oriented_loss_cuts_the_controllers_reconstruction_error() {
+    let data = Dataset::generate(
+        &Scenario::paper(1).unwrap(),
+        &DatasetConfig { trajectories: 20, ..Default::default() },
+        2,
+    )
+    .unwrap();
+    let base = DskConfig { latent_dim: 2, max_epochs: 15, patience: 15, ..Default::default() };
+    let plain = train_dsk(&base, &data).unwrap();
+    let goal =
+        DskConfig { weights: slk_train::network::LossWeights { goal: 10.0, ..Default::default() }, ..base };
+    let goal = train_dsk(&goal, &data).unwrap();
+    let (e0, e10) = (control_error(&plain.model, &data), control_error(&goal.model, &data));
+    eprintln!("mean |K (x - x_hat)|: weight 0 -> {e0:.4} N, weight 10 -> {e10:.4} N");
+    assert!(e10 < 0.7 * e0, "L5 should cut the control error: {e0} -> {e10}");
+}
