@@ -242,3 +242,27 @@ pub fn train_epoch(
     }
     sum / windows.len() as f64
 }
+
+/// Baseline 2 of SPEC §4: one model on the pooled data of several systems (train, validation
+/// and test splits concatenated; the normalisation is fitted on the pooled training split).
+/// L5 needs one system's LQR gain, so it must be off here.
+pub fn train_shared(cfg: &DskConfig, datasets: &[Dataset]) -> Result<DskOutcome> {
+    let first = datasets.first().ok_or_else(|| Error::Data("no data set to pool".into()))?;
+    if cfg.weights.goal > 0.0 {
+        return Err(Error::InvalidConfig {
+            field: "weights.goal",
+            reason: "the shared baseline pools systems with different LQR gains; L5 must be 0".into(),
+        });
+    }
+    let pool = |f: fn(&Dataset) -> &Vec<slk_sim::Trajectory>| {
+        datasets.iter().flat_map(f).cloned().collect::<Vec<_>>()
+    };
+    let pooled = Dataset {
+        scenario: first.scenario,
+        seed: first.seed,
+        train: pool(|d| &d.train),
+        validation: pool(|d| &d.validation),
+        test: pool(|d| &d.test),
+    };
+    train_dsk(cfg, &pooled)
+}

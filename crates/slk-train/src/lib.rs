@@ -14,7 +14,7 @@ pub mod real;
 pub mod tape;
 
 pub use adam::{Adam, AdamConfig};
-pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk};
+pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk, train_shared};
 pub use error::{Error, Result};
 pub use eval::{Dmdc, NrmseTable};
 pub use lsk::{LatentRule, LogicGradient, LskConfig, LskOutcome, train_lsk};

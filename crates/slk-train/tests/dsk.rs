@@ -125,3 +125,23 @@ fn the_goal_oriented_loss_cuts_the_controllers_reconstruction_error() {
     eprintln!("mean |K (x - x_hat)|: weight 0 -> {e0:.4} N, weight 10 -> {e10:.4} N");
     assert!(e10 < 0.7 * e0, "L5 should cut the control error: {e0} -> {e10}");
 }
+
+#[test]
+fn the_shared_baseline_pools_systems_and_refuses_l5() {
+    let a = small_data();
+    let b = Dataset::generate(
+        &Scenario::paper(3).unwrap(),
+        &DatasetConfig { trajectories: 12, ..Default::default() },
+        5,
+    )
+    .unwrap();
+    let out = slk_train::train_shared(&quick(2, 0), &[a.clone(), b.clone()]).unwrap();
+    // The pooled normalisation sees both systems: the position spread covers β = 3.
+    assert!(out.norm.x_mean[0] > 0.5, "pooled mean position {}", out.norm.x_mean[0]);
+    let goal = DskConfig {
+        weights: slk_train::network::LossWeights { goal: 1.0, ..Default::default() },
+        ..quick(2, 0)
+    };
+    assert!(slk_train::train_shared(&goal, &[a, b]).is_err());
+    assert!(slk_train::train_shared(&quick(2, 0), &[]).is_err());
+}
