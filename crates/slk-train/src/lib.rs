@@ -2,6 +2,7 @@
 //! DSK phase on the reference plant, and the evaluation of §6 with its honest floors.
 
 pub mod adam;
+pub mod control;
 pub mod data;
 pub mod dsk;
 pub mod error;
@@ -14,6 +15,7 @@ pub mod real;
 pub mod tape;
 
 pub use adam::{Adam, AdamConfig};
+pub use control::{ControlConfig, ControlSummary, ControllerKind, run_control};
 pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk, train_shared};
 pub use error::{Error, Result};
 pub use eval::{Dmdc, NrmseTable};
