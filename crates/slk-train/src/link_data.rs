@@ -1,0 +1,106 @@
+//! Training data collected through the wireless link (SPEC §2): every state goes uplink in
+//! its own sampling period; a lost packet is not resent, so that sample is missing, and a
+//! transition needs both its states. Trajectories are cut at every loss into the runs of
+//! delivered samples (runs of one state carry no transition and are dropped).
+//!
+//! Interpretation: a state packet carries the p state values (quantised as the link says); the
+//! applied input u_k is known where the model is trained (the data controller's own record).
+//! The test split is not sent: it stays the clean ground truth for evaluation.
+
+use slk_channel::{Direction, Ledger, Link, LinkParams};
+use slk_sim::{Dataset, Trajectory};
+
+use crate::error::{Error, Result};
+
+/// The data a remote trainer receives, and what sending it cost.
+#[derive(Debug, Clone)]
+pub struct LinkedData {
+    /// Train and validation splits as received (cut at losses); test as generated.
+    pub dataset: Dataset,
+    /// Packets, values and bits of the uplink.
+    pub ledger: Ledger,
+    /// Transitions in the training split before and after the link.
+    pub transitions: (usize, usize),
+}
+
+fn send(trajs: &[Trajectory], link: &mut Link) -> Vec<Trajectory> {
+    let mut out = Vec::new();
+    for t in trajs {
+        let mut run: Option<(usize, Vec<slk_sim::State>)> = None;
+        let flush = |run: &mut Option<(usize, Vec<slk_sim::State>)>, out: &mut Vec<Trajectory>| {
+            if let Some((start, states)) = run.take() {
+                if states.len() >= 2 {
+                    let inputs = t.inputs[start..start + states.len() - 1].to_vec();
+                    out.push(Trajectory { states, inputs });
+                }
+            }
+        };
+        for (k, x) in t.states.iter().enumerate() {
+            let mut payload = *x;
+            let delivered = link.transmit(Direction::Uplink, &mut payload).delivered;
+            if delivered {
+                run.get_or_insert_with(|| (k, Vec::new())).1.push(payload);
+            } else {
+                flush(&mut run, &mut out);
+            }
+        }
+        flush(&mut run, &mut out);
+    }
+    out
+}
+
+/// Sends the train and validation states of `data` over a link of `params` seeded by `seed`.
+pub fn collect_over_link(data: &Dataset, params: &LinkParams, seed: u64) -> Result<LinkedData> {
+    let mut link = Link::new(*params, seed).map_err(|e| Error::Data(format!("link: {e}")))?;
+    let before: usize = data.train.iter().map(Trajectory::transitions).sum();
+    let train = send(&data.train, &mut link);
+    let validation = send(&data.validation, &mut link);
+    let after = train.iter().map(Trajectory::transitions).sum();
+    Ok(LinkedData {
+        dataset: Dataset { train, validation, ..data.clone() },
+        ledger: *link.ledger(),
+        transitions: (before, after),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slk_sim::{DatasetConfig, Scenario};
+
+    #[test]
+    fn losses_cut_trajectories_and_the_ledger_counts_every_state() {
+        let data = Dataset::generate(
+            &Scenario::paper(1).unwrap(),
+            &DatasetConfig { trajectories: 10, ..Default::default() },
+            3,
+        )
+        .unwrap();
+        let sent_states: usize = data.train.iter().chain(&data.validation).map(|t| t.states.len()).sum();
+        let perfect = collect_over_link(&data, &LinkParams::with_snr_db(150.0), 1).unwrap();
+        // Nothing lost, and what arrives is the state as a 32-bit float payload.
+        assert_eq!(perfect.dataset.train.len(), data.train.len());
+        for (got, sent) in perfect.dataset.train.iter().zip(&data.train) {
+            assert_eq!(got.inputs, sent.inputs);
+            for (g, s) in got.states.iter().zip(&sent.states) {
+                assert_eq!(*g, s.map(|v| f64::from(v as f32)));
+            }
+        }
+        assert_eq!(perfect.ledger.uplink.packets_attempted as usize, sent_states);
+        assert_eq!(perfect.ledger.uplink.bits_attempted as usize, sent_states * 4 * 32);
+        assert_eq!(perfect.transitions.0, perfect.transitions.1);
+        let lossy = collect_over_link(&data, &LinkParams::with_snr_db(5.0), 1).unwrap();
+        assert_eq!(lossy.ledger.uplink.packets_attempted as usize, sent_states);
+        let lost = sent_states - lossy.ledger.uplink.packets_delivered as usize;
+        assert!(lost > sent_states / 5, "about 27 % lost at 5 dB: {lost} of {sent_states}");
+        // Each lost state removes up to two transitions, never more.
+        let (before, after) = lossy.transitions;
+        assert!(after < before && after + 2 * lost >= before, "{before} -> {after} with {lost} lost");
+        // Every received run is a contiguous piece of an original trajectory.
+        for t in &lossy.dataset.train {
+            t.validate(0).unwrap();
+            assert!(t.states.len() >= 2);
+        }
+        assert_eq!(lossy.dataset.test, data.test);
+    }
+}
