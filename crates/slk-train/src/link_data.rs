@@ -28,11 +28,11 @@ fn send(trajs: &[Trajectory], link: &mut Link) -> Vec<Trajectory> {
     for t in trajs {
         let mut run: Option<(usize, Vec<slk_sim::State>)> = None;
         let flush = |run: &mut Option<(usize, Vec<slk_sim::State>)>, out: &mut Vec<Trajectory>| {
-            if let Some((start, states)) = run.take() {
-                if states.len() >= 2 {
-                    let inputs = t.inputs[start..start + states.len() - 1].to_vec();
-                    out.push(Trajectory { states, inputs });
-                }
+            if let Some((start, states)) = run.take()
+                && states.len() >= 2
+            {
+                let inputs = t.inputs[start..start + states.len() - 1].to_vec();
+                out.push(Trajectory { states, inputs });
             }
         };
         for (k, x) in t.states.iter().enumerate() {
