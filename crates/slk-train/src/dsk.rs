@@ -9,6 +9,7 @@ use slk_sim::Dataset;
 use crate::adam::{Adam, AdamConfig};
 use crate::data::Windows;
 use crate::error::{Error, Result};
+use crate::lsk::{LatentRule, LskConfig, NormTraj, logic_term, mine, normalise};
 use crate::network::{LossWeights, NetDims, NetIds, Normaliser, phase1_loss, to_core_model};
 use crate::params::ParamStore;
 use crate::tape::{Tape, Var};
@@ -162,6 +163,26 @@ fn mean_loss(s: &mut Scratch, w: &Windows, ids: &NetIds, store: &ParamStore, cfg
 
 /// Trains the DSK model on `data` (train split; validation split for early stopping).
 pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
+    Ok(train(cfg, data, None)?.0)
+}
+
+/// Baseline 1 of SPEC §4 (individual): the phase-1 procedure on one system's data plus the
+/// logic loss L4 of its mined latent rule, set up as in phase 2 (`logic`: weight, gradient,
+/// window, quantile, mining epoch). Returns the model and the rule.
+pub fn train_individual(
+    cfg: &DskConfig,
+    logic: &LskConfig,
+    data: &Dataset,
+) -> Result<(DskOutcome, Option<LatentRule>)> {
+    logic.validate()?;
+    train(cfg, data, Some(logic))
+}
+
+fn train(
+    cfg: &DskConfig,
+    data: &Dataset,
+    logic: Option<&LskConfig>,
+) -> Result<(DskOutcome, Option<LatentRule>)> {
     cfg.validate()?;
     let norm = Normaliser::fit(&data.train)?;
     let train = Windows::new(&data.train, &norm, cfg.horizon);
@@ -184,24 +205,55 @@ pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
     let mut order: Vec<usize> = (0..train.len()).collect();
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
+    let logic = logic.filter(|l| l.logic_weight > 0.0);
+    let normalised = |ts: &[slk_sim::Trajectory]| -> Vec<NormTraj> {
+        if logic.is_some() { ts.iter().map(|t| normalise(t, &norm)).collect() } else { Vec::new() }
+    };
+    let (train_tr, val_tr) = (normalised(&data.train), normalised(&data.validation));
+    let (mut rule, mut formula): (Option<LatentRule>, Option<slk_stl::Formula>) = (None, None);
+    let mut next_traj = 0usize;
     for epoch in 0..cfg.max_epochs {
+        if let Some(l) = logic
+            && epoch == l.mine_after
+        {
+            let r = mine(&to_core_model(&store, &ids, dims, &norm)?, &data.train, l)?;
+            formula = Some(r.formula());
+            rule = Some(r);
+            best = f64::INFINITY; // the loss changes here: earlier epochs are not comparable
+        }
         order.shuffle(&mut shuffle_rng);
         let mut sum = 0.0;
         for chunk in order.chunks(cfg.batch_size) {
             let nv = load(&mut s, &ids, &store);
             train.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
             let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
-            let loss = f64::from(s.tape.value(lv.total)[0]);
+            let mut total = lv.total;
+            let mut loss = f64::from(s.tape.value(total)[0]);
+            if let (Some(l), Some(f)) = (logic, &formula) {
+                let tr = &train_tr[next_traj % train_tr.len()];
+                next_traj += 1;
+                let (surrogate, l4) = logic_term(&mut s.tape, &nv, tr, f, l)?;
+                total = s.tape.add(total, surrogate);
+                loss += l.logic_weight * l4;
+            }
             if !loss.is_finite() {
                 return Err(Error::Diverged { epoch, loss });
             }
             sum += loss * chunk.len() as f64;
-            s.tape.backward(lv.total);
+            s.tape.backward(total);
             store.zero_grad();
             ids.accumulate(&s.tape, &nv, &mut store);
             adam.step(&mut store);
         }
-        let val_loss = mean_loss(&mut s, &val, &ids, &store, cfg);
+        let mut val_loss = mean_loss(&mut s, &val, &ids, &store, cfg);
+        if let (Some(l), Some(f)) = (logic, &formula) {
+            let mut l4 = 0.0;
+            for tr in &val_tr {
+                let nv = load(&mut s, &ids, &store);
+                l4 += logic_term(&mut s.tape, &nv, tr, f, l)?.1;
+            }
+            val_loss += l.logic_weight * l4 / val_tr.len().max(1) as f64;
+        }
         if !val_loss.is_finite() {
             return Err(Error::Diverged { epoch, loss: val_loss });
         }
@@ -214,7 +266,7 @@ pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
     }
     store.restore(&best_snap);
     let model = to_core_model(&store, &ids, dims, &norm)?;
-    Ok(DskOutcome { model, store, ids, dims, norm, history, best_epoch })
+    Ok((DskOutcome { model, store, ids, dims, norm, history, best_epoch }, rule))
 }
 
 /// One pass over `windows` with updates, for benchmarks: returns the mean loss.

@@ -17,7 +17,7 @@ pub mod tape;
 
 pub use adam::{Adam, AdamConfig};
 pub use control::{ControlConfig, ControlSummary, ControllerKind, run_control};
-pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk, train_shared};
+pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk, train_individual, train_shared};
 pub use error::{Error, Result};
 pub use eval::{Dmdc, NrmseTable};
 pub use link_data::{LinkedData, collect_over_link};

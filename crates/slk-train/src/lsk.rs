@@ -123,7 +123,7 @@ pub struct LatentRule {
 }
 
 impl LatentRule {
-    fn formula(&self) -> Formula {
+    pub(crate) fn formula(&self) -> Formula {
         slk_stl::parse(&self.text).expect("the rule text is generated in the grammar")
     }
 }
@@ -148,13 +148,13 @@ pub struct LskOutcome {
 }
 
 /// One trajectory, normalised, as the logic loss uses it.
-struct NormTraj {
+pub(crate) struct NormTraj {
     x: Vec<f32>,
     u: Vec<f32>,
     steps: usize,
 }
 
-fn normalise(t: &Trajectory, norm: &Normaliser) -> NormTraj {
+pub(crate) fn normalise(t: &Trajectory, norm: &Normaliser) -> NormTraj {
     let x = t
         .states
         .iter()
@@ -192,7 +192,7 @@ fn logic_loss(rule: &Formula, s: Vec<f64>, grad_mode: LogicGradient) -> Result<(
 
 /// Adds `w · L4` of one trajectory to the tape as `w · Σ_k (∂L4/∂s_k) z̃_k[0]` and returns
 /// (surrogate node, L4 value).
-fn logic_term<T: Real>(
+pub(crate) fn logic_term<T: Real>(
     t: &mut Tape<T>,
     nv: &NetVars,
     tr: &NormTraj,
@@ -217,7 +217,7 @@ fn logic_term<T: Real>(
 }
 
 /// Mines β̃ and ε̃ from the first latent component of Ψ over the rule window of `trajs`.
-fn mine(model: &slk_core::Model, trajs: &[Trajectory], cfg: &LskConfig) -> Result<LatentRule> {
+pub(crate) fn mine(model: &slk_core::Model, trajs: &[Trajectory], cfg: &LskConfig) -> Result<LatentRule> {
     let d = model.dims().d;
     let (a, b) = (cfg.rule_window.0 as usize, cfg.rule_window.1 as usize);
     let mut z = vec![0f32; d];

@@ -145,3 +145,26 @@ fn the_shared_baseline_pools_systems_and_refuses_l5() {
     assert!(slk_train::train_shared(&goal, &[a, b]).is_err());
     assert!(slk_train::train_shared(&quick(2, 0), &[]).is_err());
 }
+
+#[test]
+fn the_individual_baseline_adds_the_logic_loss_and_without_it_is_phase_one() {
+    let data = Dataset::generate(
+        &Scenario::paper(2).unwrap(),
+        &DatasetConfig { trajectories: 12, ..Default::default() },
+        6,
+    )
+    .unwrap();
+    let cfg = quick(2, 3);
+    let plain = train_dsk(&cfg, &data).unwrap();
+    let logic = slk_train::LskConfig { mine_after: 1, ..Default::default() };
+    let (with, rule) = slk_train::train_individual(&cfg, &logic, &data).unwrap();
+    let rule = rule.expect("mined after one epoch");
+    assert!(rule.text.starts_with("always[151,251]"));
+    let bits = |m: &Model| m.stored().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_ne!(bits(&with.model), bits(&plain.model), "L4 must change the training");
+    // With L4's weight at 0 the baseline is exactly phase 1.
+    let off = slk_train::LskConfig { logic_weight: 0.0, ..logic };
+    let (same, none) = slk_train::train_individual(&cfg, &off, &data).unwrap();
+    assert!(none.is_none());
+    assert_eq!(bits(&same.model), bits(&plain.model));
+}
