@@ -4,7 +4,8 @@
 //! system's data (baseline 1 without its logic loss), and the persistence and DMDc floors.
 //! Every method is scored on the same 15 test trajectories of each system.
 //!
-//! `cargo run --release -p slk-train --example lsk [-- --seed 0 --d 2]`
+//! `cargo run --release -p slk-train --example lsk [-- --seed 0 --d 2 --per-system]`
+//! (`--per-system` refits the normalisation on each system's 10 %; default: the reference's)
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::{DskConfig, LskConfig, NrmseTable, train_dsk, train_lsk};
@@ -18,18 +19,22 @@ fn main() {
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (mut seed, mut d) = (0u64, 2usize);
+    let mut normalisation = slk_train::Normalisation::Reference;
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
         match flag.as_str() {
             "--seed" => seed = value()?.parse()?,
             "--d" => d = value()?.parse()?,
+            "--per-system" => normalisation = slk_train::Normalisation::PerSystem,
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
     let reference = Dataset::generate(&Scenario::paper(1)?, &DatasetConfig::default(), seed)?;
     let dsk = train_dsk(&DskConfig { latent_dim: d, seed, ..Default::default() }, &reference)?;
-    println!("d = {d}, seed {seed}; one-step NRMSE on each system's 15 test trajectories\n");
+    println!(
+        "d = {d}, seed {seed}, normalisation {normalisation:?}; one-step NRMSE on each system's 15 test trajectories\n"
+    );
     println!(
         "| system | persistence | DMDc (100 %) | reference DSK, unadapted | LSK (10 %) | individual DSK (100 %) | LSK rule ρ̃ on test (mean) |"
     );
@@ -44,7 +49,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         };
         let mut table = NrmseTable::floors(&full.train, &full.test, &[1])?;
         table.add_model("reference", &dsk.model, &full.test);
-        let lsk = train_lsk(&dsk, &small, &LskConfig { seed, ..Default::default() })?;
+        let lsk = train_lsk(&dsk, &small, &LskConfig { seed, normalisation, ..Default::default() })?;
         table.add_model("LSK", &lsk.model, &full.test);
         let individual = train_dsk(&DskConfig { latent_dim: d, seed, ..Default::default() }, &full)?;
         table.add_model("individual", &individual.model, &full.test);

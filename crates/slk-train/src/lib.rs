@@ -21,6 +21,6 @@ pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk, train_individual, trai
 pub use error::{Error, Result};
 pub use eval::{Dmdc, NrmseTable};
 pub use link_data::{LinkedData, collect_over_link};
-pub use lsk::{LatentRule, LogicGradient, LskConfig, LskOutcome, train_lsk};
+pub use lsk::{LatentRule, LogicGradient, LskConfig, LskOutcome, Normalisation, train_lsk};
 pub use real::Real;
 pub use tape::{Act, Op, Tape, Var};

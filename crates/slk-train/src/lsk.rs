@@ -40,6 +40,17 @@ pub enum LogicGradient {
     },
 }
 
+/// Which normalisation statistics phase 2 uses (SPEC §4, an interpretation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Normalisation {
+    /// The reference system's, as phase 1 fitted them (default).
+    #[default]
+    Reference,
+    /// Refitted on the target system's training data and stored in its model.
+    PerSystem,
+}
+
 /// Phase-2 settings; defaults follow SPEC §4.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -66,6 +77,8 @@ pub struct LskConfig {
     pub patience: usize,
     /// Seed of the shuffling (default 0).
     pub seed: u64,
+    /// Normalisation statistics (default the reference system's).
+    pub normalisation: Normalisation,
 }
 
 impl Default for LskConfig {
@@ -82,6 +95,7 @@ impl Default for LskConfig {
             max_epochs: 50,
             patience: 10,
             seed: 0,
+            normalisation: Normalisation::Reference,
         }
     }
 }
@@ -246,7 +260,10 @@ pub(crate) fn mine(model: &slk_core::Model, trajs: &[Trajectory], cfg: &LskConfi
 pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<LskOutcome> {
     cfg.validate()?;
     let dims = dsk.dims;
-    let norm = dsk.norm.clone();
+    let norm = match cfg.normalisation {
+        Normalisation::Reference => dsk.norm.clone(),
+        Normalisation::PerSystem => Normaliser::fit(&data.train)?,
+    };
     let mut store = dsk.store.clone();
     let ids = dsk.ids;
     for id in [ids.a, ids.b] {

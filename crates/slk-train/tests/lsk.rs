@@ -63,3 +63,27 @@ fn bad_phase_two_configs_are_errors() {
     .unwrap_err();
     assert!(e.to_string().contains("temperature"), "{e}");
 }
+
+#[test]
+fn per_system_normalisation_is_refitted_and_stored() {
+    let reference = data(1, 12, 3);
+    let dsk = train_dsk(&DskConfig { max_epochs: 2, ..Default::default() }, &reference).unwrap();
+    let target = data(4, 10, 4);
+    let cfg = LskConfig {
+        max_epochs: 3,
+        mine_after: 1,
+        normalisation: slk_train::Normalisation::PerSystem,
+        ..Default::default()
+    };
+    let out = train_lsk(&dsk, &target, &cfg).unwrap();
+    let refit = slk_train::network::Normaliser::fit(&target.train).unwrap();
+    assert_eq!(
+        out.model.section(Section::XMean),
+        refit.x_mean.iter().map(|&v| v as f32).collect::<Vec<_>>().as_slice()
+    );
+    assert_ne!(out.model.section(Section::XMean), dsk.model.section(Section::XMean));
+    let kept =
+        train_lsk(&dsk, &target, &LskConfig { normalisation: slk_train::Normalisation::Reference, ..cfg })
+            .unwrap();
+    assert_eq!(kept.model.section(Section::XMean), dsk.model.section(Section::XMean));
+}
