@@ -395,6 +395,11 @@ mod tests {
     use crate::gradcheck::grad_check_worst;
     use rand::SeedableRng;
 
+    /// The network's leaves from a grad-check input list: 10 parameters first.
+    fn leaves(v: &[Var], lsk: Option<(Var, Var)>, goal: Option<Var>) -> NetVars {
+        NetVars { enc: [v[0], v[1], v[2], v[3]], dec: [v[4], v[5], v[6], v[7]], a: v[8], b: v[9], lsk, goal }
+    }
+
     #[test]
     fn whole_phase1_loss_matches_central_differences() {
         let dims = NetDims { p: 4, q: 1, d: 2, h1: 6 };
@@ -421,14 +426,7 @@ mod tests {
             inputs.push(data(5, 1, s));
         }
         let err = grad_check_worst(&inputs, 1e-6, |t, v| {
-            let nv = NetVars {
-                enc: [v[0], v[1], v[2], v[3]],
-                dec: [v[4], v[5], v[6], v[7]],
-                a: v[8],
-                b: v[9],
-                lsk: None,
-                goal: None,
-            };
+            let nv = leaves(v, None, None);
             phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
         });
         assert!(err.rel < 1e-6, "phase-1 loss gradient: {err:?}");
@@ -437,14 +435,7 @@ mod tests {
         with.push(data(2, 2, 7));
         with.push(data(2, 2, 8));
         let err = grad_check_worst(&with, 1e-6, |t, v| {
-            let nv = NetVars {
-                enc: [v[0], v[1], v[2], v[3]],
-                dec: [v[4], v[5], v[6], v[7]],
-                a: v[8],
-                b: v[9],
-                lsk: Some((v[15], v[16])),
-                goal: None,
-            };
+            let nv = leaves(v, Some((v[15], v[16])), None);
             phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights::default()).total
         });
         assert!(err.rel < 1e-6, "phase-2 loss gradient: {err:?}");
@@ -453,14 +444,7 @@ mod tests {
         with_goal.push(data(4, 1, 9));
         // The loss is ~10× larger here, so is the round-off of its differences: a larger step.
         let err = grad_check_worst(&with_goal, 1e-5, |t, v| {
-            let nv = NetVars {
-                enc: [v[0], v[1], v[2], v[3]],
-                dec: [v[4], v[5], v[6], v[7]],
-                a: v[8],
-                b: v[9],
-                lsk: None,
-                goal: Some(v[15]),
-            };
+            let nv = leaves(v, None, Some(v[15]));
             phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights { goal: 10.0, ..Default::default() })
                 .total
         });
