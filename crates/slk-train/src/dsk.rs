@@ -9,7 +9,7 @@ use slk_sim::Dataset;
 use crate::adam::{Adam, AdamConfig};
 use crate::data::Windows;
 use crate::error::{Error, Result};
-use crate::lsk::{LatentRule, LskConfig, NormTraj, logic_term, mine, normalise};
+use crate::lsk::{LatentRule, LogicLoss, LskConfig};
 use crate::network::{LossWeights, NetDims, NetIds, Normaliser, phase1_loss, to_core_model};
 use crate::params::ParamStore;
 use crate::tape::{Tape, Var};
@@ -205,20 +205,11 @@ fn train(
     let mut order: Vec<usize> = (0..train.len()).collect();
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
-    let logic = logic.filter(|l| l.logic_weight > 0.0);
-    let normalised = |ts: &[slk_sim::Trajectory]| -> Vec<NormTraj> {
-        if logic.is_some() { ts.iter().map(|t| normalise(t, &norm)).collect() } else { Vec::new() }
-    };
-    let (train_tr, val_tr) = (normalised(&data.train), normalised(&data.validation));
-    let (mut rule, mut formula): (Option<LatentRule>, Option<slk_stl::Formula>) = (None, None);
-    let mut next_traj = 0usize;
+    let mut logic = logic.and_then(|l| LogicLoss::new(l, data, &norm));
     for epoch in 0..cfg.max_epochs {
-        if let Some(l) = logic
-            && epoch == l.mine_after
+        if let Some(l) = &mut logic
+            && l.mine_at(epoch, || Ok(to_core_model(&store, &ids, dims, &norm)?), &data.train)?
         {
-            let r = mine(&to_core_model(&store, &ids, dims, &norm)?, &data.train, l)?;
-            formula = Some(r.formula());
-            rule = Some(r);
             best = f64::INFINITY; // the loss changes here: earlier epochs are not comparable
         }
         order.shuffle(&mut shuffle_rng);
@@ -229,12 +220,9 @@ fn train(
             let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
             let mut total = lv.total;
             let mut loss = f64::from(s.tape.value(total)[0]);
-            if let (Some(l), Some(f)) = (logic, &formula) {
-                let tr = &train_tr[next_traj % train_tr.len()];
-                next_traj += 1;
-                let (surrogate, l4) = logic_term(&mut s.tape, &nv, tr, f, l)?;
-                total = s.tape.add(total, surrogate);
-                loss += l.logic_weight * l4;
+            if let Some(l) = &mut logic {
+                let (t, v) = l.add(&mut s.tape, &nv, total)?;
+                (total, loss) = (t, loss + v);
             }
             if !loss.is_finite() {
                 return Err(Error::Diverged { epoch, loss });
@@ -246,13 +234,11 @@ fn train(
             adam.step(&mut store);
         }
         let mut val_loss = mean_loss(&mut s, &val, &ids, &store, cfg);
-        if let (Some(l), Some(f)) = (logic, &formula) {
-            let mut l4 = 0.0;
-            for tr in &val_tr {
-                let nv = load(&mut s, &ids, &store);
-                l4 += logic_term(&mut s.tape, &nv, tr, f, l)?.1;
-            }
-            val_loss += l.logic_weight * l4 / val_tr.len().max(1) as f64;
+        if let Some(l) = &logic {
+            val_loss += l.validation(&mut s.tape, |t| {
+                t.reset();
+                ids.load(t, &store)
+            })?;
         }
         if !val_loss.is_finite() {
             return Err(Error::Diverged { epoch, loss: val_loss });
@@ -266,6 +252,7 @@ fn train(
     }
     store.restore(&best_snap);
     let model = to_core_model(&store, &ids, dims, &norm)?;
+    let rule = logic.and_then(LogicLoss::into_rule);
     Ok((DskOutcome { model, store, ids, dims, norm, history, best_epoch }, rule))
 }
 

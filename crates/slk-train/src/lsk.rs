@@ -256,6 +256,77 @@ pub(crate) fn mine(model: &slk_core::Model, trajs: &[Trajectory], cfg: &LskConfi
     Ok(LatentRule { beta, epsilon, text })
 }
 
+/// The logic loss of one training run: its normalised trajectories, and the rule once mined.
+pub(crate) struct LogicLoss<'a> {
+    cfg: &'a LskConfig,
+    train: Vec<NormTraj>,
+    val: Vec<NormTraj>,
+    rule: Option<(LatentRule, Formula)>,
+    next: usize,
+}
+
+impl<'a> LogicLoss<'a> {
+    /// The logic loss of `cfg` over `data`'s train and validation trajectories (`None` when
+    /// its weight is 0).
+    pub(crate) fn new(cfg: &'a LskConfig, data: &Dataset, norm: &Normaliser) -> Option<Self> {
+        (cfg.logic_weight > 0.0).then(|| LogicLoss {
+            cfg,
+            train: data.train.iter().map(|t| normalise(t, norm)).collect(),
+            val: data.validation.iter().map(|t| normalise(t, norm)).collect(),
+            rule: None,
+            next: 0,
+        })
+    }
+
+    /// Mines the rule from `trajs` with the current `model` at epoch `mine_after`; true when it
+    /// did (the loss changes from then on, so earlier epochs are not comparable).
+    pub(crate) fn mine_at(
+        &mut self,
+        epoch: usize,
+        model: impl FnOnce() -> Result<slk_core::Model>,
+        trajs: &[Trajectory],
+    ) -> Result<bool> {
+        if epoch != self.cfg.mine_after {
+            return Ok(false);
+        }
+        let r = mine(&model()?, trajs, self.cfg)?;
+        let f = r.formula();
+        self.rule = Some((r, f));
+        Ok(true)
+    }
+
+    /// Adds w · L4 of the next training trajectory to `total` (once mined); returns the new
+    /// total and the added value.
+    pub(crate) fn add(&mut self, t: &mut Tape<f32>, nv: &NetVars, total: Var) -> Result<(Var, f64)> {
+        let Some((_, f)) = &self.rule else { return Ok((total, 0.0)) };
+        let tr = &self.train[self.next % self.train.len()];
+        self.next += 1;
+        let (surrogate, l4) = logic_term(t, nv, tr, f, self.cfg)?;
+        Ok((t.add(total, surrogate), self.cfg.logic_weight * l4))
+    }
+
+    /// w × the mean L4 over the validation trajectories (0 before mining); `load` puts the
+    /// network on a fresh tape.
+    pub(crate) fn validation(
+        &self,
+        t: &mut Tape<f32>,
+        mut load: impl FnMut(&mut Tape<f32>) -> NetVars,
+    ) -> Result<f64> {
+        let Some((_, f)) = &self.rule else { return Ok(0.0) };
+        let mut l4 = 0.0;
+        for tr in &self.val {
+            let nv = load(t);
+            l4 += logic_term(t, &nv, tr, f, self.cfg)?.1;
+        }
+        Ok(self.cfg.logic_weight * l4 / self.val.len().max(1) as f64)
+    }
+
+    /// The mined rule.
+    pub(crate) fn into_rule(self) -> Option<LatentRule> {
+        self.rule.map(|(r, _)| r)
+    }
+}
+
 /// Phase 2 for one target system from the reference model `dsk` and the system's data.
 pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<LskOutcome> {
     cfg.validate()?;
@@ -275,18 +346,15 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
     if train.is_empty() || val.is_empty() {
         return Err(Error::Data("phase 2 needs training and validation windows".into()));
     }
-    let train_tr: Vec<NormTraj> = data.train.iter().map(|t| normalise(t, &norm)).collect();
-    let val_tr: Vec<NormTraj> = data.validation.iter().map(|t| normalise(t, &norm)).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     rng.set_stream(2);
     let mut adam = Adam::new(cfg.adam);
     let mut tape = Tape::<f32>::new();
     let (mut xs, mut us) = (Vec::new(), Vec::new());
     let mut order: Vec<usize> = (0..train.len()).collect();
-    let (mut rule, mut formula): (Option<LatentRule>, Option<Formula>) = (None, None);
+    let mut logic = LogicLoss::new(cfg, data, &norm);
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
-    let mut next_traj = 0usize;
     let goal =
         if cfg.weights.goal > 0.0 { Some(crate::network::goal_gain(&data.scenario, &norm)?) } else { None };
     let load = |tape: &mut Tape<f32>, store: &ParamStore| {
@@ -298,12 +366,13 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
         nv
     };
     for epoch in 0..cfg.max_epochs {
-        if epoch == cfg.mine_after && cfg.logic_weight > 0.0 {
-            let m = to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?;
-            let r = mine(&m, &data.train, cfg)?;
-            formula = Some(r.formula());
-            rule = Some(r);
-            // The loss changes from here on: earlier epochs are not comparable.
+        if let Some(l) = &mut logic
+            && l.mine_at(
+                epoch,
+                || Ok(to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?),
+                &data.train,
+            )?
+        {
             best = f64::INFINITY;
         }
         order.shuffle(&mut rng);
@@ -314,12 +383,9 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
             let lv = phase1_loss(&mut tape, &nv, &xs, &us, &cfg.weights);
             let mut total = lv.total;
             let mut value = f64::from(tape.value(total)[0]);
-            if let Some(f) = &formula {
-                let tr = &train_tr[next_traj % train_tr.len()];
-                next_traj += 1;
-                let (surrogate, l4) = logic_term(&mut tape, &nv, tr, f, cfg)?;
-                total = tape.add(total, surrogate);
-                value += cfg.logic_weight * l4;
+            if let Some(l) = &mut logic {
+                let (t, v) = l.add(&mut tape, &nv, total)?;
+                (total, value) = (t, value + v);
             }
             if !value.is_finite() {
                 return Err(Error::Diverged { epoch, loss: value });
@@ -340,14 +406,8 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
             vsum += f64::from(tape.value(lv.total)[0]) * chunk.len() as f64;
         }
         let mut val_loss = vsum / val.len() as f64;
-        if let Some(f) = &formula {
-            let mut l4 = 0.0;
-            for tr in &val_tr {
-                tape.reset();
-                let nv = ids.load_with(&mut tape, &store, Some(&lsk));
-                l4 += logic_term(&mut tape, &nv, tr, f, cfg)?.1;
-            }
-            val_loss += cfg.logic_weight * l4 / val_tr.len().max(1) as f64;
+        if let Some(l) = &logic {
+            val_loss += l.validation(&mut tape, |t| load(t, &store))?;
         }
         history.push((sum / train.len() as f64, val_loss));
         if val_loss < best {
@@ -358,7 +418,7 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
     }
     store.restore(&best_snap);
     let model = to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?;
-    Ok(LskOutcome { model, store, ids, lsk, rule, history, best_epoch })
+    Ok(LskOutcome { model, store, ids, lsk, rule: logic.and_then(LogicLoss::into_rule), history, best_epoch })
 }
 
 /// Robustness of a mined rule on a trajectory's one-step latent predictions by a model.
