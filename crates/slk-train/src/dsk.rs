@@ -9,7 +9,8 @@ use slk_sim::Dataset;
 use crate::adam::{Adam, AdamConfig};
 use crate::data::Windows;
 use crate::error::{Error, Result};
-use crate::lsk::{LatentRule, LogicLoss, LskConfig};
+use crate::link_data::LinkedData;
+use crate::lsk::{LatentRule, LogicData, LogicLoss, LskConfig, complete};
 use crate::network::{LossWeights, NetDims, NetIds, Normaliser, phase1_loss, to_core_model};
 use crate::params::ParamStore;
 use crate::tape::{Tape, Var};
@@ -175,13 +176,26 @@ pub fn train_individual(
     data: &Dataset,
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     logic.validate()?;
-    train(cfg, data, Some(logic))
+    let (train_r, val_r) = (complete(&data.train), complete(&data.validation));
+    train(cfg, data, Some((logic, LogicData { train: &train_r, validation: &val_r })))
+}
+
+/// Baseline 1 on data received over the link (the logic loss on the original time axis, lost
+/// samples held, as in [`crate::lsk::train_lsk_linked`]).
+pub fn train_individual_linked(
+    cfg: &DskConfig,
+    logic: &LskConfig,
+    data: &LinkedData,
+) -> Result<(DskOutcome, Option<LatentRule>)> {
+    logic.validate()?;
+    let logic_data = LogicData { train: &data.received_train, validation: &data.received_validation };
+    train(cfg, &data.dataset, Some((logic, logic_data)))
 }
 
 fn train(
     cfg: &DskConfig,
     data: &Dataset,
-    logic: Option<&LskConfig>,
+    logic: Option<(&LskConfig, LogicData<'_>)>,
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     cfg.validate()?;
     let norm = Normaliser::fit(&data.train)?;
@@ -205,10 +219,10 @@ fn train(
     let mut order: Vec<usize> = (0..train.len()).collect();
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
-    let mut logic = logic.and_then(|l| LogicLoss::new(l, data, &norm));
+    let mut logic = logic.and_then(|(l, d)| LogicLoss::new(l, d, &norm));
     for epoch in 0..cfg.max_epochs {
         if let Some(l) = &mut logic
-            && l.mine_at(epoch, || Ok(to_core_model(&store, &ids, dims, &norm)?), &data.train)?
+            && l.mine_at(epoch, || Ok(to_core_model(&store, &ids, dims, &norm)?))?
         {
             best = f64::INFINITY; // the loss changes here: earlier epochs are not comparable
         }

@@ -17,10 +17,12 @@ pub mod tape;
 
 pub use adam::{Adam, AdamConfig};
 pub use control::{ControlConfig, ControlSummary, ControllerKind, run_control};
-pub use dsk::{DskConfig, DskOutcome, EpochLog, train_dsk, train_individual, train_shared};
+pub use dsk::{
+    DskConfig, DskOutcome, EpochLog, train_dsk, train_individual, train_individual_linked, train_shared,
+};
 pub use error::{Error, Result};
 pub use eval::{Dmdc, NrmseTable};
-pub use link_data::{LinkedData, collect_over_link};
-pub use lsk::{LatentRule, LogicGradient, LskConfig, LskOutcome, Normalisation, train_lsk};
+pub use link_data::{LinkedData, Received, collect_over_link};
+pub use lsk::{LatentRule, LogicGradient, LskConfig, LskOutcome, Normalisation, train_lsk, train_lsk_linked};
 pub use real::Real;
 pub use tape::{Act, Op, Tape, Var};

@@ -12,20 +12,51 @@ use slk_sim::{Dataset, Trajectory};
 
 use crate::error::{Error, Result};
 
+/// One trajectory as received, on its original time axis: lost states are marked and hold
+/// the last received one (the first received one before any), so time-indexed rules such as
+/// the logic loss's window still line up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Received {
+    /// States x_0..x_T, lost ones filled as described above.
+    pub states: Vec<slk_sim::State>,
+    /// Inputs u_0..u_{T−1} (known where the model is trained).
+    pub inputs: Vec<f64>,
+    /// Whether x_k arrived.
+    pub delivered: Vec<bool>,
+}
+
+impl Received {
+    /// A trajectory of which every state arrived.
+    pub fn complete(t: &Trajectory) -> Received {
+        Received { states: t.states.clone(), inputs: t.inputs.clone(), delivered: vec![true; t.states.len()] }
+    }
+
+    /// Whether any state arrived.
+    pub fn any(&self) -> bool {
+        self.delivered.iter().any(|&d| d)
+    }
+}
+
 /// The data a remote trainer receives, and what sending it cost.
 #[derive(Debug, Clone)]
 pub struct LinkedData {
     /// Train and validation splits as received (cut at losses); test as generated.
     pub dataset: Dataset,
+    /// The train split as received, on the original time axis.
+    pub received_train: Vec<Received>,
+    /// The validation split as received, on the original time axis.
+    pub received_validation: Vec<Received>,
     /// Packets, values and bits of the uplink.
     pub ledger: Ledger,
     /// Transitions in the training split before and after the link.
     pub transitions: (usize, usize),
 }
 
-fn send(trajs: &[Trajectory], link: &mut Link) -> Vec<Trajectory> {
+fn send(trajs: &[Trajectory], link: &mut Link) -> (Vec<Trajectory>, Vec<Received>) {
     let mut out = Vec::new();
+    let mut received = Vec::with_capacity(trajs.len());
     for t in trajs {
+        let mut rec = Received { states: t.states.clone(), inputs: t.inputs.clone(), delivered: Vec::new() };
         let mut run: Option<(usize, Vec<slk_sim::State>)> = None;
         let flush = |run: &mut Option<(usize, Vec<slk_sim::State>)>, out: &mut Vec<Trajectory>| {
             if let Some((start, states)) = run.take()
@@ -38,6 +69,8 @@ fn send(trajs: &[Trajectory], link: &mut Link) -> Vec<Trajectory> {
         for (k, x) in t.states.iter().enumerate() {
             let mut payload = *x;
             let delivered = link.transmit(Direction::Uplink, &mut payload).delivered;
+            rec.delivered.push(delivered);
+            rec.states[k] = payload;
             if delivered {
                 run.get_or_insert_with(|| (k, Vec::new())).1.push(payload);
             } else {
@@ -45,19 +78,36 @@ fn send(trajs: &[Trajectory], link: &mut Link) -> Vec<Trajectory> {
             }
         }
         flush(&mut run, &mut out);
+        hold_fill(&mut rec);
+        received.push(rec);
     }
-    out
+    (out, received)
+}
+
+/// Replaces every lost state by the last received one (the first received one before any).
+fn hold_fill(r: &mut Received) {
+    let Some(first) = r.delivered.iter().position(|&d| d) else { return };
+    let mut last = r.states[first];
+    for (x, &d) in r.states.iter_mut().zip(&r.delivered) {
+        if d {
+            last = *x;
+        } else {
+            *x = last;
+        }
+    }
 }
 
 /// Sends the train and validation states of `data` over a link of `params` seeded by `seed`.
 pub fn collect_over_link(data: &Dataset, params: &LinkParams, seed: u64) -> Result<LinkedData> {
     let mut link = Link::new(*params, seed).map_err(|e| Error::Data(format!("link: {e}")))?;
     let before: usize = data.train.iter().map(Trajectory::transitions).sum();
-    let train = send(&data.train, &mut link);
-    let validation = send(&data.validation, &mut link);
+    let (train, received_train) = send(&data.train, &mut link);
+    let (validation, received_validation) = send(&data.validation, &mut link);
     let after = train.iter().map(Trajectory::transitions).sum();
     Ok(LinkedData {
         dataset: Dataset { train, validation, ..data.clone() },
+        received_train,
+        received_validation,
         ledger: *link.ledger(),
         transitions: (before, after),
     })
@@ -102,5 +152,25 @@ mod tests {
             assert!(t.states.len() >= 2);
         }
         assert_eq!(lossy.dataset.test, data.test);
+        // On the original time axis: the delivered flags match the ledger, a delivered state
+        // is the quantised sent one, a lost one holds the last delivered state.
+        let delivered: usize = lossy
+            .received_train
+            .iter()
+            .chain(&lossy.received_validation)
+            .map(|r| r.delivered.iter().filter(|&&d| d).count())
+            .sum();
+        assert_eq!(delivered as u64, lossy.ledger.uplink.packets_delivered);
+        for (r, sent) in lossy.received_train.iter().zip(&data.train) {
+            assert_eq!(r.states.len(), sent.states.len());
+            let first = r.delivered.iter().position(|&d| d).unwrap();
+            for k in 0..r.states.len() {
+                if r.delivered[k] {
+                    assert_eq!(r.states[k], sent.states[k].map(|v| f64::from(v as f32)));
+                } else if k > first {
+                    assert_eq!(r.states[k], r.states[k - 1]);
+                }
+            }
+        }
     }
 }

@@ -20,6 +20,7 @@ use crate::adam::{Adam, AdamConfig};
 use crate::data::Windows;
 use crate::dsk::DskOutcome;
 use crate::error::{Error, Result};
+use crate::link_data::{LinkedData, Received};
 use crate::network::{
     LossWeights, LskIds, NetIds, NetVars, Normaliser, encode, koopman_step, phase1_loss, to_core_model_with,
 };
@@ -166,16 +167,32 @@ pub(crate) struct NormTraj {
     x: Vec<f32>,
     u: Vec<f32>,
     steps: usize,
+    /// For each sample i of the signal (s_0 = Ψ(x_0)[0], s_{k+1} = z̃_{k+1}[0]), the sample that
+    /// stands in for it: itself when its state arrived (x_0 for s_0, x_k for s_{k+1}), else
+    /// the last one that did (sample-and-hold, the first available one before any).
+    src: Vec<usize>,
 }
 
-pub(crate) fn normalise(t: &Trajectory, norm: &Normaliser) -> NormTraj {
+pub(crate) fn normalise(t: &Received, norm: &Normaliser) -> NormTraj {
     let x = t
         .states
         .iter()
         .flat_map(|s| (0..4).map(move |i| ((s[i] - norm.x_mean[i]) / norm.x_std[i]) as f32))
         .collect();
     let u = t.inputs.iter().map(|&u| (u / norm.u_scale[0]) as f32).collect();
-    NormTraj { x, u, steps: t.inputs.len() }
+    let steps = t.inputs.len();
+    let avail = |i: usize| t.delivered[i.saturating_sub(1)];
+    let first = (0..=steps).find(|&i| avail(i)).unwrap_or(0);
+    let mut last = first;
+    let src = (0..=steps)
+        .map(|i| {
+            if avail(i) {
+                last = i;
+            }
+            last
+        })
+        .collect();
+    NormTraj { x, u, steps, src }
 }
 
 /// Builds the one-step latent predictions of a trajectory on the tape: rows k = 0..T−1 hold
@@ -215,15 +232,21 @@ pub(crate) fn logic_term<T: Real>(
 ) -> Result<(Var, f64)> {
     let (pred, s0) = predictions(t, nv, tr);
     let d = t.shape(pred).1;
-    let mut s = Vec::with_capacity(tr.steps + 1);
-    s.push(s0.to_f64());
-    s.extend(t.value(pred).chunks_exact(d).map(|row| row[0].to_f64()));
+    let mut own = Vec::with_capacity(tr.steps + 1);
+    own.push(s0.to_f64());
+    own.extend(t.value(pred).chunks_exact(d).map(|row| row[0].to_f64()));
+    let s = tr.src.iter().map(|&j| own[j]).collect();
     let (l4, g) = logic_loss(rule, s, cfg.logic_gradient)?;
+    // A held sample's gradient belongs to the sample it copies.
+    let mut g_own = vec![0.0; tr.steps + 1];
+    for (i, &j) in tr.src.iter().enumerate() {
+        g_own[j] += g[i];
+    }
     let w = cfg.logic_weight;
     let gleaf = t.input_with(tr.steps, d, |dst| {
         dst.iter_mut().for_each(|v| *v = T::ZERO);
         for k in 0..tr.steps {
-            dst[k * d] = T::from_f64(w * g[k + 1]);
+            dst[k * d] = T::from_f64(w * g_own[k + 1]);
         }
     });
     let prod = t.mul(pred, gleaf);
@@ -231,13 +254,14 @@ pub(crate) fn logic_term<T: Real>(
 }
 
 /// Mines β̃ and ε̃ from the first latent component of Ψ over the rule window of `trajs`.
-pub(crate) fn mine(model: &slk_core::Model, trajs: &[Trajectory], cfg: &LskConfig) -> Result<LatentRule> {
+/// Lost states are skipped.
+pub(crate) fn mine(model: &slk_core::Model, trajs: &[Received], cfg: &LskConfig) -> Result<LatentRule> {
     let d = model.dims().d;
     let (a, b) = (cfg.rule_window.0 as usize, cfg.rule_window.1 as usize);
     let mut z = vec![0f32; d];
     let mut vals = Vec::new();
     for t in trajs {
-        for x in t.states.iter().skip(a).take(b + 1 - a) {
+        for (x, _) in t.states.iter().zip(&t.delivered).skip(a).take(b + 1 - a).filter(|(_, d)| **d) {
             model.encode(&x.map(|v| v as f32), &mut z)?;
             vals.push(f64::from(z[0]));
         }
@@ -256,9 +280,19 @@ pub(crate) fn mine(model: &slk_core::Model, trajs: &[Trajectory], cfg: &LskConfi
     Ok(LatentRule { beta, epsilon, text })
 }
 
+/// The trajectories the logic loss sees, on their original time axis.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LogicData<'a> {
+    /// Training trajectories (the rule is mined from these).
+    pub train: &'a [Received],
+    /// Validation trajectories.
+    pub validation: &'a [Received],
+}
+
 /// The logic loss of one training run: its normalised trajectories, and the rule once mined.
 pub(crate) struct LogicLoss<'a> {
     cfg: &'a LskConfig,
+    raw_train: &'a [Received],
     train: Vec<NormTraj>,
     val: Vec<NormTraj>,
     rule: Option<(LatentRule, Formula)>,
@@ -268,28 +302,32 @@ pub(crate) struct LogicLoss<'a> {
 impl<'a> LogicLoss<'a> {
     /// The logic loss of `cfg` over `data`'s train and validation trajectories (`None` when
     /// its weight is 0).
-    pub(crate) fn new(cfg: &'a LskConfig, data: &Dataset, norm: &Normaliser) -> Option<Self> {
-        (cfg.logic_weight > 0.0).then(|| LogicLoss {
+    /// Trajectories of which no state arrived are left out.
+    pub(crate) fn new(cfg: &'a LskConfig, data: LogicData<'a>, norm: &Normaliser) -> Option<Self> {
+        let keep = |ts: &[Received]| ts.iter().filter(|t| t.any()).map(|t| normalise(t, norm)).collect();
+        let train: Vec<NormTraj> = keep(data.train);
+        (cfg.logic_weight > 0.0 && !train.is_empty()).then(|| LogicLoss {
             cfg,
-            train: data.train.iter().map(|t| normalise(t, norm)).collect(),
-            val: data.validation.iter().map(|t| normalise(t, norm)).collect(),
+            raw_train: data.train,
+            train,
+            val: keep(data.validation),
             rule: None,
             next: 0,
         })
     }
 
-    /// Mines the rule from `trajs` with the current `model` at epoch `mine_after`; true when it
-    /// did (the loss changes from then on, so earlier epochs are not comparable).
+    /// Mines the rule from the training trajectories with the current `model` at epoch
+    /// `mine_after`; true when it did (the loss changes from then on, so earlier epochs are
+    /// not comparable).
     pub(crate) fn mine_at(
         &mut self,
         epoch: usize,
         model: impl FnOnce() -> Result<slk_core::Model>,
-        trajs: &[Trajectory],
     ) -> Result<bool> {
         if epoch != self.cfg.mine_after {
             return Ok(false);
         }
-        let r = mine(&model()?, trajs, self.cfg)?;
+        let r = mine(&model()?, self.raw_train, self.cfg)?;
         let f = r.formula();
         self.rule = Some((r, f));
         Ok(true)
@@ -329,6 +367,23 @@ impl<'a> LogicLoss<'a> {
 
 /// Phase 2 for one target system from the reference model `dsk` and the system's data.
 pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<LskOutcome> {
+    let (train, validation) = (complete(&data.train), complete(&data.validation));
+    lsk(dsk, data, LogicData { train: &train, validation: &validation }, cfg)
+}
+
+/// Phase 2 on data received over the link: the windows from the delivered runs, the logic
+/// loss on the received trajectories' original time axis (lost samples held).
+pub fn train_lsk_linked(dsk: &DskOutcome, data: &LinkedData, cfg: &LskConfig) -> Result<LskOutcome> {
+    let logic = LogicData { train: &data.received_train, validation: &data.received_validation };
+    lsk(dsk, &data.dataset, logic, cfg)
+}
+
+/// Every trajectory of `trajs` as completely received.
+pub(crate) fn complete(trajs: &[Trajectory]) -> Vec<Received> {
+    trajs.iter().map(Received::complete).collect()
+}
+
+fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskConfig) -> Result<LskOutcome> {
     cfg.validate()?;
     let dims = dsk.dims;
     let norm = match cfg.normalisation {
@@ -352,7 +407,7 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
     let mut tape = Tape::<f32>::new();
     let (mut xs, mut us) = (Vec::new(), Vec::new());
     let mut order: Vec<usize> = (0..train.len()).collect();
-    let mut logic = LogicLoss::new(cfg, data, &norm);
+    let mut logic = LogicLoss::new(cfg, logic_data, &norm);
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
     let goal =
@@ -367,11 +422,7 @@ pub fn train_lsk(dsk: &DskOutcome, data: &Dataset, cfg: &LskConfig) -> Result<Ls
     };
     for epoch in 0..cfg.max_epochs {
         if let Some(l) = &mut logic
-            && l.mine_at(
-                epoch,
-                || Ok(to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?),
-                &data.train,
-            )?
+            && l.mine_at(epoch, || Ok(to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?))?
         {
             best = f64::INFINITY;
         }
@@ -446,6 +497,21 @@ mod tests {
     use slk_sim::{DatasetConfig, Scenario};
 
     #[test]
+    fn lost_samples_hold_the_last_delivered_one_on_the_original_time_axis() {
+        let x = [0.0; 4];
+        let r = Received {
+            states: vec![x; 6],
+            inputs: vec![0.0; 5],
+            delivered: vec![false, true, false, false, true, true],
+        };
+        let norm = Normaliser { x_mean: vec![0.0; 4], x_std: vec![1.0; 4], u_scale: vec![1.0] };
+        // s_0 needs x_0 (lost), s_{k+1} needs x_k (k < 5): available are s_2 and s_5.
+        assert_eq!(normalise(&r, &norm).src, vec![2, 2, 2, 2, 2, 5]);
+        let all = Received { delivered: vec![true; 6], ..r };
+        assert_eq!(normalise(&all, &norm).src, (0..=5).collect::<Vec<_>>());
+    }
+
+    #[test]
     fn logic_term_gradient_matches_finite_differences_of_the_smooth_logic_loss() {
         let data = Dataset::generate(
             &Scenario::paper(2).unwrap(),
@@ -454,7 +520,7 @@ mod tests {
         )
         .unwrap();
         let norm = Normaliser::fit(&data.train).unwrap();
-        let tr = normalise(&data.train[0], &norm);
+        let tr = normalise(&Received::complete(&data.train[0]), &norm);
         let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
         let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(5));
         let lsk = LskIds::add_identity(&mut store, 2);
