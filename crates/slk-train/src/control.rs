@@ -68,6 +68,29 @@ impl Default for ControlConfig {
     }
 }
 
+impl ControlConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field, reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
+        if !(1..=100_000).contains(&self.episodes) {
+            return bad("control.episodes", "must be in 1..=100000");
+        }
+        if !(1..=200).contains(&self.horizon) {
+            return bad("control.horizon", "must be in 1..=200");
+        }
+        if self.q_x.iter().any(|q| !(q.is_finite() && *q >= 0.0)) || self.q_x.iter().all(|&q| q == 0.0) {
+            return bad("control.q_x", "must be finite, >= 0 and not all 0");
+        }
+        if !(self.r.is_finite() && self.r > 0.0) {
+            return bad("control.r", "must be finite and > 0");
+        }
+        if !(self.r_delta.is_finite() && self.r_delta >= 0.0) {
+            return bad("control.r_delta", "must be finite and >= 0");
+        }
+        Ok(())
+    }
+}
+
 /// The outcome of one controller on one system.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControlSummary {
@@ -85,6 +108,27 @@ pub struct ControlSummary {
     pub uplink_bits: u64,
     /// Controller solves that fell back to the previous input.
     pub solver_failures: u64,
+    /// The first episode step by step, when asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode: Option<EpisodeLog>,
+}
+
+/// One closed-loop episode, step by step (k = 0..T−1 unless a field says otherwise).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct EpisodeLog {
+    /// True plant states x_0..x_T.
+    pub states: Vec<State>,
+    /// The controller's estimate after the uplink at k: the latent ẑ_k, or the state for the
+    /// full-state floor (empty before its first packet).
+    pub estimates: Vec<Vec<f64>>,
+    /// Commanded input u_k.
+    pub commanded: Vec<f64>,
+    /// Input the actuator applied at k.
+    pub applied: Vec<f64>,
+    /// Whether the uplink packet at k arrived.
+    pub uplink: Vec<bool>,
+    /// Whether the downlink packet at k arrived.
+    pub downlink: Vec<bool>,
 }
 
 enum Estimator<'a> {
@@ -101,6 +145,19 @@ pub fn run_control(
     dmdc: Option<&Dmdc>,
     link: &LinkParams,
     cfg: &ControlConfig,
+) -> Result<ControlSummary> {
+    run_control_recorded(scenario, controller, model, dmdc, link, cfg, false)
+}
+
+/// [`run_control`], keeping the first episode step by step in the summary when `record`.
+pub fn run_control_recorded(
+    scenario: &Scenario,
+    controller: ControllerKind,
+    model: Option<&Model>,
+    dmdc: Option<&Dmdc>,
+    link: &LinkParams,
+    cfg: &ControlConfig,
+    record: bool,
 ) -> Result<ControlSummary> {
     let rf = scenario.rule_follower()?;
     let xs = scenario.setpoint();
@@ -133,6 +190,7 @@ pub fn run_control(
         uplink_delivered: 0,
         uplink_bits: 0,
         solver_failures: 0,
+        episode: None,
     };
     for e in 0..cfg.episodes {
         let mut rng = stream_rng(cfg.seed, (u64::from(scenario.system.id) << 40) | e);
@@ -153,29 +211,34 @@ pub fn run_control(
         };
         let (mut x, mut commanded, mut applied) = (x0, 0.0f64, 0.0f64);
         let mut states = vec![x];
+        let mut log = (record && e == 0).then(EpisodeLog::default);
         for _ in 0..scenario.steps {
             // Sensor → controller.
-            match &mut est {
+            let up = match &mut est {
                 Estimator::Latent { model, pred } => {
                     let mut z = vec![0f32; d];
                     model.encode(&x.map(|v| v as f32), &mut z)?;
                     let mut payload: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
-                    if channel.transmit(Direction::Uplink, &mut payload).delivered {
+                    let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
+                    if delivered {
                         let zq: Vec<f32> = payload.iter().map(|&v| v as f32).collect();
                         pred.observe(&zq)?;
                     } else {
                         pred.propagate(model, &[commanded as f32])?;
                     }
+                    delivered
                 }
                 Estimator::State { dmdc, x: xhat } => {
                     let mut payload = x;
-                    if channel.transmit(Direction::Uplink, &mut payload).delivered {
+                    let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
+                    if delivered {
                         *xhat = Some(payload);
                     } else if let Some(prev) = xhat {
                         *xhat = Some(dmdc.predict(prev, &[commanded]));
                     }
+                    delivered
                 }
-            }
+            };
             // Controller.
             commanded = match (&est, controller) {
                 (Estimator::Latent { pred, .. }, ControllerKind::LatentMpc) => {
@@ -196,10 +259,21 @@ pub fn run_control(
             };
             // Controller → actuator.
             let mut cmd = [commanded];
-            if channel.transmit(Direction::Downlink, &mut cmd).delivered {
+            let down = channel.transmit(Direction::Downlink, &mut cmd).delivered;
+            if down {
                 applied = cmd[0];
             } else if cfg.on_loss == OnLoss::Zero {
                 applied = 0.0;
+            }
+            if let Some(l) = &mut log {
+                l.estimates.push(match &est {
+                    Estimator::Latent { pred, .. } => pred.estimate().iter().map(|&v| f64::from(v)).collect(),
+                    Estimator::State { x: xhat, .. } => xhat.map_or(Vec::new(), |v| v.to_vec()),
+                });
+                l.commanded.push(commanded);
+                l.applied.push(applied);
+                l.uplink.push(up);
+                l.downlink.push(down);
             }
             x = rf.plant.step_noisy(&x, applied, &mut rng);
             if !x.iter().all(|v| v.is_finite()) {
@@ -208,6 +282,10 @@ pub fn run_control(
             states.push(x);
         }
         summary.score += scenario.score.score(&states, scenario.system.beta);
+        if let Some(mut l) = log {
+            l.states = states;
+            summary.episode = Some(l);
+        }
         let up = channel.ledger().uplink;
         summary.uplink_packets += up.packets_attempted;
         summary.uplink_delivered += up.packets_delivered;

@@ -11,6 +11,22 @@ pub enum Error {
         /// What it must satisfy.
         reason: String,
     },
+    /// A config file does not parse (unknown field, wrong type, bad TOML).
+    #[error("config {path}: {message}")]
+    ConfigFile {
+        /// The file (or where the text came from).
+        path: String,
+        /// The parser's message, with the field and position.
+        message: String,
+    },
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
     /// The data cannot be used (empty split, too short trajectories, …).
     #[error("data: {0}")]
     Data(String),

@@ -2,21 +2,28 @@
 //! DSK phase on the reference plant, and the evaluation of §6 with its honest floors.
 
 pub mod adam;
+pub mod config;
 pub mod control;
 pub mod data;
 pub mod dsk;
 pub mod error;
 pub mod eval;
+pub mod experiment;
 pub mod gradcheck;
+pub mod io;
 pub mod link_data;
 pub mod lsk;
 pub mod network;
 pub mod params;
 pub mod real;
+pub mod report;
+pub mod run;
 pub mod tape;
 
 pub use adam::{Adam, AdamConfig};
-pub use control::{ControlConfig, ControlSummary, ControllerKind, run_control};
+pub use control::{
+    ControlConfig, ControlSummary, ControllerKind, EpisodeLog, run_control, run_control_recorded,
+};
 pub use dsk::{
     DskConfig, DskOutcome, EpochLog, train_dsk, train_individual, train_individual_linked, train_shared,
 };

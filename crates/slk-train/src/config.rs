@@ -1,0 +1,219 @@
+//! The experiment's configuration (SPEC §2, §4–§6): the grid of latent dimensions, SNRs, seeds
+//! and L5 weights, the data amounts, and the settings of every stage. Read from TOML; every
+//! field defaults to the value in `config/default.toml` (a test keeps the two equal).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use slk_channel::LinkParams;
+
+use crate::control::ControlConfig;
+use crate::dsk::DskConfig;
+use crate::error::{Error, Result};
+use crate::lsk::LskConfig;
+
+/// The commented default configuration, as `--print-config` prints it.
+pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
+
+/// The whole experiment; defaults are the paper's set-up (SPEC §2–§6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Systems of the paper to run (default 1–5).
+    pub systems: Vec<u8>,
+    /// The reference system of phase 1 (default 1); must be among `systems`.
+    pub reference: u8,
+    /// Latent dimensions d (default 2 and 4).
+    pub latent_dims: Vec<usize>,
+    /// Mean link SNRs in dB (default 5 and 15).
+    pub snr_db: Vec<f64>,
+    /// Seeds (default 0–4).
+    pub seeds: Vec<u64>,
+    /// Weights of the goal-oriented loss L5 (default 0, the paper, and 10).
+    pub goal_weights: Vec<f64>,
+    /// Trajectories per system for phase 1 and the baselines (default 100).
+    pub trajectories: usize,
+    /// Share of `trajectories` that phase 2 gets per target system (default 0.1).
+    pub adapt_fraction: f64,
+    /// Prediction depths of the NRMSE tables (default 1, 10, 50).
+    pub depths: Vec<usize>,
+    /// Worker threads over the grid; 0 is one per core (default 0).
+    pub threads: usize,
+    /// Phase 1 and baselines (latent_dim, seed and weights.goal come from the grid).
+    pub dsk: DskConfig,
+    /// Phase 2 and the logic loss (seed and weights.goal come from the grid).
+    pub lsk: LskConfig,
+    /// Closed loop (seed comes from the grid).
+    pub control: ControlConfig,
+    /// The link (mean_snr_db comes from the grid).
+    pub link: LinkParams,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            systems: vec![1, 2, 3, 4, 5],
+            reference: 1,
+            latent_dims: vec![2, 4],
+            snr_db: vec![5.0, 15.0],
+            seeds: vec![0, 1, 2, 3, 4],
+            goal_weights: vec![0.0, 10.0],
+            trajectories: 100,
+            adapt_fraction: 0.1,
+            depths: vec![1, 10, 50],
+            threads: 0,
+            dsk: DskConfig::default(),
+            lsk: LskConfig::default(),
+            control: ControlConfig::default(),
+            link: LinkParams::default(),
+        }
+    }
+}
+
+impl Config {
+    /// The `--quick` set-up: one seed, d = 2, 15 dB, 40 trajectories per system, 20 epochs, 4
+    /// episodes; L5 at 0 and 10 so the report keeps its shape.
+    pub fn quick() -> Config {
+        let mut c = Config {
+            latent_dims: vec![2],
+            snr_db: vec![15.0],
+            seeds: vec![0],
+            trajectories: 40,
+            adapt_fraction: 0.25,
+            ..Config::default()
+        };
+        c.dsk.max_epochs = 20;
+        c.lsk.max_epochs = 20;
+        c.control.episodes = 4;
+        c
+    }
+
+    /// Parses TOML text (`origin` names it in errors) and validates the result.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Config> {
+        let c: Config = toml::from_str(text)
+            .map_err(|e| Error::ConfigFile { path: origin.into(), message: e.to_string() })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads and validates a TOML file.
+    pub fn load(path: &Path) -> Result<Config> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::Io { path: path.display().to_string(), source: e })?;
+        Config::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The configuration as TOML (without comments).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("every field of the config has a TOML form")
+    }
+
+    /// Phase-2 trajectories per target system: `adapt_fraction × trajectories`, at least 3.
+    pub fn adapt_trajectories(&self) -> usize {
+        ((self.adapt_fraction * self.trajectories as f64).round() as usize).max(3)
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field, reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
+        if self.systems.is_empty() {
+            return bad("systems", "must name at least one system");
+        }
+        for (i, s) in self.systems.iter().enumerate() {
+            if !(1..=5).contains(s) {
+                return bad("systems", "every entry must be a paper system 1..=5");
+            }
+            if self.systems[..i].contains(s) {
+                return bad("systems", "entries must be distinct");
+            }
+        }
+        if !self.systems.contains(&self.reference) {
+            return bad("reference", "must be one of `systems`");
+        }
+        if self.latent_dims.is_empty()
+            || self.latent_dims.iter().any(|d| !(1..=slk_core::layout::MAX_D).contains(d))
+        {
+            return bad("latent_dims", "must be a non-empty list of values in 1..=16");
+        }
+        if self.snr_db.is_empty()
+            || self.snr_db.iter().any(|s| !(s.is_finite() && (-100.0..=200.0).contains(s)))
+        {
+            return bad("snr_db", "must be a non-empty list of values in [-100, 200] dB");
+        }
+        if self.seeds.is_empty() {
+            return bad("seeds", "must name at least one seed");
+        }
+        if self.goal_weights.is_empty() || self.goal_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) {
+            return bad("goal_weights", "must be a non-empty list of finite values >= 0");
+        }
+        if !(10..=100_000).contains(&self.trajectories) {
+            return bad("trajectories", "must be in 10..=100000");
+        }
+        if !(self.adapt_fraction > 0.0 && self.adapt_fraction <= 1.0) {
+            return bad("adapt_fraction", "must be in (0, 1]");
+        }
+        if self.depths.is_empty() || self.depths.iter().any(|d| !(1..=250).contains(d)) {
+            return bad("depths", "must be a non-empty list of values in 1..=250");
+        }
+        if self.threads > 256 {
+            return bad("threads", "must be <= 256");
+        }
+        let d = DskConfig::default();
+        if self.dsk.latent_dim != d.latent_dim {
+            return bad("dsk.latent_dim", "is set by `latent_dims`; leave it out");
+        }
+        if self.dsk.seed != d.seed || self.lsk.seed != 0 || self.control.seed != 0 {
+            return bad("dsk.seed/lsk.seed/control.seed", "are set by `seeds`; leave them out");
+        }
+        if self.dsk.weights.goal != 0.0 || self.lsk.weights.goal != 0.0 {
+            return bad("dsk.weights.goal/lsk.weights.goal", "are set by `goal_weights`; leave them out");
+        }
+        if self.link.mean_snr_db != LinkParams::default().mean_snr_db {
+            return bad("link.mean_snr_db", "is set by `snr_db`; leave it out");
+        }
+        self.dsk.validate()?;
+        self.lsk.validate()?;
+        self.control.validate()?;
+        self.link.validate().map_err(|e| Error::InvalidConfig { field: "link", reason: e.to_string() })?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_documented_defaults_are_the_defaults() {
+        assert_eq!(Config::from_toml(DEFAULT_TOML, "default.toml").unwrap(), Config::default());
+        let empty = Config::from_toml("", "empty").unwrap();
+        assert_eq!(empty, Config::default());
+        Config::quick().validate().unwrap();
+        // The plain TOML form reads back to the same config.
+        let q = Config::quick();
+        assert_eq!(Config::from_toml(&q.to_toml(), "quick").unwrap(), q);
+    }
+
+    #[test]
+    fn bad_configs_name_the_field() {
+        let err = |text: &str| Config::from_toml(text, "x.toml").unwrap_err().to_string();
+        let e = err("sytems = [1]");
+        assert!(e.contains("sytems") && e.contains("x.toml"), "{e}");
+        let e = err("[dsk]\nmax_epoch = 3");
+        assert!(e.contains("max_epoch"), "{e}");
+        let e = err("systems = [1, 7]");
+        assert!(e.contains("`systems`"), "{e}");
+        let e = err("reference = 2\nsystems = [1]");
+        assert!(e.contains("`reference`"), "{e}");
+        let e = err("snr_db = [\"loud\"]");
+        assert!(e.contains("snr_db"), "{e}");
+        let e = err("[control]\nepisodes = 0");
+        assert!(e.contains("episodes"), "{e}");
+        let e = err("[dsk]\nlatent_dim = 4");
+        assert!(e.contains("dsk.latent_dim"), "{e}");
+        let e = err("[link]\ndistance_m = -1.0");
+        assert!(e.contains("distance_m"), "{e}");
+        let e = Config::load(Path::new("/nonexistent/slk.toml")).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/slk.toml"), "{e}");
+    }
+}

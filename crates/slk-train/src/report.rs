@@ -1,0 +1,564 @@
+//! The report of SPEC §6: the units' results aggregated over seeds (mean ± std) per
+//! (d, SNR, L5 weight), the paper's headline ratios as measured, where a method loses to the
+//! floors, and every interpretation of the spec; as JSON and as Markdown.
+
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::control::ControllerKind;
+use crate::experiment::{Method, UnitResult};
+
+/// Mean, sample standard deviation and count of one quantity over seeds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stat {
+    /// Mean (non-finite if any value is).
+    pub mean: f64,
+    /// Sample standard deviation (0 for one value).
+    pub std: f64,
+    /// Number of values.
+    pub n: usize,
+}
+
+impl Stat {
+    /// The statistics of `v`.
+    pub fn of(v: &[f64]) -> Stat {
+        let n = v.len();
+        if n == 0 {
+            return Stat { mean: f64::NAN, std: f64::NAN, n };
+        }
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let std = if n > 1 {
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+        } else {
+            0.0
+        };
+        Stat { mean, std, n }
+    }
+
+    fn md(&self, digits: usize) -> String {
+        if !self.mean.is_finite() {
+            return "diverged".into();
+        }
+        if self.mean.abs() >= 1e5 {
+            return format!("{:.1e}", self.mean);
+        }
+        if self.n > 1 {
+            format!("{:.*} ± {:.*}", digits, self.mean, digits, self.std)
+        } else {
+            format!("{:.*}", digits, self.mean)
+        }
+    }
+}
+
+/// NRMSE of one method on one system, per depth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NrmseStat {
+    /// The method.
+    pub method: Method,
+    /// One entry per depth (percent).
+    pub values: Vec<Stat>,
+}
+
+/// Uplink cost of one method's training data on one system.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleStat {
+    /// The method.
+    pub method: Method,
+    /// State packets sent.
+    pub attempted: Stat,
+    /// State packets delivered.
+    pub delivered: Stat,
+    /// Bits sent.
+    pub bits: Stat,
+}
+
+/// One controller of one method on one system.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControlStat {
+    /// The method.
+    pub method: Method,
+    /// The controller.
+    pub controller: ControllerKind,
+    /// Score in [0, 1].
+    pub score: Stat,
+    /// Reference score (true-model LQR, exact state, perfect link).
+    pub reference: Stat,
+    /// Uplink bits per episode.
+    pub uplink_bits_per_episode: Stat,
+    /// Score per transmitted kbit per episode.
+    pub score_per_kbit: Stat,
+    /// Solver fallbacks summed over seeds.
+    pub solver_failures: u64,
+}
+
+/// One system in one cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SystemSummary {
+    /// Paper system id.
+    pub system: u8,
+    /// NRMSE per method.
+    pub nrmse: Vec<NrmseStat>,
+    /// Training-data cost per method.
+    pub samples: Vec<SampleStat>,
+    /// Closed loop per method and controller.
+    pub control: Vec<ControlStat>,
+    /// Robustness of the proposed model's latent rule on the test data (mean over seeds).
+    pub latent_rule_robustness: Option<Stat>,
+}
+
+/// Results of one (d, SNR, L5 weight) over the seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    /// Latent dimension.
+    pub latent_dim: usize,
+    /// Mean SNR (dB).
+    pub snr_db: f64,
+    /// L5 weight.
+    pub goal: f64,
+    /// Seeds aggregated.
+    pub seeds: Vec<u64>,
+    /// Per system, in config order.
+    pub systems: Vec<SystemSummary>,
+}
+
+/// One headline ratio of the paper as we measure it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Headline {
+    /// What is compared.
+    pub quantity: String,
+    /// Against which baseline.
+    pub baseline: Method,
+    /// Ours, percent (`None` where the baseline's value is 0 and the ratio undefined).
+    pub ours: Option<f64>,
+    /// The paper's, percent (d = 2, 15 dB), if it gives one.
+    pub paper: Option<f64>,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// The config that produced it.
+    pub config: Config,
+    /// Prediction depths of the NRMSE entries.
+    pub depths: Vec<usize>,
+    /// Per (d, SNR, L5 weight).
+    pub cells: Vec<Cell>,
+    /// The headline ratios from the cell at d = 2, 15 dB, L5 = 0 (or the first cell).
+    pub headline: Vec<Headline>,
+    /// Where a method loses to a floor, in words.
+    pub findings: Vec<String>,
+    /// How we read the paper's open points (SPEC).
+    pub interpretations: Vec<String>,
+    /// Sum of the units' wall-clock seconds.
+    pub unit_seconds: f64,
+}
+
+/// The interpretations of SPEC that this experiment implements.
+pub const INTERPRETATIONS: &[&str] = &[
+    "Multi-step prediction is the true rollout z̃_{k+t} = K_A^t z_k + Σ K_A^{t−1−s} K_B u_{k+s} (the paper's D_B^{k'}).",
+    "Losses are means over samples (sums over state components); the paper's weights 0.1 / 0.75 / 0.75 / 0.1 and λ = 1e-6.",
+    "The latent rule: s is the first latent component of the one-step predictions; β̃ the median of Ψ(x)[0] over the rule window of the system's training data, ε̃ its 95th-percentile absolute deviation, mined after 3 epochs; L4 = ReLU(−ρ) with the exact sub-gradient.",
+    "Training data goes over the link at the run's SNR: a lost state packet is missing data; windows come from the delivered runs, the logic loss sees the original time axis with lost samples held.",
+    "Phase 2 gets `adapt_fraction` of the trajectories (train and validation split sent; the test split is the clean common one).",
+    "Sample complexity counts the state packets each method's training data needed on the uplink; the proposed method's reference-system cost is counted for the reference system only.",
+    "The shared baseline pools the received data of every system (normalisation fitted on the pool); it has no L5 (no single LQR gain), so it appears only where the L5 weight is 0.",
+    "DMDc is fitted on the same received data as the individual baseline; persistence needs none.",
+    "Closed loop: the sensor encodes and sends z_k, lost uplink packets are bridged by the model's prediction, a lost command is held; scores use the paper's window and tolerances.",
+    "Headline ratios: prediction improvement 1 − mean NRMSE(proposed)/mean NRMSE(baseline) at depth 1 over all systems; sample reduction 1 − Σ proposed/Σ baseline packets over the target systems (and over all); control improvement (score(proposed) − score(baseline))/score(baseline) per controller.",
+];
+
+fn stat_of<T>(items: &[T], f: impl Fn(&T) -> Option<f64>) -> Stat {
+    Stat::of(&items.iter().filter_map(f).collect::<Vec<_>>())
+}
+
+impl Report {
+    /// Aggregates `units` (as [`crate::experiment::Experiment::run`] returns them) for `config`.
+    pub fn build(config: &Config, units: &[UnitResult]) -> Report {
+        let mut cells = Vec::new();
+        for &d in &config.latent_dims {
+            for &snr in &config.snr_db {
+                for &goal in &config.goal_weights {
+                    let group: Vec<&UnitResult> = units
+                        .iter()
+                        .filter(|u| u.unit.latent_dim == d && u.unit.snr_db == snr && u.unit.goal == goal)
+                        .collect();
+                    if group.is_empty() {
+                        continue;
+                    }
+                    cells.push(cell(config, d, snr, goal, &group));
+                }
+            }
+        }
+        let head_cell =
+            cells.iter().find(|c| c.latent_dim == 2 && c.snr_db == 15.0 && c.goal == 0.0).or(cells.first());
+        let headline = head_cell.map(|c| headline(config, c)).unwrap_or_default();
+        let findings = findings(&cells, &config.depths);
+        Report {
+            config: config.clone(),
+            depths: config.depths.clone(),
+            cells,
+            headline,
+            findings,
+            interpretations: INTERPRETATIONS.iter().map(|s| s.to_string()).collect(),
+            unit_seconds: units.iter().map(|u| u.seconds).sum(),
+        }
+    }
+
+    /// The report as Markdown.
+    pub fn markdown(&self) -> String {
+        let mut s = String::new();
+        let c = &self.config;
+        let _ = writeln!(s, "# slk-train report\n");
+        let _ = writeln!(
+            s,
+            "Systems {:?} (reference {}), d ∈ {:?}, SNR ∈ {:?} dB, seeds {:?}, L5 weights {:?}; {} trajectories per system, phase 2 on {}; {} closed-loop episodes per controller. Units took {:.0} s of compute in all. Values are mean ± std over seeds.\n",
+            c.systems,
+            c.reference,
+            c.latent_dims,
+            c.snr_db,
+            c.seeds,
+            c.goal_weights,
+            c.trajectories,
+            c.adapt_trajectories(),
+            c.control.episodes,
+            self.unit_seconds
+        );
+        let _ = writeln!(s, "## Headline ratios (d = 2, 15 dB, L5 = 0 where run)\n");
+        let _ = writeln!(s, "| quantity | against | ours | paper |\n|---|---|---|---|");
+        for h in &self.headline {
+            let paper = h.paper.map_or("—".into(), |p| format!("{p:.2} %"));
+            let ours = h.ours.map_or("undefined (baseline scores 0)".into(), |v| format!("{v:.2} %"));
+            let _ = writeln!(s, "| {} | {} | {ours} | {} |", h.quantity, h.baseline.name(), paper);
+        }
+        let _ = writeln!(s, "\n## Where methods lose to the floors or to each other\n");
+        for f in &self.findings {
+            let _ = writeln!(s, "- {f}");
+        }
+        for cell in &self.cells {
+            let _ = writeln!(
+                s,
+                "\n## d = {}, {} dB, L5 weight {} (seeds {:?})\n",
+                cell.latent_dim, cell.snr_db, cell.goal, cell.seeds
+            );
+            let methods: Vec<Method> = Method::ALL
+                .iter()
+                .copied()
+                .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == *m))
+                .collect();
+            for (di, depth) in self.depths.iter().enumerate() {
+                let _ = writeln!(s, "### Prediction NRMSE (%), depth {depth} (Fig. 2)\n");
+                let _ = write!(s, "| system |");
+                for m in &methods {
+                    let _ = write!(s, " {} |", m.name());
+                }
+                let _ = writeln!(s, "\n|---|{}", "---|".repeat(methods.len()));
+                for sys in &cell.systems {
+                    let _ = write!(s, "| {} |", sys.system);
+                    for m in &methods {
+                        let v = sys.nrmse.iter().find(|n| n.method == *m).map(|n| n.values[di]);
+                        let _ = write!(s, " {} |", v.map_or("—".into(), |v| v.md(3)));
+                    }
+                    let _ = writeln!(s);
+                }
+                if *depth == 1 {
+                    let _ = writeln!(
+                        s,
+                        "\nPaper (15 dB, read off Fig. 2): proposed ≈ 1 % (d = 4) / 1.5 % (d = 2), reference system ≈ 0.2 %; individual ≈ 0.5 % / 1 %; shared ≈ 9 % at d = 2; at 5 dB slightly worse.\n"
+                    );
+                } else {
+                    let _ = writeln!(s);
+                }
+            }
+            let _ = writeln!(s, "### Training samples over the uplink (Fig. 3): packets sent (delivered)\n");
+            let smethods = [Method::Proposed, Method::Individual, Method::Shared];
+            let _ = writeln!(
+                s,
+                "| system | proposed | individual | shared | reduction vs individual | reduction vs shared |\n|---|---|---|---|---|---|"
+            );
+            for sys in &cell.systems {
+                let _ = write!(s, "| {} |", sys.system);
+                let get = |m: Method| sys.samples.iter().find(|x| x.method == m);
+                for m in smethods {
+                    let _ = write!(
+                        s,
+                        " {} |",
+                        get(m).map_or("—".into(), |x| format!(
+                            "{:.0} ({:.0})",
+                            x.attempted.mean, x.delivered.mean
+                        ))
+                    );
+                }
+                for b in [Method::Individual, Method::Shared] {
+                    let r = match (get(Method::Proposed), get(b)) {
+                        (Some(p), Some(q)) => {
+                            format!("{:.2} %", 100.0 * (1.0 - p.attempted.mean / q.attempted.mean))
+                        }
+                        _ => "—".into(),
+                    };
+                    let _ = write!(s, " {r} |");
+                }
+                let _ = writeln!(s);
+            }
+            let _ =
+                writeln!(s, "\n### Closed-loop score (Fig. 4), reference score and score per uplink kbit\n");
+            let _ = writeln!(
+                s,
+                "| system | method | controller | score | reference | uplink kbit / episode | score per kbit | solver fallbacks |\n|---|---|---|---|---|---|---|---|"
+            );
+            for sys in &cell.systems {
+                for cs in &sys.control {
+                    let _ = writeln!(
+                        s,
+                        "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                        sys.system,
+                        cs.method.name(),
+                        controller_name(cs.controller),
+                        cs.score.md(3),
+                        cs.reference.md(3),
+                        Stat {
+                            mean: cs.uplink_bits_per_episode.mean / 1e3,
+                            std: cs.uplink_bits_per_episode.std / 1e3,
+                            ..cs.uplink_bits_per_episode
+                        }
+                        .md(2),
+                        cs.score_per_kbit.md(4),
+                        cs.solver_failures
+                    );
+                }
+            }
+            let rules: Vec<String> = cell
+                .systems
+                .iter()
+                .filter_map(|sys| {
+                    sys.latent_rule_robustness.map(|r| format!("system {}: {}", sys.system, r.md(4)))
+                })
+                .collect();
+            if !rules.is_empty() {
+                let _ = writeln!(
+                    s,
+                    "\nLatent rule robustness of the proposed models on the test data: {}.",
+                    rules.join(", ")
+                );
+            }
+        }
+        let _ = writeln!(s, "\n## Interpretations of the paper (SPEC)\n");
+        for i in &self.interpretations {
+            let _ = writeln!(s, "- {i}");
+        }
+        s
+    }
+}
+
+/// The report's name of a controller.
+pub fn controller_name(c: ControllerKind) -> &'static str {
+    match c {
+        ControllerKind::LatentMpc => "latent-mpc",
+        ControllerKind::DecodedLqr => "decoded-lqr",
+        ControllerKind::DmdcMpc => "dmdc-mpc",
+    }
+}
+
+fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -> Cell {
+    let mut systems = Vec::new();
+    for (si, &id) in config.systems.iter().enumerate() {
+        let per: Vec<_> = group.iter().map(|u| &u.systems[si]).collect();
+        debug_assert!(per.iter().all(|p| p.system == id));
+        let nrmse = Method::ALL
+            .iter()
+            .filter(|m| per[0].nrmse.iter().any(|n| n.method == **m))
+            .map(|&m| NrmseStat {
+                method: m,
+                values: (0..config.depths.len())
+                    .map(|di| {
+                        stat_of(&per, |p| {
+                            p.nrmse.iter().find(|n| n.method == m).map(|n| n.values[di].unwrap_or(f64::NAN))
+                        })
+                    })
+                    .collect(),
+            })
+            .collect();
+        let samples = per[0]
+            .samples
+            .iter()
+            .map(|&(m, _)| {
+                let get = |f: fn(&crate::experiment::Samples) -> u64| {
+                    stat_of(&per, |p| p.samples.iter().find(|x| x.0 == m).map(|x| f(&x.1) as f64))
+                };
+                SampleStat {
+                    method: m,
+                    attempted: get(|s| s.attempted),
+                    delivered: get(|s| s.delivered),
+                    bits: get(|s| s.bits),
+                }
+            })
+            .collect();
+        let control = per[0]
+            .control
+            .iter()
+            .map(|c0| {
+                let find = |p: &&crate::experiment::SystemResult| {
+                    p.control
+                        .iter()
+                        .find(|c| c.method == c0.method && c.summary.controller == c0.summary.controller)
+                        .cloned()
+                };
+                let eps = config.control.episodes as f64;
+                let cells: Vec<_> = per.iter().filter_map(find).collect();
+                ControlStat {
+                    method: c0.method,
+                    controller: c0.summary.controller,
+                    score: stat_of(&cells, |c| Some(c.summary.score)),
+                    reference: stat_of(&cells, |c| Some(c.summary.reference_score)),
+                    uplink_bits_per_episode: stat_of(&cells, |c| Some(c.summary.uplink_bits as f64 / eps)),
+                    score_per_kbit: stat_of(&cells, |c| {
+                        Some(c.summary.score / (c.summary.uplink_bits as f64 / eps / 1e3))
+                    }),
+                    solver_failures: cells.iter().map(|c| c.summary.solver_failures).sum(),
+                }
+            })
+            .collect();
+        let rob: Vec<f64> = per.iter().filter_map(|p| p.latent_rule_robustness).collect();
+        systems.push(SystemSummary {
+            system: id,
+            nrmse,
+            samples,
+            control,
+            latent_rule_robustness: (!rob.is_empty()).then(|| Stat::of(&rob)),
+        });
+    }
+    Cell { latent_dim: d, snr_db: snr, goal, seeds: group.iter().map(|u| u.unit.seed).collect(), systems }
+}
+
+fn nrmse_mean(c: &Cell, m: Method, di: usize) -> Option<f64> {
+    let v: Vec<f64> = c
+        .systems
+        .iter()
+        .filter_map(|s| s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[di].mean))
+        .collect();
+    (v.len() == c.systems.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn headline(config: &Config, c: &Cell) -> Vec<Headline> {
+    let mut out = Vec::new();
+    let p1 = nrmse_mean(c, Method::Proposed, 0);
+    for b in [Method::Individual, Method::Shared] {
+        if let (Some(p), Some(q)) = (p1, nrmse_mean(c, b, 0)) {
+            out.push(Headline {
+                quantity: "prediction improvement (depth 1, mean NRMSE over systems)".into(),
+                baseline: b,
+                ours: Some(100.0 * (1.0 - p / q)),
+                paper: Some(75.78),
+            });
+        }
+        let sum = |m: Method, targets_only: bool| -> Option<f64> {
+            let mut t = 0.0;
+            for s in &c.systems {
+                if targets_only && s.system == config.reference {
+                    continue;
+                }
+                t += s.samples.iter().find(|x| x.method == m)?.attempted.mean;
+            }
+            Some(t)
+        };
+        for (targets_only, what) in [(true, "target systems"), (false, "all systems, reference included")] {
+            if let (Some(p), Some(q)) = (sum(Method::Proposed, targets_only), sum(b, targets_only))
+                && q > 0.0
+            {
+                out.push(Headline {
+                    quantity: format!("fewer communication samples ({what})"),
+                    baseline: b,
+                    ours: Some(100.0 * (1.0 - p / q)),
+                    paper: targets_only.then_some(91.65),
+                });
+            }
+        }
+        for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
+            let score = |m: Method| -> Option<f64> {
+                let v: Vec<f64> = c
+                    .systems
+                    .iter()
+                    .filter_map(|s| {
+                        s.control.iter().find(|x| x.method == m && x.controller == kind).map(|x| x.score.mean)
+                    })
+                    .collect();
+                (v.len() == c.systems.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+            };
+            if let (Some(p), Some(q)) = (score(Method::Proposed), score(b)) {
+                out.push(Headline {
+                    quantity: format!(
+                        "control improvement, {} (mean score {:.3} vs {:.3})",
+                        controller_name(kind),
+                        p,
+                        q
+                    ),
+                    baseline: b,
+                    ours: (q > 0.0).then(|| 100.0 * (p - q) / q),
+                    paper: Some(92.91),
+                });
+            }
+        }
+    }
+    out
+}
+
+fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
+    let mut out = Vec::new();
+    for c in cells {
+        let tag = format!("d = {}, {} dB, L5 = {}", c.latent_dim, c.snr_db, c.goal);
+        for (di, depth) in depths.iter().enumerate() {
+            for m in [Method::Proposed, Method::Individual, Method::Shared] {
+                for floor in [Method::Persistence, Method::Dmdc] {
+                    let losing: Vec<String> = c
+                        .systems
+                        .iter()
+                        .filter(|s| {
+                            let get =
+                                |m: Method| s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[di].mean);
+                            match (get(m), get(floor)) {
+                                (Some(a), Some(b)) => !(a <= b),
+                                _ => false,
+                            }
+                        })
+                        .map(|s| s.system.to_string())
+                        .collect();
+                    if !losing.is_empty() {
+                        out.push(format!(
+                            "{tag}: {} predicts worse than {} at depth {depth} on systems {}.",
+                            m.name(),
+                            floor.name(),
+                            losing.join(", ")
+                        ));
+                    }
+                }
+            }
+        }
+        for m in [Method::Proposed, Method::Individual, Method::Shared] {
+            for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
+                let losing: Vec<String> = c
+                    .systems
+                    .iter()
+                    .filter_map(|s| {
+                        let a = s.control.iter().find(|x| x.method == m && x.controller == kind)?;
+                        let f = s.control.iter().find(|x| x.controller == ControllerKind::DmdcMpc)?;
+                        (a.score.mean < f.score.mean)
+                            .then(|| format!("{} ({:.2} vs {:.2})", s.system, a.score.mean, f.score.mean))
+                    })
+                    .collect();
+                if !losing.is_empty() {
+                    out.push(format!(
+                        "{tag}: {} with {} controls worse than the dmdc-mpc floor on systems {}.",
+                        m.name(),
+                        controller_name(kind),
+                        losing.join(", ")
+                    ));
+                }
+            }
+        }
+    }
+    if out.is_empty() {
+        out.push("No method loses to a floor anywhere in this run.".into());
+    }
+    out
+}

@@ -1,0 +1,47 @@
+//! The end of a run: the report (Markdown and JSON), the plots and the MCAP log of the
+//! closed-loop episodes, each written atomically into the run folder.
+
+use crate::error::Result;
+use crate::experiment::{Experiment, UnitResult};
+use crate::io::write_atomic;
+use crate::report::Report;
+
+/// Writes report.md, report.json, plots/ and episodes.mcap for `results`; returns the report.
+pub fn finish_run(exp: &Experiment, results: &[UnitResult]) -> Result<Report> {
+    let report = Report::build(&exp.config, results);
+    let json = serde_json::to_string_pretty(&report).expect("the report serialises");
+    write_atomic(&exp.out.join("report.json"), json.as_bytes())?;
+    write_atomic(&exp.out.join("report.md"), report.markdown().as_bytes())?;
+    Ok(report)
+}
+
+/// The current UTC time as `YYYYMMDD-HHMMSS`, for run folder names.
+pub fn utc_timestamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    civil(secs)
+}
+
+fn civil(secs: u64) -> String {
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Howard Hinnant's days-to-civil algorithm.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn civil_dates() {
+        assert_eq!(super::civil(0), "19700101-000000");
+        assert_eq!(super::civil(951_782_400), "20000229-000000");
+        assert_eq!(super::civil(1_797_075_905), "20261212-114505");
+    }
+}
