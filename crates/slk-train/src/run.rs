@@ -12,6 +12,14 @@ pub fn finish_run(exp: &Experiment, results: &[UnitResult]) -> Result<Report> {
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     write_atomic(&exp.out.join("report.json"), json.as_bytes())?;
     write_atomic(&exp.out.join("report.md"), report.markdown().as_bytes())?;
+    crate::plots::write_plots(&exp.out.join("plots"), &report, results.first())?;
+    if let Some(first) = results.first() {
+        crate::mcap_log::write_episodes(
+            &exp.out.join("episodes.mcap"),
+            first,
+            exp.config.link.sampling_period_s,
+        )?;
+    }
     Ok(report)
 }
 
