@@ -3,4 +3,5 @@
 mod alloc_count;
 mod channel;
 mod core;
+mod experiment;
 mod sim;

@@ -1,0 +1,117 @@
+//! The `--quick` experiment end to end (the same library path the `slk-train` binary takes):
+//! every report cell present and finite, the floors computed, the training samples equal to
+//! what the Ledger must have counted, scores in [0, 1], the MCAP written, and `--resume`
+//! redoing only a missing unit, bit for bit.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use slk_sim::DatasetConfig;
+use slk_train::config::Config;
+use slk_train::experiment::{Experiment, Method, Progress};
+use slk_train::report::Report;
+use slk_train::run::finish_run;
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("slk-e2e-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// States sent on the uplink for the train and validation part of `trajectories`.
+fn states_sent(trajectories: usize) -> u64 {
+    let (train, val, _) = DatasetConfig { trajectories, ..Default::default() }.split_sizes().unwrap();
+    ((train + val) * 252) as u64
+}
+
+#[test]
+fn quick_run_report_is_complete_sane_and_resumable() {
+    let out = temp_dir("quick");
+    let cfg = Config::quick();
+    let exp = Experiment::create(cfg.clone(), &out, false).unwrap();
+    let results = exp.run(&|_: &Progress| {}).unwrap();
+    let report = finish_run(&exp, &results).unwrap();
+    for f in ["report.md", "report.json", "config.toml", "episodes.mcap", "plots/episode_system1.png"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let json: Report =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(json.cells.len(), cfg.latent_dims.len() * cfg.snr_db.len() * cfg.goal_weights.len());
+    for cell in &json.cells {
+        assert_eq!(cell.systems.len(), 5);
+        for s in &cell.systems {
+            // Prediction: every method (shared only without L5) at every depth, finite, floors there.
+            let want: Vec<Method> =
+                Method::ALL.iter().copied().filter(|m| *m != Method::Shared || cell.goal == 0.0).collect();
+            let got: Vec<Method> = s.nrmse.iter().map(|n| n.method).collect();
+            assert_eq!(got, want, "system {}", s.system);
+            for n in &s.nrmse {
+                assert_eq!(n.values.len(), cfg.depths.len());
+                for v in &n.values {
+                    assert!(v.mean.is_finite() && v.mean >= 0.0, "{:?} system {}: {v:?}", n.method, s.system);
+                }
+            }
+            // The floors at depth 1: persistence is the unmodelled error, DMDc well below it.
+            let get = |m: Method| s.nrmse.iter().find(|n| n.method == m).unwrap().values[0].mean;
+            assert!(get(Method::Dmdc) < get(Method::Persistence), "system {}", s.system);
+            // Samples: exactly the states the link was handed, delivered ≤ sent, bits 128 per state.
+            for x in &s.samples {
+                let expect = match x.method {
+                    Method::Proposed if s.system != cfg.reference => states_sent(cfg.adapt_trajectories()),
+                    _ => states_sent(cfg.trajectories),
+                };
+                assert_eq!(x.attempted.mean as u64, expect, "{:?} system {}", x.method, s.system);
+                assert!(x.delivered.mean <= x.attempted.mean && x.delivered.mean > 0.8 * x.attempted.mean);
+                assert_eq!(x.bits.mean, x.attempted.mean * 128.0);
+            }
+            // Control: every learned method with both controllers, plus the floor.
+            let learned = if cell.goal == 0.0 { 3 } else { 2 };
+            assert_eq!(s.control.len(), 2 * learned + 1);
+            for c in &s.control {
+                for v in [c.score.mean, c.reference.mean] {
+                    assert!((0.0..=1.0).contains(&v), "{:?} {:?}: {v}", c.method, c.controller);
+                }
+                assert!(c.reference.mean > 0.9, "the true-model LQR scores near 1: {}", c.reference.mean);
+                // One uplink packet per step (251 per episode) of d values (latent) or 4 (floor), 32 bits each.
+                let values = if c.method == Method::Dmdc { 4.0 } else { cell.latent_dim as f64 };
+                assert_eq!(c.uplink_bits_per_episode.mean, 251.0 * values * 32.0);
+            }
+        }
+    }
+    assert!(!json.headline.is_empty() && !json.findings.is_empty() && !json.interpretations.is_empty());
+    assert_eq!(json, report);
+    // Resume: remove one unit's file; only that unit is recomputed, and it comes back identical.
+    let units: Vec<PathBuf> =
+        std::fs::read_dir(out.join("units")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(units.len(), results.len());
+    let victim = units.iter().find(|p| p.to_string_lossy().contains("goal10")).unwrap();
+    let before = std::fs::read(victim).unwrap();
+    std::fs::remove_file(victim).unwrap();
+    assert!(
+        Experiment::create(cfg.clone(), &out, false).is_err(),
+        "an existing run folder is never overwritten"
+    );
+    let again = Experiment::create(cfg.clone(), &out, true).unwrap();
+    let fresh = Mutex::new(0);
+    let results2 = again
+        .run(&|p: &Progress| {
+            if !p.resumed {
+                *fresh.lock().unwrap() += 1;
+            }
+        })
+        .unwrap();
+    assert_eq!(*fresh.lock().unwrap(), 1);
+    let after = std::fs::read(victim).unwrap();
+    let strip = |b: &[u8]| {
+        let mut v: serde_json::Value = serde_json::from_slice(b).unwrap();
+        v.as_object_mut().unwrap().remove("seconds");
+        v
+    };
+    assert_eq!(strip(&before), strip(&after), "same seed, same results");
+    assert_eq!(results2.len(), results.len());
+    // Resuming under another config is refused; nothing in the folder changes.
+    let other = Config { seeds: vec![1], ..cfg };
+    let e = Experiment::create(other, &out, true).unwrap_err().to_string();
+    assert!(e.contains("another config"), "{e}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
