@@ -517,7 +517,8 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
                             let get =
                                 |m: Method| s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[di].mean);
                             match (get(m), get(floor)) {
-                                (Some(a), Some(b)) => !(a <= b),
+                                // A diverged (NaN) value loses too.
+                                (Some(a), Some(b)) => a.partial_cmp(&b).is_none_or(|o| o.is_gt()),
                                 _ => false,
                             }
                         })
