@@ -57,7 +57,9 @@ fn quick_run_report_is_complete_sane_and_resumable() {
             // Samples: exactly the states the link was handed, delivered ≤ sent, bits 128 per state.
             for x in &s.samples {
                 let expect = match x.method {
-                    Method::Proposed if s.system != cfg.reference => states_sent(cfg.adapt_trajectories()),
+                    Method::Proposed | Method::ProposedPerSystem if s.system != cfg.reference => {
+                        states_sent(cfg.adapt_trajectories())
+                    }
                     _ => states_sent(cfg.trajectories),
                 };
                 assert_eq!(x.attempted.mean as u64, expect, "{:?} system {}", x.method, s.system);
@@ -65,7 +67,7 @@ fn quick_run_report_is_complete_sane_and_resumable() {
                 assert_eq!(x.bits.mean, x.attempted.mean * 128.0);
             }
             // Control: every learned method with both controllers, plus the floor.
-            let learned = if cell.goal == 0.0 { 3 } else { 2 };
+            let learned = if cell.goal == 0.0 { 4 } else { 3 };
             assert_eq!(s.control.len(), 2 * learned + 1);
             for c in &s.control {
                 for v in [c.score.mean, c.reference.mean] {
@@ -105,6 +107,7 @@ fn quick_run_report_is_complete_sane_and_resumable() {
     let strip = |b: &[u8]| {
         let mut v: serde_json::Value = serde_json::from_slice(b).unwrap();
         v.as_object_mut().unwrap().remove("seconds");
+        v.as_object_mut().unwrap().remove("stage_seconds");
         v
     };
     assert_eq!(strip(&before), strip(&after), "same seed, same results");

@@ -50,6 +50,9 @@ pub struct ControlConfig {
     pub r_delta: f64,
     /// Actuator behaviour on a lost command (default hold).
     pub on_loss: OnLoss,
+    /// Duality-gap tolerance of the MPC solves, absolute and relative (default 1e-6; Clarabel's
+    /// own 1e-8 costs about a third more time and changes u by less than 1e-5 N here).
+    pub mpc_tol_gap: f64,
     /// Seed of initial states, noise and the link (default 0).
     pub seed: u64,
 }
@@ -63,6 +66,7 @@ impl Default for ControlConfig {
             r: 1e-3,
             r_delta: 0.0,
             on_loss: OnLoss::Hold,
+            mpc_tol_gap: 1e-6,
             seed: 0,
         }
     }
@@ -86,6 +90,9 @@ impl ControlConfig {
         }
         if !(self.r_delta.is_finite() && self.r_delta >= 0.0) {
             return bad("control.r_delta", "must be finite and >= 0");
+        }
+        if !(self.mpc_tol_gap.is_finite() && self.mpc_tol_gap > 0.0 && self.mpc_tol_gap < 1.0) {
+            return bad("control.mpc_tol_gap", "must be in (0, 1)");
         }
         Ok(())
     }
@@ -162,8 +169,14 @@ pub fn run_control_recorded(
     let rf = scenario.rule_follower()?;
     let xs = scenario.setpoint();
     let u_max = rf.plant.u_max();
-    let mpc_cfg =
-        MpcConfig { horizon: cfg.horizon, r: cfg.r, r_delta: cfg.r_delta, u_max, ..Default::default() };
+    let mpc_cfg = MpcConfig {
+        horizon: cfg.horizon,
+        r: cfg.r,
+        r_delta: cfg.r_delta,
+        u_max,
+        tol_gap: cfg.mpc_tol_gap,
+        ..Default::default()
+    };
     let mpc_err = |e: slk_core::mpc::MpcError| Error::Data(format!("MPC: {e}"));
     let need_model = || model.ok_or_else(|| Error::Data(format!("{controller:?} needs a latent model")));
     let mut mpc = match controller {

@@ -20,7 +20,7 @@ use crate::error::{Error, Result};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
 use crate::io::{read_text, write_atomic};
 use crate::link_data::{LinkedData, collect_over_link};
-use crate::lsk::{LskConfig, rule_robustness, train_lsk_linked};
+use crate::lsk::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
 use crate::network::LossWeights;
 
 /// A method of the report.
@@ -29,6 +29,9 @@ use crate::network::LossWeights;
 pub enum Method {
     /// The paper's method: DSK on the reference system, DSK + LSK (10 % of the data) elsewhere.
     Proposed,
+    /// The proposed method with phase 2 refitting the normalisation on the target system's
+    /// data (SPEC §4's other reading); run when the config's phase 2 uses the reference's.
+    ProposedPerSystem,
     /// Baseline 1: a full model per system on all its data, with the logic loss.
     Individual,
     /// Baseline 2: one model on the pooled data of every system.
@@ -41,13 +44,20 @@ pub enum Method {
 
 impl Method {
     /// Every method in report order.
-    pub const ALL: [Method; 5] =
-        [Method::Proposed, Method::Individual, Method::Shared, Method::Persistence, Method::Dmdc];
+    pub const ALL: [Method; 6] = [
+        Method::Proposed,
+        Method::ProposedPerSystem,
+        Method::Individual,
+        Method::Shared,
+        Method::Persistence,
+        Method::Dmdc,
+    ];
 
     /// The name used in reports and file names.
     pub fn name(self) -> &'static str {
         match self {
             Method::Proposed => "proposed",
+            Method::ProposedPerSystem => "proposed-per-system",
             Method::Individual => "individual",
             Method::Shared => "shared",
             Method::Persistence => "persistence",
@@ -153,6 +163,8 @@ pub struct UnitResult {
     pub systems: Vec<SystemResult>,
     /// Wall-clock seconds the unit took.
     pub seconds: f64,
+    /// Seconds per stage (data, phase 1, shared, phase 2, individual, evaluation, control).
+    pub stage_seconds: Vec<(String, f64)>,
 }
 
 /// Where a run writes, and what it has.
@@ -305,6 +317,17 @@ struct SystemData {
 /// episode of each controller; `models`, when given, receives the trained `.slk` files.
 pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) -> Result<UnitResult> {
     let t0 = Instant::now();
+    let mut stages: Vec<(String, f64)> = Vec::new();
+    let mut mark = Instant::now();
+    let mut lap = |name: &str, stages: &mut Vec<(String, f64)>| {
+        let now = Instant::now();
+        let dt = (now - mark).as_secs_f64();
+        mark = now;
+        match stages.iter_mut().find(|s| s.0 == name) {
+            Some(s) => s.1 += dt,
+            None => stages.push((name.to_string(), dt)),
+        }
+    };
     let link = LinkParams { mean_snr_db: unit.snr_db, ..cfg.link };
     let weights = LossWeights { goal: unit.goal, ..cfg.dsk.weights };
     let dsk_cfg = DskConfig { latent_dim: unit.latent_dim, seed: unit.seed, weights, ..cfg.dsk };
@@ -327,14 +350,17 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         let full = collect_over_link(&full, &link, link_seed(unit.seed, id, 0))?;
         data.push(SystemData { scenario, full, small, test });
     }
+    lap("data", &mut stages);
     let reference = data.iter().find(|s| s.scenario.system.id == cfg.reference).expect("validated");
     let dsk = train_dsk(&dsk_cfg, &reference.full.dataset)?;
+    lap("phase 1", &mut stages);
     let shared = if unit.goal == 0.0 {
         let pooled: Vec<Dataset> = data.iter().map(|s| s.full.dataset.clone()).collect();
         Some(train_shared(&dsk_cfg, &pooled)?)
     } else {
         None // L5 needs one system's LQR gain; the pooled model has none
     };
+    lap("shared", &mut stages);
     let save = |name: String, m: &slk_core::Model| -> Result<()> {
         if let Some(dir) = models {
             let dir = dir.join(unit.name());
@@ -362,9 +388,26 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
                 (o.model, o.rule, o.best_epoch + 1)
             }
         };
+        lap("phase 2", &mut stages);
+        // The other normalisation reading, when the config's is the reference's.
+        let per_system = match &sd.small {
+            Some(small) if cfg.lsk.normalisation == Normalisation::Reference => {
+                let c = LskConfig { normalisation: Normalisation::PerSystem, ..lsk_cfg };
+                let o = train_lsk_linked(&dsk, small, &c)?;
+                Some((o.model, o.best_epoch + 1))
+            }
+            None if cfg.lsk.normalisation == Normalisation::Reference => {
+                Some((dsk.model.clone(), dsk.best_epoch + 1))
+            }
+            _ => None,
+        };
         let proposed_samples = ledger_of(sd.small.as_ref().unwrap_or(&sd.full));
         let (individual, _) = train_individual_linked(&dsk_cfg, &lsk_cfg, &sd.full)?;
+        lap("individual", &mut stages);
         save(format!("proposed_system{id}.slk"), &proposed)?;
+        if let Some((m, _)) = &per_system {
+            save(format!("proposed-per-system_system{id}.slk"), m)?;
+        }
         save(format!("individual_system{id}.slk"), &individual.model)?;
         let dmdc = Dmdc::fit(&sd.full.dataset.train)?;
         // NRMSE on the clean test split.
@@ -377,10 +420,11 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
                     .collect(),
             )
         };
-        let mut nrmse_cells = vec![
-            NrmseCell { method: Method::Proposed, values: latent_row(&proposed) },
-            NrmseCell { method: Method::Individual, values: latent_row(&individual.model) },
-        ];
+        let mut nrmse_cells = vec![NrmseCell { method: Method::Proposed, values: latent_row(&proposed) }];
+        if let Some((m, _)) = &per_system {
+            nrmse_cells.push(NrmseCell { method: Method::ProposedPerSystem, values: latent_row(m) });
+        }
+        nrmse_cells.push(NrmseCell { method: Method::Individual, values: latent_row(&individual.model) });
         if let Some(s) = &shared {
             nrmse_cells.push(NrmseCell { method: Method::Shared, values: latent_row(&s.model) });
         }
@@ -394,23 +438,41 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
                 cfg.depths.iter().map(|&t| nrmse(&sd.test, t, range, |x, us| dmdc.predict(x, us))).collect(),
             ),
         });
-        let mut samples =
-            vec![(Method::Proposed, proposed_samples), (Method::Individual, ledger_of(&sd.full))];
+        let mut samples = vec![(Method::Proposed, proposed_samples)];
+        if per_system.is_some() {
+            samples.push((Method::ProposedPerSystem, proposed_samples));
+        }
+        samples.push((Method::Individual, ledger_of(&sd.full)));
         if shared.is_some() {
             samples.push((Method::Shared, ledger_of(&sd.full)));
         }
         samples.push((Method::Dmdc, ledger_of(&sd.full)));
+        lap("evaluation", &mut stages);
         // Closed loop.
         let ccfg = crate::control::ControlConfig { seed: unit.seed, ..cfg.control };
         let mut control = Vec::new();
-        let mut learned: Vec<(Method, &slk_core::Model)> =
-            vec![(Method::Proposed, &proposed), (Method::Individual, &individual.model)];
+        let mut learned: Vec<(Method, &slk_core::Model)> = vec![(Method::Proposed, &proposed)];
+        if let Some((m, _)) = &per_system {
+            learned.push((Method::ProposedPerSystem, m));
+        }
+        learned.push((Method::Individual, &individual.model));
         if let Some(s) = &shared {
             learned.push((Method::Shared, &s.model));
         }
         for (method, m) in learned {
             for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
-                let summary = run_control_recorded(&sd.scenario, kind, Some(m), None, &link, &ccfg, record)?;
+                // On the reference system both proposed readings are the same DSK model.
+                let same = (method == Method::ProposedPerSystem && sd.small.is_none())
+                    .then(|| {
+                        control.iter().find(|c: &&ControlCell| {
+                            c.method == Method::Proposed && c.summary.controller == kind
+                        })
+                    })
+                    .flatten();
+                let summary = match same {
+                    Some(c) => c.summary.clone(),
+                    None => run_control_recorded(&sd.scenario, kind, Some(m), None, &link, &ccfg, record)?,
+                };
                 control.push(ControlCell { method, summary });
             }
         }
@@ -424,6 +486,7 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
             record,
         )?;
         control.push(ControlCell { method: Method::Dmdc, summary });
+        lap("control", &mut stages);
         let latent_rule_robustness = match &rule {
             Some(r) => {
                 let v: Result<Vec<f64>> = sd.test.iter().map(|t| rule_robustness(&proposed, r, t)).collect();
@@ -432,8 +495,11 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
             }
             None => None,
         };
-        let mut epochs =
-            vec![(Method::Proposed, proposed_epochs), (Method::Individual, individual.best_epoch + 1)];
+        let mut epochs = vec![(Method::Proposed, proposed_epochs)];
+        if let Some((_, e)) = &per_system {
+            epochs.push((Method::ProposedPerSystem, *e));
+        }
+        epochs.push((Method::Individual, individual.best_epoch + 1));
         if let Some(s) = &shared {
             epochs.push((Method::Shared, s.best_epoch + 1));
         }
@@ -447,5 +513,5 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
             epochs,
         });
     }
-    Ok(UnitResult { unit: *unit, systems, seconds: t0.elapsed().as_secs_f64() })
+    Ok(UnitResult { unit: *unit, systems, seconds: t0.elapsed().as_secs_f64(), stage_seconds: stages })
 }

@@ -161,6 +161,7 @@ pub const INTERPRETATIONS: &[&str] = &[
     "Losses are means over samples (sums over state components); the paper's weights 0.1 / 0.75 / 0.75 / 0.1 and λ = 1e-6.",
     "The latent rule: s is the first latent component of the one-step predictions; β̃ the median of Ψ(x)[0] over the rule window of the system's training data, ε̃ its 95th-percentile absolute deviation, mined after 3 epochs; L4 = ReLU(−ρ) with the exact sub-gradient.",
     "Training data goes over the link at the run's SNR: a lost state packet is missing data; windows come from the delivered runs, the logic loss sees the original time axis with lost samples held.",
+    "Normalisation in phase 2: `proposed` uses the config's reading (default the reference system's statistics); `proposed-per-system` refits them on the target system's 10 % (SPEC §4 asks to compare both).",
     "Phase 2 gets `adapt_fraction` of the trajectories (train and validation split sent; the test split is the clean common one).",
     "Sample complexity counts the state packets each method's training data needed on the uplink; the proposed method's reference-system cost is counted for the reference system only.",
     "The shared baseline pools the received data of every system (normalisation fitted on the pool); it has no L5 (no single LQR gain), so it appears only where the L5 weight is 0.",
@@ -273,6 +274,7 @@ impl Report {
             }
             let _ = writeln!(s, "### Training samples over the uplink (Fig. 3): packets sent (delivered)\n");
             let smethods = [Method::Proposed, Method::Individual, Method::Shared];
+            // (proposed-per-system uses the proposed method's data.)
             let _ = writeln!(
                 s,
                 "| system | proposed | individual | shared | reduction vs individual | reduction vs shared |\n|---|---|---|---|---|---|"
@@ -442,11 +444,25 @@ fn nrmse_mean(c: &Cell, m: Method, di: usize) -> Option<f64> {
 
 fn headline(config: &Config, c: &Cell) -> Vec<Headline> {
     let mut out = Vec::new();
-    let p1 = nrmse_mean(c, Method::Proposed, 0);
+    for ours in [Method::Proposed, Method::ProposedPerSystem] {
+        if !c.systems[0].nrmse.iter().any(|n| n.method == ours) {
+            continue;
+        }
+        out.extend(headline_of(config, c, ours));
+    }
+    out
+}
+
+fn headline_of(config: &Config, c: &Cell, ours: Method) -> Vec<Headline> {
+    let mut out = Vec::new();
+    let p1 = nrmse_mean(c, ours, 0);
     for b in [Method::Individual, Method::Shared] {
         if let (Some(p), Some(q)) = (p1, nrmse_mean(c, b, 0)) {
             out.push(Headline {
-                quantity: "prediction improvement (depth 1, mean NRMSE over systems)".into(),
+                quantity: format!(
+                    "{}: prediction improvement (depth 1, mean NRMSE over systems)",
+                    ours.name()
+                ),
                 baseline: b,
                 ours: Some(100.0 * (1.0 - p / q)),
                 paper: Some(75.78),
@@ -463,11 +479,11 @@ fn headline(config: &Config, c: &Cell) -> Vec<Headline> {
             Some(t)
         };
         for (targets_only, what) in [(true, "target systems"), (false, "all systems, reference included")] {
-            if let (Some(p), Some(q)) = (sum(Method::Proposed, targets_only), sum(b, targets_only))
+            if let (Some(p), Some(q)) = (sum(ours, targets_only), sum(b, targets_only))
                 && q > 0.0
             {
                 out.push(Headline {
-                    quantity: format!("fewer communication samples ({what})"),
+                    quantity: format!("{}: fewer communication samples ({what})", ours.name()),
                     baseline: b,
                     ours: Some(100.0 * (1.0 - p / q)),
                     paper: targets_only.then_some(91.65),
@@ -485,10 +501,11 @@ fn headline(config: &Config, c: &Cell) -> Vec<Headline> {
                     .collect();
                 (v.len() == c.systems.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
             };
-            if let (Some(p), Some(q)) = (score(Method::Proposed), score(b)) {
+            if let (Some(p), Some(q)) = (score(ours), score(b)) {
                 out.push(Headline {
                     quantity: format!(
-                        "control improvement, {} (mean score {:.3} vs {:.3})",
+                        "{}: control improvement, {} (mean score {:.3} vs {:.3})",
+                        ours.name(),
                         controller_name(kind),
                         p,
                         q
@@ -508,7 +525,7 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
     for c in cells {
         let tag = format!("d = {}, {} dB, L5 = {}", c.latent_dim, c.snr_db, c.goal);
         for (di, depth) in depths.iter().enumerate() {
-            for m in [Method::Proposed, Method::Individual, Method::Shared] {
+            for m in [Method::Proposed, Method::ProposedPerSystem, Method::Individual, Method::Shared] {
                 for floor in [Method::Persistence, Method::Dmdc] {
                     let losing: Vec<String> = c
                         .systems
@@ -535,7 +552,7 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
                 }
             }
         }
-        for m in [Method::Proposed, Method::Individual, Method::Shared] {
+        for m in [Method::Proposed, Method::ProposedPerSystem, Method::Individual, Method::Shared] {
             for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
                 let losing: Vec<String> = c
                     .systems
