@@ -27,3 +27,12 @@ else
 fi
 echo "== cargo test"
 cargo test --workspace --locked
+echo "== Python package: wheel into a fresh virtual environment, pytest, mypy, stubtest"
+venv="target/py-venv"
+rm -rf "$venv"
+python3 -m venv "$venv"
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "./crates/slk-py[test]"
+"$venv/bin/python" -m pytest -q crates/slk-py/tests
+"$venv/bin/python" -m mypy --strict crates/slk-py/python/slk
+"$venv/bin/python" -m mypy --strict crates/slk-py/tests/typed_usage.py
+"$venv/bin/python" -m mypy.stubtest slk._slk

@@ -1,0 +1,28 @@
+"""slk: semantic logical Koopman control over lossy links, with a Rust core.
+
+The paper's cart-pole plants (:class:`CartPole`, :func:`simulate`), the wireless link
+(:class:`Link`), signal temporal logic (:mod:`slk.stl`), trained latent models
+(:class:`Model`), latent MPC (:class:`Mpc`) and the whole experiment (:func:`train`).
+Arrays are float64 numpy arrays in and out. Every error is an :class:`SlkError`; bad
+values raise :class:`InvalidValue` (a ``ValueError``), files :class:`FileError` (an
+``OSError``).
+"""
+
+from slk import stl
+from slk._slk import CartPole, Link, Model, Mpc, __version__, default_config, simulate, train
+from slk.errors import FileError, InvalidValue, SlkError
+
+__all__ = [
+    "CartPole",
+    "FileError",
+    "InvalidValue",
+    "Link",
+    "Model",
+    "Mpc",
+    "SlkError",
+    "__version__",
+    "default_config",
+    "simulate",
+    "stl",
+    "train",
+]

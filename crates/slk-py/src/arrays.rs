@@ -1,0 +1,55 @@
+//! Array arguments: anything numpy can turn into float64 (lists, float32 or int arrays) is
+//! accepted, then the shape and finiteness are checked with a message naming the argument.
+
+use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use crate::errors::invalid;
+
+/// A float64 array's data in C order and its shape.
+pub struct Floats {
+    /// Values, C order.
+    pub data: Vec<f64>,
+    /// Shape.
+    pub shape: Vec<usize>,
+}
+
+/// Converts `obj` with `numpy.asarray(obj, dtype=float64)` and checks every value is finite.
+pub fn floats(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Floats> {
+    let py = obj.py();
+    let np = py.import("numpy")?;
+    let kwargs = pyo3::types::PyDict::new(py);
+    kwargs.set_item("dtype", "float64")?;
+    let arr = np
+        .call_method("ascontiguousarray", (obj,), Some(&kwargs))
+        .map_err(|e| invalid(format!("`{name}` must be an array of numbers: {e}")))?;
+    let arr = arr
+        .cast_into::<PyArrayDyn<f64>>()
+        .map_err(|_| invalid(format!("`{name}` must be a float64 array")))?;
+    let ro = arr.readonly();
+    let shape = ro.shape().to_vec();
+    let data: Vec<f64> = ro.as_slice().map_err(|e| invalid(format!("`{name}`: {e}")))?.to_vec();
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(invalid(format!("`{name}` has a non-finite value ({}) at flat index {i}", data[i])));
+    }
+    Ok(Floats { data, shape })
+}
+
+/// `obj` as a vector of length `n` (shape `(n,)`).
+pub fn vector(obj: &Bound<'_, PyAny>, name: &str, n: usize) -> PyResult<Vec<f64>> {
+    let f = floats(obj, name)?;
+    if f.shape != [n] {
+        return Err(invalid(format!("`{name}` must have shape ({n},), got {:?}", f.shape)));
+    }
+    Ok(f.data)
+}
+
+/// `obj` as rows of width `n`: shape `(n,)` is one row (returned flag false), `(m, n)` is m rows.
+pub fn rows(obj: &Bound<'_, PyAny>, name: &str, n: usize) -> PyResult<(Vec<f64>, usize, bool)> {
+    let f = floats(obj, name)?;
+    match f.shape.as_slice() {
+        [k] if *k == n => Ok((f.data, 1, false)),
+        [m, k] if *k == n => Ok((f.data, *m, true)),
+        s => Err(invalid(format!("`{name}` must have shape ({n},) or (m, {n}), got {s:?}"))),
+    }
+}

@@ -1,0 +1,31 @@
+//! Python bindings of slk (SPEC §7): the extension module `slk._slk`, re-exported by the
+//! Python package `slk`. Arrays are float64 numpy arrays in and out; Rust errors become the
+//! package's exceptions (`slk.SlkError` and its `ValueError`/`OSError` subclasses); no panic
+//! crosses the boundary; long work releases the GIL.
+
+use pyo3::prelude::*;
+
+mod arrays;
+mod errors;
+mod link;
+mod model;
+mod sim;
+mod stl;
+mod train;
+
+/// The extension module.
+#[pymodule]
+fn _slk(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<sim::CartPole>()?;
+    m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add_class::<link::Link>()?;
+    m.add_class::<stl::Formula>()?;
+    m.add_class::<stl::Monitor>()?;
+    m.add_function(wrap_pyfunction!(stl::parse, m)?)?;
+    m.add_class::<model::Model>()?;
+    m.add_class::<model::Mpc>()?;
+    m.add_function(wrap_pyfunction!(train::train, m)?)?;
+    m.add_function(wrap_pyfunction!(train::default_config, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,279 @@
+//! `slk.Model` (a `.slk` latent Koopman model: encode, decode, predict on one state or a
+//! batch) and `slk.Mpc` (latent MPC on Clarabel).
+
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyBytes;
+use slk_core::ModelError;
+use slk_core::mpc::{MpcConfig, MpcStatus};
+
+use crate::arrays::{rows, vector};
+use crate::errors::{file, invalid, value};
+
+fn model_err(e: ModelError) -> PyErr {
+    match e {
+        ModelError::Io { .. } => file(e.to_string()),
+        other => invalid(format!("model: {other}")),
+    }
+}
+
+/// Returns a 1-D array when the input was one row, else (m, width).
+fn out<'py>(py: Python<'py>, data: Vec<f64>, m: usize, width: usize, batch: bool) -> Bound<'py, PyAny> {
+    if batch {
+        Array2::from_shape_vec((m, width), data).expect("sizes agree").into_pyarray(py).into_any()
+    } else {
+        Array1::from(data).into_pyarray(py).into_any()
+    }
+}
+
+/// A trained latent Koopman model (the `.slk` file of slk-core): encoder Ψ, decoder Ψ⁻¹ and
+/// the latent dynamics z' = K_A z + K_B u (the LSK block folded in). Arrays are float64; the
+/// model computes in float32, as on the device.
+#[pyclass(module = "slk._slk", frozen)]
+pub struct Model {
+    pub(crate) inner: slk_core::Model,
+}
+
+impl Model {
+    fn map_rows(
+        &self,
+        data: &[f64],
+        m: usize,
+        width_in: usize,
+        width_out: usize,
+        f: impl Fn(&slk_core::Model, &[f32], &mut [f32]) -> Result<(), ModelError>,
+    ) -> PyResult<Vec<f64>> {
+        let mut o = vec![0f32; width_out];
+        let mut i = vec![0f32; width_in];
+        let mut res = Vec::with_capacity(m * width_out);
+        for r in 0..m {
+            for (dst, &src) in i.iter_mut().zip(&data[r * width_in..(r + 1) * width_in]) {
+                *dst = src as f32;
+            }
+            f(&self.inner, &i, &mut o).map_err(|e| invalid(format!("row {r}: {e}")))?;
+            res.extend(o.iter().map(|&v| f64::from(v)));
+        }
+        Ok(res)
+    }
+}
+
+#[pymethods]
+impl Model {
+    /// Model.load(path): reads a `.slk` file (OSError subclass if unreadable, ValueError
+    /// subclass naming the defect if damaged).
+    #[staticmethod]
+    fn load(path: std::path::PathBuf) -> PyResult<Model> {
+        slk_core::Model::load(&path).map(|inner| Model { inner }).map_err(model_err)
+    }
+
+    /// Model.from_bytes(data): a model from the bytes of a `.slk` file.
+    #[staticmethod]
+    fn from_bytes(data: &[u8]) -> PyResult<Model> {
+        slk_core::Model::from_bytes(data).map(|inner| Model { inner }).map_err(model_err)
+    }
+
+    /// The `.slk` bytes of this model.
+    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.to_bytes())
+    }
+
+    /// Writes the model to `path` atomically.
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        self.inner.save(&path).map_err(model_err)
+    }
+
+    /// State dimension p.
+    #[getter]
+    fn p(&self) -> usize {
+        self.inner.dims().p
+    }
+
+    /// Input dimension q.
+    #[getter]
+    fn q(&self) -> usize {
+        self.inner.dims().q
+    }
+
+    /// Latent dimension d.
+    #[getter]
+    fn d(&self) -> usize {
+        self.inner.dims().d
+    }
+
+    /// Whether the model carries an LSK block.
+    #[getter]
+    fn has_lsk(&self) -> bool {
+        self.inner.has_lsk()
+    }
+
+    /// The latent dynamics (K_A (d, d), K_B (d, q)).
+    fn koopman<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>) {
+        let dims = self.inner.dims();
+        let a = self.inner.koopman_a().iter().map(|&v| f64::from(v)).collect();
+        let b = self.inner.koopman_b().iter().map(|&v| f64::from(v)).collect();
+        (
+            Array2::from_shape_vec((dims.d, dims.d), a).expect("d × d").into_pyarray(py),
+            Array2::from_shape_vec((dims.d, dims.q), b).expect("d × q").into_pyarray(py),
+        )
+    }
+
+    /// Every weight section by name (`enc_w1` as (p, h1) input-major, …, `x_mean`, `x_std`,
+    /// `u_scale`), as float64 arrays.
+    fn weights<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        use slk_core::layout::Section;
+        let dm = self.inner.dims();
+        let d = pyo3::types::PyDict::new(py);
+        for s in Section::ALL {
+            let v: Vec<f64> = self.inner.section(s).iter().map(|&x| f64::from(x)).collect();
+            if v.is_empty() {
+                continue;
+            }
+            let shape = match s {
+                Section::EncW1 => Some((dm.p, dm.h1)),
+                Section::EncW2 => Some((dm.h1, dm.d)),
+                Section::DecW1 => Some((dm.d, dm.h1)),
+                Section::DecW2 => Some((dm.h1, dm.p)),
+                Section::DA | Section::LA | Section::LB => Some((dm.d, dm.d)),
+                Section::DB => Some((dm.d, dm.q)),
+                _ => None,
+            };
+            match shape {
+                Some(sh) => d.set_item(
+                    s.name(),
+                    Array2::from_shape_vec(sh, v).expect("section size").into_pyarray(py),
+                )?,
+                None => d.set_item(s.name(), Array1::from(v).into_pyarray(py))?,
+            }
+        }
+        Ok(d)
+    }
+
+    /// encode(x): z = Ψ(x) for a state (p,) or a batch (m, p).
+    fn encode<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let dims = self.inner.dims();
+        let (data, m, batch) = rows(x, "x", dims.p)?;
+        let r = py.detach(|| self.map_rows(&data, m, dims.p, dims.d, |md, i, o| md.encode(i, o)))?;
+        Ok(out(py, r, m, dims.d, batch))
+    }
+
+    /// decode(z): x̃ = Ψ⁻¹(z) for a latent (d,) or a batch (m, d).
+    fn decode<'py>(&self, py: Python<'py>, z: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let dims = self.inner.dims();
+        let (data, m, batch) = rows(z, "z", dims.d)?;
+        let r = py.detach(|| self.map_rows(&data, m, dims.d, dims.p, |md, i, o| md.decode(i, o)))?;
+        Ok(out(py, r, m, dims.p, batch))
+    }
+
+    /// predict(z, u): z' = K_A z + K_B u for a latent (d,) with input (q,), or batches
+    /// (m, d) and (m, q).
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        z: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let dims = self.inner.dims();
+        let (zd, m, batch) = rows(z, "z", dims.d)?;
+        let (ud, mu, _) = rows(u, "u", dims.q)?;
+        if mu != m {
+            return Err(invalid(format!("`z` has {m} rows but `u` has {mu}")));
+        }
+        let (d, q) = (dims.d, dims.q);
+        let r = py.detach(|| -> PyResult<Vec<f64>> {
+            let (mut zi, mut ui, mut o) = (vec![0f32; d], vec![0f32; q], vec![0f32; d]);
+            let mut res = Vec::with_capacity(m * d);
+            for r in 0..m {
+                zi.iter_mut().zip(&zd[r * d..(r + 1) * d]).for_each(|(a, &b)| *a = b as f32);
+                ui.iter_mut().zip(&ud[r * q..(r + 1) * q]).for_each(|(a, &b)| *a = b as f32);
+                self.inner.predict(&zi, &ui, &mut o).map_err(|e| invalid(format!("row {r}: {e}")))?;
+                res.extend(o.iter().map(|&v| f64::from(v)));
+            }
+            Ok(res)
+        })?;
+        Ok(out(py, r, m, d, batch))
+    }
+
+    /// predict_state(x, u): the decoded one-step prediction Ψ⁻¹(K_A Ψ(x) + K_B u) for a state
+    /// (p,) with input (q,), or batches.
+    fn predict_state<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let z = self.encode(py, x)?;
+        let z1 = self.predict(py, &z, u)?;
+        self.decode(py, &z1)
+    }
+
+    fn __repr__(&self) -> String {
+        let d = self.inner.dims();
+        format!("Model(p={}, q={}, d={}, h1={}, lsk={})", d.p, d.q, d.d, d.h1, self.inner.has_lsk())
+    }
+}
+
+fn status_name(s: MpcStatus) -> &'static str {
+    match s {
+        MpcStatus::Solved => "solved",
+        MpcStatus::AlmostSolved => "almost-solved",
+        MpcStatus::MaxIterations => "max-iterations",
+        MpcStatus::Infeasible => "infeasible",
+        MpcStatus::NumericalError => "numerical-error",
+    }
+}
+
+/// Latent MPC (SPEC §5): min Σ (ẑ − z*)ᵀ Q_z (ẑ − z*) + r u² over the model's latent dynamics
+/// with |u| ≤ u_max, Q_z = Jᵀ Q_x J from the decoder's Jacobian at the target.
+#[pyclass(module = "slk._slk")]
+pub struct Mpc {
+    inner: slk_core::mpc::Mpc,
+    d: usize,
+    q: usize,
+}
+
+#[pymethods]
+impl Mpc {
+    /// Mpc(model, target, q_x=(1, 0.1, 10, 0.1), horizon=20, r=1e-3, u_max=inf).
+    #[new]
+    #[pyo3(signature = (model, target, q_x = None, horizon = 20, r = 1e-3, u_max = f64::INFINITY))]
+    fn new(
+        model: &Model,
+        target: &Bound<'_, PyAny>,
+        q_x: Option<&Bound<'_, PyAny>>,
+        horizon: usize,
+        r: f64,
+        u_max: f64,
+    ) -> PyResult<Self> {
+        let dims = model.inner.dims();
+        let target: Vec<f32> = vector(target, "target", dims.p)?.iter().map(|&v| v as f32).collect();
+        let q_x = match q_x {
+            Some(q) => vector(q, "q_x", dims.p)?,
+            None if dims.p == 4 => vec![1.0, 0.1, 10.0, 0.1],
+            None => vec![1.0; dims.p],
+        };
+        let cfg = MpcConfig { horizon, r, u_max, ..Default::default() };
+        let inner = slk_core::mpc::Mpc::for_model(&model.inner, &target, &q_x, cfg).map_err(value("MPC"))?;
+        Ok(Mpc { inner, d: dims.d, q: dims.q })
+    }
+
+    /// step(z, u_prev) -> (u, status): one solve from latent `z` (d,), previous input (q,).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        z: &Bound<'py, PyAny>,
+        u_prev: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, &'static str)> {
+        let z = vector(z, "z", self.d)?;
+        let u = vector(u_prev, "u_prev", self.q)?;
+        let inner = &mut self.inner;
+        let s = py.detach(|| inner.step(&z, &u)).map_err(value("MPC"))?;
+        Ok((Array1::from(s.u).into_pyarray(py), status_name(s.status)))
+    }
+
+    /// Solves that fell back to the previous input.
+    #[getter]
+    fn failures(&self) -> u64 {
+        self.inner.failures()
+    }
+}

@@ -1,0 +1,68 @@
+"""Bad inputs raise the package's exceptions with a message that says what and where."""
+
+import numpy as np
+import pytest
+
+import slk
+from conftest import MODEL
+
+
+def test_exception_hierarchy() -> None:
+    assert issubclass(slk.InvalidValue, ValueError) and issubclass(slk.InvalidValue, slk.SlkError)
+    assert issubclass(slk.FileError, OSError) and issubclass(slk.FileError, slk.SlkError)
+
+
+def test_wrong_shapes_and_nan() -> None:
+    model = slk.Model.load(MODEL)
+    with pytest.raises(slk.InvalidValue, match=r"`x` must have shape \(4,\) or \(m, 4\), got \[3\]"):
+        model.encode(np.zeros(3))
+    with pytest.raises(slk.InvalidValue, match=r"`x` must have shape"):
+        model.encode(np.zeros((2, 2, 4)))
+    with pytest.raises(ValueError, match=r"non-finite value \(NaN\) at flat index 5"):
+        model.encode(np.array([[0.0, 0, 0, 0], [0, np.nan, 0, 0]]))
+    with pytest.raises(slk.InvalidValue, match=r"`z` has 2 rows but `u` has 3"):
+        model.predict(np.zeros((2, 2)), np.zeros((3, 1)))
+    with pytest.raises(slk.InvalidValue, match="must be an array of numbers"):
+        model.encode(["a", "b", "c", "d"])
+    with pytest.raises(slk.InvalidValue, match=r"`u` must be finite"):
+        slk.CartPole(1).step(np.zeros(4), float("inf"))
+    with pytest.raises(slk.InvalidValue, match="system 9"):
+        slk.CartPole(9)
+    # float32 and lists are converted, not refused.
+    assert np.array_equal(model.encode([0.0, 0.0, 0.0, 0.0]), model.encode(np.zeros(4, dtype=np.float32)))
+
+
+def test_bad_formula_and_trace() -> None:
+    with pytest.raises(slk.InvalidValue, match="STL") as e:
+        slk.stl.parse("always[0,3](x >")
+    assert "offset" in str(e.value) or "byte" in str(e.value)
+    f = slk.stl.parse("always[0,3](x > 0)")
+    with pytest.raises(slk.InvalidValue, match="x"):
+        f.robustness({"y": np.zeros(5)})
+    with pytest.raises(slk.InvalidValue, match=r"signal `x` must be one-dimensional"):
+        f.robustness({"x": np.zeros((5, 2))})
+
+
+def test_model_files(tmp_path) -> None:
+    data = bytearray(MODEL.read_bytes())
+    with pytest.raises(slk.FileError, match="nope.slk"):
+        slk.Model.load(tmp_path / "nope.slk")
+    bad = bytearray(data)
+    bad[40] ^= 0xFF
+    p = tmp_path / "corrupt.slk"
+    p.write_bytes(bytes(bad))
+    with pytest.raises(slk.InvalidValue, match="(?i)crc|corrupt"):
+        slk.Model.load(p)
+    with pytest.raises(slk.InvalidValue, match="(?i)truncated"):
+        slk.Model.from_bytes(bytes(data[:30]))
+    with pytest.raises(slk.InvalidValue, match="(?i)magic"):
+        slk.Model.from_bytes(b"XXXX" + bytes(data[4:]))
+
+
+def test_bad_configs() -> None:
+    with pytest.raises(slk.InvalidValue, match="trajectorys"):
+        slk.train({"trajectorys": 10}, out="/tmp/never-written")
+    with pytest.raises(slk.InvalidValue, match="control.episodes"):
+        slk.train("[control]\nepisodes = 0\n", out="/tmp/never-written")
+    with pytest.raises(slk.InvalidValue, match="link parameters"):
+        slk.Link(snr_db=15.0, distanse_m=3.0)
