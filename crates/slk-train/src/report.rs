@@ -194,13 +194,22 @@ impl Report {
         }
         let head_cell =
             cells.iter().find(|c| c.latent_dim == 2 && c.snr_db == 15.0 && c.goal == 0.0).or(cells.first());
-        let headline = head_cell.map(|c| headline(config, c)).unwrap_or_default();
+        let mut heads = head_cell.map(|c| headline(config, c)).unwrap_or_default();
+        // The same ratios with the goal-oriented loss on, where it was run.
+        if let Some(h) = head_cell {
+            for c in cells
+                .iter()
+                .filter(|c| c.latent_dim == h.latent_dim && c.snr_db == h.snr_db && c.goal != h.goal)
+            {
+                heads.extend(headline(config, c));
+            }
+        }
         let findings = findings(&cells, &config.depths);
         Report {
             config: config.clone(),
             depths: config.depths.clone(),
             cells,
-            headline,
+            headline: heads,
             findings,
             interpretations: INTERPRETATIONS.iter().map(|s| s.to_string()).collect(),
             unit_seconds: units.iter().map(|u| u.seconds).sum(),
@@ -226,7 +235,7 @@ impl Report {
             c.control.episodes,
             self.unit_seconds
         );
-        let _ = writeln!(s, "## Headline ratios (d = 2, 15 dB, L5 = 0 where run)\n");
+        let _ = writeln!(s, "## Headline ratios (d = 2, 15 dB; L5 = 0 is the paper's set-up)\n");
         let _ = writeln!(s, "| quantity | against | ours | paper |\n|---|---|---|---|");
         for h in &self.headline {
             let paper = h.paper.map_or("—".into(), |p| format!("{p:.2} %"));
@@ -345,9 +354,80 @@ impl Report {
                 );
             }
         }
+        s += &self.goal_side_by_side();
         let _ = writeln!(s, "\n## Interpretations of the paper (SPEC)\n");
         for i in &self.interpretations {
             let _ = writeln!(s, "- {i}");
+        }
+        s
+    }
+}
+
+impl Report {
+    /// The L5 weights side by side (SPEC §4): one-step NRMSE and scores per system, for every
+    /// (d, SNR) run with more than one weight.
+    fn goal_side_by_side(&self) -> String {
+        let mut s = String::new();
+        let goals = &self.config.goal_weights;
+        if goals.len() < 2 {
+            return s;
+        }
+        let _ = writeln!(s, "\n## The goal-oriented loss L5 side by side\n");
+        let _ = writeln!(
+            s,
+            "Weights {goals:?}; each cell lists the values for the weights in that order (one-step NRMSE in %, scores in [0, 1]).\n"
+        );
+        for &d in &self.config.latent_dims {
+            for &snr in &self.config.snr_db {
+                let cells: Vec<&Cell> = goals
+                    .iter()
+                    .filter_map(|g| {
+                        self.cells.iter().find(|c| c.latent_dim == d && c.snr_db == snr && c.goal == *g)
+                    })
+                    .collect();
+                if cells.len() != goals.len() {
+                    continue;
+                }
+                let _ = writeln!(s, "### d = {d}, {snr} dB\n");
+                let cols = [
+                    (Method::Proposed, None),
+                    (Method::Proposed, Some(ControllerKind::LatentMpc)),
+                    (Method::Proposed, Some(ControllerKind::DecodedLqr)),
+                    (Method::ProposedPerSystem, Some(ControllerKind::DecodedLqr)),
+                    (Method::Individual, None),
+                    (Method::Individual, Some(ControllerKind::LatentMpc)),
+                    (Method::Individual, Some(ControllerKind::DecodedLqr)),
+                ];
+                let _ = write!(s, "| system |");
+                for (m, k) in cols {
+                    let what = k.map_or("NRMSE".to_string(), |k| controller_name(k).to_string());
+                    let _ = write!(s, " {} {what} |", m.name());
+                }
+                let _ = writeln!(s, "\n|---|{}", "---|".repeat(cols.len()));
+                for (si, sys) in cells[0].systems.iter().enumerate() {
+                    let _ = write!(s, "| {} |", sys.system);
+                    for (m, k) in cols {
+                        let vals: Vec<String> = cells
+                            .iter()
+                            .map(|c| {
+                                let ss = &c.systems[si];
+                                let v = match k {
+                                    None => ss.nrmse.iter().find(|n| n.method == m).map(|n| n.values[0].mean),
+                                    Some(k) => ss
+                                        .control
+                                        .iter()
+                                        .find(|x| x.method == m && x.controller == k)
+                                        .map(|x| x.score.mean),
+                                };
+                                v.map_or("—".into(), |v| format!("{v:.2}"))
+                            })
+                            .collect();
+                        let _ = write!(s, " {} |", vals.join(" / "));
+                    }
+                    let _ = writeln!(s);
+                }
+                let _ = writeln!(s);
+            }
         }
         s
     }
@@ -448,7 +528,11 @@ fn headline(config: &Config, c: &Cell) -> Vec<Headline> {
         if !c.systems[0].nrmse.iter().any(|n| n.method == ours) {
             continue;
         }
-        out.extend(headline_of(config, c, ours));
+        let mut h = headline_of(config, c, ours);
+        if c.goal != 0.0 {
+            h.iter_mut().for_each(|x| x.quantity = format!("L5 = {}, {}", c.goal, x.quantity));
+        }
+        out.extend(h);
     }
     out
 }
@@ -524,9 +608,10 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
     let mut out = Vec::new();
     for c in cells {
         let tag = format!("d = {}, {} dB, L5 = {}", c.latent_dim, c.snr_db, c.goal);
-        for (di, depth) in depths.iter().enumerate() {
-            for m in [Method::Proposed, Method::ProposedPerSystem, Method::Individual, Method::Shared] {
-                for floor in [Method::Persistence, Method::Dmdc] {
+        for m in [Method::Proposed, Method::ProposedPerSystem, Method::Individual, Method::Shared] {
+            for floor in [Method::Persistence, Method::Dmdc] {
+                let mut parts = Vec::new();
+                for (di, depth) in depths.iter().enumerate() {
                     let losing: Vec<String> = c
                         .systems
                         .iter()
@@ -541,14 +626,19 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
                         })
                         .map(|s| s.system.to_string())
                         .collect();
-                    if !losing.is_empty() {
-                        out.push(format!(
-                            "{tag}: {} predicts worse than {} at depth {depth} on systems {}.",
-                            m.name(),
-                            floor.name(),
-                            losing.join(", ")
-                        ));
+                    if losing.len() == c.systems.len() {
+                        parts.push(format!("depth {depth} (every system)"));
+                    } else if !losing.is_empty() {
+                        parts.push(format!("depth {depth} (systems {})", losing.join(", ")));
                     }
+                }
+                if !parts.is_empty() {
+                    out.push(format!(
+                        "{tag}: {} predicts worse than {} at {}.",
+                        m.name(),
+                        floor.name(),
+                        parts.join(", ")
+                    ));
                 }
             }
         }
