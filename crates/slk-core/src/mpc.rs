@@ -31,6 +31,19 @@ pub enum Fallback {
     Zero,
 }
 
+/// The weight on the last predicted state z_N.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Terminal {
+    /// Q_z, as every other stage (default; the finite-horizon problem as written).
+    #[default]
+    Stage,
+    /// The stabilising solution P of the discrete Riccati equation of (A, B, Q_z, r): the
+    /// unconstrained infinite-horizon cost-to-go, so that the unconstrained MPC is the
+    /// infinite-horizon LQR at every horizon and short horizons do not give up on an unstable
+    /// model. The rate penalty is not part of P.
+    Riccati,
+}
+
 /// MPC settings; every field documents its default.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MpcConfig {
@@ -54,6 +67,8 @@ pub struct MpcConfig {
     /// costs about 40 % of the solve, and the unconstrained solution still matches the LQR
     /// to 1e-6 without it; turn it on for badly conditioned latent models).
     pub refine: bool,
+    /// Weight on the last predicted state (default [`Terminal::Stage`]).
+    pub terminal: Terminal,
 }
 
 impl Default for MpcConfig {
@@ -68,6 +83,7 @@ impl Default for MpcConfig {
             tol_gap: 1e-8,
             fallback: Fallback::Hold,
             refine: false,
+            terminal: Terminal::Stage,
         }
     }
 }
@@ -161,6 +177,7 @@ pub struct Mpc {
     cfg: MpcConfig,
     a: Vec<f64>,
     q_z: Vec<f64>,
+    q_n: Vec<f64>,
     target: Vec<f64>,
     q_vec: Vec<f64>,
     b_vec: Vec<f64>,
@@ -211,6 +228,106 @@ fn csc(m: usize, n: usize, mut t: Vec<(usize, usize, f64)>) -> CscMatrix<f64> {
         colptr[c + 1] += colptr[c];
     }
     CscMatrix::new(m, n, colptr, rowval, nzval)
+}
+
+/// The stabilising solution of `P = Q + AᵀPA − AᵀPB (r I + BᵀPB)⁻¹ BᵀPA` by fixed-point
+/// iteration from P = Q (symmetrised), or an error if it does not settle.
+fn riccati(a: &[f64], b: &[f64], q_z: &[f64], r: f64, d: usize, q: usize) -> Result<Vec<f64>, MpcError> {
+    let fail = Err(MpcError::InvalidConfig {
+        field: "terminal",
+        reason: "the Riccati iteration did not converge (is (A, B) stabilisable and r > 0?)",
+    });
+    if r <= 0.0 {
+        return fail;
+    }
+    let mut p: Vec<f64> = (0..d * d).map(|k| 0.5 * (q_z[k] + q_z[(k % d) * d + k / d])).collect();
+    let (mut pa, mut pb) = (vec![0.0; d * d], vec![0.0; d * q]);
+    let (mut s, mut g) = (vec![0.0; q * q], vec![0.0; q * d]);
+    for _ in 0..100_000 {
+        // PA = P A, PB = P B.
+        for i in 0..d {
+            for j in 0..d {
+                pa[i * d + j] = (0..d).map(|k| p[i * d + k] * a[k * d + j]).sum();
+            }
+            for j in 0..q {
+                pb[i * q + j] = (0..d).map(|k| p[i * d + k] * b[k * q + j]).sum();
+            }
+        }
+        // S = r I + Bᵀ P B, G = Bᵀ P A; solve S K = G for the gain K (q × d).
+        for i in 0..q {
+            for j in 0..q {
+                s[i * q + j] =
+                    (0..d).map(|k| b[k * q + i] * pb[k * q + j]).sum::<f64>() + if i == j { r } else { 0.0 };
+            }
+            for j in 0..d {
+                g[i * d + j] = (0..d).map(|k| b[k * q + i] * pa[k * d + j]).sum();
+            }
+        }
+        let k = solve(&mut s, &mut g, q, d).ok_or(MpcError::InvalidConfig {
+            field: "terminal",
+            reason: "singular r I + BᵀPB in the Riccati iteration",
+        })?;
+        // P' = Q + Aᵀ P A − Gᵀ K.
+        let mut delta = 0.0f64;
+        let mut scale = 0.0f64;
+        let mut next = vec![0.0; d * d];
+        for i in 0..d {
+            for j in 0..d {
+                let apa: f64 = (0..d).map(|m| a[m * d + i] * pa[m * d + j]).sum();
+                let gk: f64 = (0..q).map(|m| g[m * d + i] * k[m * d + j]).sum();
+                next[i * d + j] = 0.5 * (q_z[i * d + j] + q_z[j * d + i]) + apa - gk;
+            }
+        }
+        for i in 0..d {
+            for j in 0..d {
+                let v = 0.5 * (next[i * d + j] + next[j * d + i]);
+                delta = delta.max((v - p[i * d + j]).abs());
+                scale = scale.max(v.abs());
+                p[i * d + j] = v;
+            }
+        }
+        if !scale.is_finite() {
+            return fail;
+        }
+        if delta <= 1e-12 * scale.max(1e-300) {
+            return Ok(p);
+        }
+    }
+    fail
+}
+
+/// Solves `S X = G` (S q × q, G q × d, both overwritten) by Gaussian elimination with partial
+/// pivoting; returns X or None if S is singular.
+fn solve(s: &mut [f64], g: &mut [f64], q: usize, d: usize) -> Option<Vec<f64>> {
+    for c in 0..q {
+        let piv = (c..q).max_by(|&x, &y| s[x * q + c].abs().total_cmp(&s[y * q + c].abs()))?;
+        if s[piv * q + c].abs() < 1e-300 {
+            return None;
+        }
+        for j in 0..q {
+            s.swap(c * q + j, piv * q + j);
+        }
+        for j in 0..d {
+            g.swap(c * d + j, piv * d + j);
+        }
+        for r in c + 1..q {
+            let f = s[r * q + c] / s[c * q + c];
+            for j in c..q {
+                s[r * q + j] -= f * s[c * q + j];
+            }
+            for j in 0..d {
+                g[r * d + j] -= f * g[c * d + j];
+            }
+        }
+    }
+    let mut x = vec![0.0; q * d];
+    for c in (0..q).rev() {
+        for j in 0..d {
+            let tail: f64 = (c + 1..q).map(|m| s[c * q + m] * x[m * d + j]).sum();
+            x[c * d + j] = (g[c * d + j] - tail) / s[c * q + c];
+        }
+    }
+    Some(x)
 }
 
 impl Mpc {
@@ -265,13 +382,18 @@ impl Mpc {
         let nv = n * (q + d);
         let ui = |t: usize| t * (q + d);
         let zi = |t: usize| (t - 1) * (q + d) + q; // t = 1..=n
+        let q_n = match cfg.terminal {
+            Terminal::Stage => q_z.to_vec(),
+            Terminal::Riccati => riccati(a, b, q_z, cfg.r, d, q)?,
+        };
 
         // Cost: upper triangle of P.
         let mut pt = Vec::new();
         for t in 1..=n {
+            let w = if t == n { &q_n[..] } else { q_z };
             for i in 0..d {
                 for j in i..d {
-                    pt.push((zi(t) + i, zi(t) + j, q_z[i * d + j] + q_z[j * d + i]));
+                    pt.push((zi(t) + i, zi(t) + j, w[i * d + j] + w[j * d + i]));
                 }
             }
         }
@@ -355,6 +477,7 @@ impl Mpc {
             cfg,
             a: a.to_vec(),
             q_z: q_z.to_vec(),
+            q_n,
             target: vec![0.0; d],
             q_vec,
             b_vec,
@@ -409,12 +532,14 @@ impl Mpc {
         let (d, q, n) = (self.d, self.q, self.n);
         check_len("z0", z0, d)?;
         check_len("u_prev", u_prev, q)?;
-        // Linear cost: −(Q_z + Q_zᵀ) z* on every z_t, −2 r_Δ u_prev on u_0.
+        // Linear cost: −(W + Wᵀ) z* on every z_t (W = Q_z, the terminal weight at t = N),
+        // −2 r_Δ u_prev on u_0.
         for i in 0..d {
             let lin =
-                -(0..d).map(|j| (self.q_z[i * d + j] + self.q_z[j * d + i]) * self.target[j]).sum::<f64>();
+                |w: &[f64]| -(0..d).map(|j| (w[i * d + j] + w[j * d + i]) * self.target[j]).sum::<f64>();
+            let (stage, last) = (lin(&self.q_z), lin(&self.q_n));
             for t in 1..=n {
-                self.q_vec[(t - 1) * (q + d) + q + i] = lin;
+                self.q_vec[(t - 1) * (q + d) + q + i] = if t == n { last } else { stage };
             }
         }
         for k in 0..q {
@@ -446,6 +571,11 @@ impl Mpc {
             held.into_iter().map(|v| v.clamp(-self.cfg.u_max, self.cfg.u_max)).collect()
         };
         Ok(MpcStep { u, status, iterations: sol.iterations })
+    }
+
+    /// The weight on the last predicted state (Q_z, or the Riccati solution).
+    pub fn terminal_weight(&self) -> &[f64] {
+        &self.q_n
     }
 
     /// The whole optimal input sequence of the last solve (N × q), if it succeeded.
@@ -550,6 +680,39 @@ mod tests {
             }
             assert!((step.u[0] - reference[0]).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn riccati_terminal_makes_every_horizon_the_infinite_horizon_lqr() {
+        let b = [0.5, -0.3, 1.0];
+        let qz = [2.0, 0.3, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 0.5];
+        let a = [1.2, 0.1, 0.0, 0.0, 1.05, 0.3, 0.2, 0.0, 0.9]; // unstable
+        let z0 = [1.0, -0.5, 0.3];
+        // A long finite horizon converges to the stationary gain (100 steps: the helper's
+        // unsymmetrised recursion drifts to the anti-stabilising solution after ~150).
+        let stationary = riccati_inputs(&a, &b, &qz, 0.1, 3, 100, &z0)[0];
+        for horizon in [1, 3, 12] {
+            let cfg = MpcConfig {
+                horizon,
+                r: 0.1,
+                tol_gap: 1e-12,
+                terminal: Terminal::Riccati,
+                ..Default::default()
+            };
+            let mut mpc = Mpc::new(&a, &b, &qz, 3, 1, cfg).unwrap();
+            let u = mpc.step(&z0, &[0.0]).unwrap().u[0];
+            assert!((u - stationary).abs() < 1e-6, "N = {horizon}: {u} vs {stationary}");
+            // Without the terminal weight a short horizon gives another input.
+            if horizon == 1 {
+                let cfg = MpcConfig { horizon, r: 0.1, tol_gap: 1e-12, ..Default::default() };
+                let u1 = Mpc::new(&a, &b, &qz, 3, 1, cfg).unwrap().step(&z0, &[0.0]).unwrap().u[0];
+                assert!((u1 - stationary).abs() > 1e-3, "{u1} vs {stationary}");
+            }
+        }
+        // An unstabilisable pair is an error naming the setting.
+        let cfg = MpcConfig { terminal: Terminal::Riccati, ..Default::default() };
+        let e = Mpc::new(&[2.0, 0.0, 0.0, 0.5], &[0.0, 1.0], &[1.0, 0.0, 0.0, 1.0], 2, 1, cfg).err().unwrap();
+        assert!(e.to_string().contains("terminal"), "{e}");
     }
 
     #[test]

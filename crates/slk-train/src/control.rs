@@ -34,6 +34,18 @@ pub enum OnLoss {
     Zero,
 }
 
+/// The MPC's weight on the last predicted state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum TerminalCost {
+    /// The stage weight, as SPEC §5 writes the objective (default).
+    #[default]
+    Stage,
+    /// The Riccati cost-to-go of the (latent or DMDc) model: the unconstrained MPC is then the
+    /// infinite-horizon LQR at any horizon.
+    Riccati,
+}
+
 /// Control-loop settings (SPEC §5 defaults).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -53,6 +65,10 @@ pub struct ControlConfig {
     /// Duality-gap tolerance of the MPC solves, absolute and relative (default 1e-6; Clarabel's
     /// own 1e-8 costs about a third more time and changes u by less than 1e-5 N here).
     pub mpc_tol_gap: f64,
+    /// Weight on the last predicted state of both MPCs (default the stage weight, SPEC §5; the
+    /// Riccati cost-to-go was measured not to help here: the failures come from the input
+    /// bound, which the unconstrained cost-to-go ignores).
+    pub terminal: TerminalCost,
     /// Seed of initial states, noise and the link (default 0).
     pub seed: u64,
 }
@@ -67,6 +83,7 @@ impl Default for ControlConfig {
             r_delta: 0.0,
             on_loss: OnLoss::Hold,
             mpc_tol_gap: 1e-6,
+            terminal: TerminalCost::Stage,
             seed: 0,
         }
     }
