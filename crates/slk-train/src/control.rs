@@ -38,11 +38,11 @@ pub enum OnLoss {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum TerminalCost {
-    /// The stage weight, as SPEC §5 writes the objective (default).
-    #[default]
+    /// The stage weight, as SPEC §5 writes the objective.
     Stage,
-    /// The Riccati cost-to-go of the (latent or DMDc) model: the unconstrained MPC is then the
-    /// infinite-horizon LQR at any horizon.
+    /// The Riccati cost-to-go of the (latent or DMDc) model (default): the unconstrained MPC
+    /// is then the infinite-horizon LQR at any horizon.
+    #[default]
     Riccati,
 }
 
@@ -65,9 +65,9 @@ pub struct ControlConfig {
     /// Duality-gap tolerance of the MPC solves, absolute and relative (default 1e-6; Clarabel's
     /// own 1e-8 costs about a third more time and changes u by less than 1e-5 N here).
     pub mpc_tol_gap: f64,
-    /// Weight on the last predicted state of both MPCs (default the stage weight, SPEC §5; the
-    /// Riccati cost-to-go was measured not to help here: the failures come from the input
-    /// bound, which the unconstrained cost-to-go ignores).
+    /// Weight on the last predicted state of both MPCs (default the Riccati cost-to-go;
+    /// measured, d = 4, 15 dB, seeds 0–1: latent MPC on system 1 scores 1.0 with it at N = 5
+    /// and 20, against 0.0 and 0.5 with the stage weight of SPEC §5, which needs N ≥ 30).
     pub terminal: TerminalCost,
     /// Seed of initial states, noise and the link (default 0).
     pub seed: u64,
@@ -83,7 +83,7 @@ impl Default for ControlConfig {
             r_delta: 0.0,
             on_loss: OnLoss::Hold,
             mpc_tol_gap: 1e-6,
-            terminal: TerminalCost::Stage,
+            terminal: TerminalCost::Riccati,
             seed: 0,
         }
     }
@@ -192,6 +192,10 @@ pub fn run_control_recorded(
         r_delta: cfg.r_delta,
         u_max,
         tol_gap: cfg.mpc_tol_gap,
+        terminal: match cfg.terminal {
+            TerminalCost::Stage => slk_core::mpc::Terminal::Stage,
+            TerminalCost::Riccati => slk_core::mpc::Terminal::Riccati,
+        },
         ..Default::default()
     };
     let mpc_err = |e: slk_core::mpc::MpcError| Error::Data(format!("MPC: {e}"));

@@ -166,6 +166,7 @@ pub const INTERPRETATIONS: &[&str] = &[
     "Sample complexity counts the state packets each method's training data needed on the uplink; the proposed method's reference-system cost is counted for the reference system only.",
     "The shared baseline pools the received data of every system (normalisation fitted on the pool); it has no L5 (no single LQR gain), so it appears only where the L5 weight is 0.",
     "DMDc is fitted on the same received data as the individual baseline; persistence needs none.",
+    "Latent MPC (beyond SPEC §5): the last predicted state is weighted by the model's Riccati cost-to-go instead of Q_z (config `control.terminal`); with the stage weight the latent MPC lost the unstable plant at N ≤ 20.",
     "Closed loop: the sensor encodes and sends z_k, lost uplink packets are bridged by the model's prediction, a lost command is held; scores use the paper's window and tolerances.",
     "Headline ratios: prediction improvement 1 − mean NRMSE(proposed)/mean NRMSE(baseline) at depth 1 over all systems; sample reduction 1 − Σ proposed/Σ baseline packets over the target systems (and over all); control improvement (score(proposed) − score(baseline))/score(baseline) per controller.",
 ];
