@@ -93,44 +93,45 @@ fn grouped_bars(
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(70);
-        let label = |x: &f64| {
-            let i = x.floor() as usize;
-            if (x - x.floor() - 0.5).abs() < 1e-6 && i < groups.len() {
-                groups[i].clone()
-            } else {
-                String::new()
-            }
-        };
         if log {
-            let (y0, y1) = (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil() + 0.3));
+            let (y0, y1) = (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil() + 1.0));
             let mut chart = chart_builder
                 .build_cartesian_2d(0.0..n, (y0..y1).log_scale())
                 .map_err(|e| plot_err(path, e))?;
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(groups.len() * 2 + 1)
-                .x_label_formatter(&label)
-                .y_desc(y_label)
-                .label_style(("sans-serif", 14))
-                .draw()
-                .map_err(|e| plot_err(path, e))?;
+            mesh(path, &mut chart, groups, y_label)?;
             draw_bars(path, &mut chart, series, bar, y0)
         } else {
             let mut chart =
-                chart_builder.build_cartesian_2d(0.0..n, 0.0..hi * 1.25).map_err(|e| plot_err(path, e))?;
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(groups.len() * 2 + 1)
-                .x_label_formatter(&label)
-                .y_desc(y_label)
-                .label_style(("sans-serif", 14))
-                .draw()
-                .map_err(|e| plot_err(path, e))?;
+                chart_builder.build_cartesian_2d(0.0..n, 0.0..hi * 1.7).map_err(|e| plot_err(path, e))?;
+            mesh(path, &mut chart, groups, y_label)?;
             draw_bars(path, &mut chart, series, bar, 0.0)
         }
     })
+}
+
+/// The axes of a grouped bar chart, the group labels under the group centres.
+fn mesh<'a, Y>(
+    path: &Path,
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
+    groups: &[String],
+    y_label: &str,
+) -> Result<()>
+where
+    Y: plotters::coord::ranged1d::Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
+{
+    let label = |x: &f64| {
+        let i = x.floor() as usize;
+        if (x - x.floor() - 0.5).abs() < 1e-6 && i < groups.len() { groups[i].clone() } else { String::new() }
+    };
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(groups.len() * 2 + 1)
+        .x_label_formatter(&label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| plot_err(path, e))
 }
 
 type Series = [(String, Vec<Option<f64>>)];
@@ -163,6 +164,7 @@ where
     }
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
