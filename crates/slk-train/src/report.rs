@@ -283,11 +283,11 @@ impl Report {
                 }
             }
             let _ = writeln!(s, "### Training samples over the uplink (Fig. 3): packets sent (delivered)\n");
-            let smethods = [Method::Proposed, Method::Individual, Method::Shared];
-            // (proposed-per-system uses the proposed method's data.)
+            let smethods = [Method::Proposed, Method::Individual, Method::Shared, Method::Dmdc];
+            // (proposed-per-system uses the proposed method's data; persistence needs none.)
             let _ = writeln!(
                 s,
-                "| system | proposed | individual | shared | reduction vs individual | reduction vs shared |\n|---|---|---|---|---|---|"
+                "| system | proposed | individual | shared | dmdc | reduction vs individual | reduction vs shared |\n|---|---|---|---|---|---|---|"
             );
             for sys in &cell.systems {
                 let _ = write!(s, "| {} |", sys.system);
