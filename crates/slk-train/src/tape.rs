@@ -531,7 +531,29 @@ pub(crate) fn matmul_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: us
 }
 
 fn mm_fixed<T: Real, const N: usize>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, _n: usize) {
-    for (crow, arow) in c.chunks_exact_mut(N).zip(a.chunks_exact(k)).take(m) {
+    // Narrow outputs: four rows at a time, so four independent accumulation chains hide the
+    // add latency (each element still sums over l in order: the same bits as one row at a time).
+    let blocked = if N <= 8 { m / 4 * 4 } else { 0 };
+    for (cblk, ablk) in c[..blocked * N].chunks_exact_mut(4 * N).zip(a.chunks_exact(4 * k)) {
+        let (r01, r23) = ablk.split_at(2 * k);
+        let ((r0, r1), (r2, r3)) = (r01.split_at(k), r23.split_at(k));
+        let mut acc = [[T::ZERO; N]; 4];
+        let rows = r0.iter().zip(r1).zip(r2).zip(r3).zip(b.chunks_exact(N));
+        for ((((&x0, &x1), &x2), &x3), brow) in rows {
+            let brow: &[T; N] = brow.try_into().expect("row of width N");
+            for j in 0..N {
+                acc[0][j] += x0 * brow[j];
+                acc[1][j] += x1 * brow[j];
+                acc[2][j] += x2 * brow[j];
+                acc[3][j] += x3 * brow[j];
+            }
+        }
+        for (dst, src) in cblk.chunks_exact_mut(N).zip(&acc) {
+            dst.copy_from_slice(src);
+        }
+    }
+    let rest = c[blocked * N..].chunks_exact_mut(N).zip(a[blocked * k..].chunks_exact(k)).take(m - blocked);
+    for (crow, arow) in rest {
         let mut acc = [T::ZERO; N];
         for (&ail, brow) in arow.iter().zip(b.chunks_exact(N)) {
             for j in 0..N {
@@ -560,8 +582,32 @@ fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k
 }
 
 fn nt_fixed<T: Real, const N: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize, _n: usize, k: usize) {
+    // Four dot products at a time (independent chains; each in the same order as alone).
+    let kb = k / 4 * 4;
     for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(N)).take(m) {
-        for (g, brow) in darow.iter_mut().zip(b.chunks_exact(N)) {
+        let drow: &[T; N] = drow.try_into().expect("row of width N");
+        let (head, tail) = darow.split_at_mut(kb);
+        for (g, bblk) in head.chunks_exact_mut(4).zip(b.chunks_exact(4 * N)) {
+            let (b01, b23) = bblk.split_at(2 * N);
+            let ((b0, b1), (b2, b3)) = (b01.split_at(N), b23.split_at(N));
+            let (b0, b1, b2, b3): (&[T; N], &[T; N], &[T; N], &[T; N]) = (
+                b0.try_into().expect("N"),
+                b1.try_into().expect("N"),
+                b2.try_into().expect("N"),
+                b3.try_into().expect("N"),
+            );
+            let mut s = [T::ZERO; 4];
+            for j in 0..N {
+                s[0] += drow[j] * b0[j];
+                s[1] += drow[j] * b1[j];
+                s[2] += drow[j] * b2[j];
+                s[3] += drow[j] * b3[j];
+            }
+            for (g, s) in g.iter_mut().zip(s) {
+                *g += s;
+            }
+        }
+        for (g, brow) in tail.iter_mut().zip(b[kb * N..].chunks_exact(N)) {
             let mut s = T::ZERO;
             for j in 0..N {
                 s += drow[j] * brow[j];
@@ -639,6 +685,45 @@ fn tn_dyn<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize
             for (g, d) in grow.iter_mut().zip(drow) {
                 *g += ail * *d;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod kernel_tests {
+    use super::*;
+
+    fn data(len: usize, seed: u32) -> Vec<f32> {
+        let mut x = seed.wrapping_mul(2_654_435_761) | 1;
+        (0..len)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 17;
+                x ^= x << 5;
+                (x as f32 / u32::MAX as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn fixed_width_kernels_equal_the_runtime_width_ones_bit_for_bit() {
+        for (m, k, n) in [(7, 32, 4), (9, 32, 2), (5, 4, 32), (256, 32, 4), (3, 3, 1), (6, 5, 32), (1, 32, 4)]
+        {
+            let (a, b) = (data(m * k, 1), data(k * n, 2));
+            let (mut c1, mut c2) = (vec![0f32; m * n], vec![0f32; m * n]);
+            matmul_acc(&a, &b, &mut c1, m, k, n);
+            mm_dyn(&a, &b, &mut c2, m, k, n);
+            assert_eq!(c1, c2, "mm {m}×{k}×{n}");
+            // da (m×k) += dc (m×n) · bᵀ with b k×n.
+            let dc = data(m * n, 3);
+            let (mut d1, mut d2) = (data(m * k, 4), data(m * k, 4));
+            matmul_nt_acc(&dc, &b, &mut d1, m, n, k);
+            nt_dyn(&dc, &b, &mut d2, m, n, k);
+            assert_eq!(d1, d2, "nt {m}×{n}×{k}");
+            let (mut g1, mut g2) = (data(k * n, 5), data(k * n, 5));
+            matmul_tn_acc(&a, &dc, &mut g1, m, k, n);
+            tn_dyn(&a, &dc, &mut g2, m, k, n);
+            assert_eq!(g1, g2, "tn {m}×{k}×{n}");
         }
     }
 }
