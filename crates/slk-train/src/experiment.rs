@@ -18,7 +18,7 @@ use crate::control::{ControlSummary, ControllerKind, run_control_recorded};
 use crate::dsk::{DskConfig, train_dsk, train_individual_linked, train_shared};
 use crate::error::{Error, Result};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
-use crate::io::{read_text, write_atomic};
+use crate::io::{create_dir, read_text, write_atomic};
 use crate::link_data::{LinkedData, collect_over_link};
 use crate::lsk::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
 use crate::network::LossWeights;
@@ -211,14 +211,11 @@ impl Experiment {
                     out.display()
                 )));
             }
-            std::fs::create_dir_all(out)
-                .map_err(|e| Error::Io { path: out.display().to_string(), source: e })?;
+            create_dir(out)?;
             write_atomic(&saved, config.to_toml().as_bytes())?;
         }
         for sub in ["units", "models"] {
-            let p = out.join(sub);
-            std::fs::create_dir_all(&p)
-                .map_err(|e| Error::Io { path: p.display().to_string(), source: e })?;
+            create_dir(&out.join(sub))?;
         }
         Ok(Experiment { config, out: out.to_path_buf() })
     }
@@ -361,11 +358,12 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         None // L5 needs one system's LQR gain; the pooled model has none
     };
     lap("shared", &mut stages);
+    let models = models.map(|dir| dir.join(unit.name()));
+    if let Some(dir) = &models {
+        create_dir(dir)?;
+    }
     let save = |name: String, m: &slk_core::Model| -> Result<()> {
-        if let Some(dir) = models {
-            let dir = dir.join(unit.name());
-            std::fs::create_dir_all(&dir)
-                .map_err(|e| Error::Io { path: dir.display().to_string(), source: e })?;
+        if let Some(dir) = &models {
             write_atomic(&dir.join(name), &m.to_bytes())?;
         }
         Ok(())

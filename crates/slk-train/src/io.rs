@@ -1,7 +1,6 @@
-//! Files of a run: atomic writes (temporary file, then rename) and reads with the path in the
-//! error.
+//! Files of a run: atomic writes (slk-sim's temporary file and rename), folders and reads,
+//! with the path in the error.
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::error::{Error, Result};
@@ -9,17 +8,15 @@ use crate::error::{Error, Result};
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so a
 /// reader never sees a partial file and a killed writer leaves the old file intact.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |e| Error::Io { path: path.display().to_string(), source: e };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).map_err(io)?;
-    f.sync_all().map_err(io)?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
+    slk_sim::io::write_atomic(path, bytes).map_err(|e| match e {
+        slk_sim::Error::Io { path, message } => Error::Io { path, source: std::io::Error::other(message) },
+        other => Error::Sim(other),
     })
+}
+
+/// Creates `dir` and its parents if missing.
+pub fn create_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.display().to_string(), source: e })
 }
 
 /// Reads a UTF-8 text file.

@@ -174,7 +174,7 @@ where
 
 /// Writes every plot of `report` (and the recorded episodes of `first`) into `dir`.
 pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> Result<Vec<String>> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.display().to_string(), source: e })?;
+    crate::io::create_dir(dir)?;
     let mut written = Vec::new();
     for cell in &report.cells {
         let tag = format!("d{}_snr{}_goal{}", cell.latent_dim, cell.snr_db, cell.goal);
