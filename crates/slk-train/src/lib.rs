@@ -11,6 +11,7 @@ pub mod eval;
 pub mod experiment;
 pub mod gradcheck;
 pub mod io;
+mod kernels;
 pub mod link_data;
 pub mod lsk;
 pub mod mcap_log;

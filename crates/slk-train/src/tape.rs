@@ -5,6 +5,7 @@
 //! training step that builds the same graph again allocates nothing. Backward is one `match`
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
+use crate::kernels::{matmul, matmul_nt_acc, matmul_tn_acc};
 use crate::real::Real;
 
 /// A handle to a node of a tape.
@@ -196,7 +197,7 @@ impl<T: Real> Tape<T> {
         let (rx, rw, rb, rv) = (self.range(x), self.range(w), self.range(b), self.range(v));
         let (src, dst) = self.vals.split_at_mut(rv.start);
         let out = &mut dst[..m * n];
-        matmul_acc(&src[rx], &src[rw], out, m, k, n);
+        matmul(&src[rx], &src[rw], out, m, k, n);
         let bias = &src[rb];
         for row in out.chunks_exact_mut(n) {
             for (y, &bj) in row.iter_mut().zip(bias) {
@@ -247,7 +248,7 @@ impl<T: Real> Tape<T> {
         let v = self.push(m, n, Op::MatMul(a, b));
         let (ra, rb, rv) = (self.range(a), self.range(b), self.range(v));
         let (src, dst) = self.vals.split_at_mut(rv.start);
-        matmul_acc(&src[ra], &src[rb], &mut dst[..m * n], m, k, n);
+        matmul(&src[ra], &src[rb], &mut dst[..m * n], m, k, n);
         v
     }
 
@@ -377,19 +378,8 @@ impl<T: Real> Tape<T> {
                     let dpre = &self.tmp[..];
                     let g_lo = &mut self.grads[..rv.start];
                     if self.nodes[w.0].needs_grad {
-                        if n < 8 && k >= 8 {
-                            tn_narrow(
-                                &self.vals[rx.clone()],
-                                dpre,
-                                &mut g_lo[rw.clone()],
-                                m,
-                                k,
-                                n,
-                                &mut self.tmp2,
-                            );
-                        } else {
-                            matmul_tn_acc(&self.vals[rx.clone()], dpre, &mut g_lo[rw.clone()], m, k, n);
-                        }
+                        let (x, gw) = (&self.vals[rx.clone()], &mut g_lo[rw.clone()]);
+                        matmul_tn_acc(x, dpre, gw, m, k, n, &mut self.tmp2);
                     }
                     if self.nodes[b.0].needs_grad {
                         let gb = &mut g_lo[rb];
@@ -400,11 +390,7 @@ impl<T: Real> Tape<T> {
                         }
                     }
                     if self.nodes[x.0].needs_grad {
-                        if n < 8 && k >= 8 {
-                            nt_narrow(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k, &mut self.tmp2);
-                        } else {
-                            matmul_nt_acc(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k);
-                        }
+                        matmul_nt_acc(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k);
                     }
                 }
                 Op::MatMul(a, b) => {
@@ -417,7 +403,7 @@ impl<T: Real> Tape<T> {
                         matmul_nt_acc(dc, &self.vals[rb.clone()], &mut g_lo[ra.clone()], m, n, k);
                     }
                     if self.nodes[b.0].needs_grad {
-                        matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n);
+                        matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n, &mut self.tmp2);
                     }
                 }
                 Op::AddBias(a, b) => {
@@ -508,222 +494,4 @@ fn sigmoid<T: Real>(x: T) -> T {
         x
     };
     T::ONE / (T::ONE + (-x).exp())
-}
-
-/// Calls `$f::<N>` for the common widths and the runtime-width version otherwise; both
-/// perform the same operations in the same order, so results agree bit for bit.
-macro_rules! by_width {
-    ($n:expr, $f:ident, $dynf:ident, $($arg:expr),*) => {
-        match $n {
-            1 => $f::<T, 1>($($arg),*),
-            2 => $f::<T, 2>($($arg),*),
-            4 => $f::<T, 4>($($arg),*),
-            32 => $f::<T, 32>($($arg),*),
-            _ => $dynf::<T>($($arg),*),
-        }
-    };
-}
-
-/// c (m×n) = a (m×k) · b (k×n), c overwritten; row-major, the inner loop over n.
-#[inline]
-pub(crate) fn matmul_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
-    by_width!(n, mm_fixed, mm_dyn, a, b, c, m, k, n)
-}
-
-fn mm_fixed<T: Real, const N: usize>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, _n: usize) {
-    // Narrow outputs: four rows at a time, so four independent accumulation chains hide the
-    // add latency (each element still sums over l in order: the same bits as one row at a time).
-    let blocked = if N <= 8 { m / 4 * 4 } else { 0 };
-    for (cblk, ablk) in c[..blocked * N].chunks_exact_mut(4 * N).zip(a.chunks_exact(4 * k)) {
-        let (r01, r23) = ablk.split_at(2 * k);
-        let ((r0, r1), (r2, r3)) = (r01.split_at(k), r23.split_at(k));
-        let mut acc = [[T::ZERO; N]; 4];
-        let rows = r0.iter().zip(r1).zip(r2).zip(r3).zip(b.chunks_exact(N));
-        for ((((&x0, &x1), &x2), &x3), brow) in rows {
-            let brow: &[T; N] = brow.try_into().expect("row of width N");
-            for j in 0..N {
-                acc[0][j] += x0 * brow[j];
-                acc[1][j] += x1 * brow[j];
-                acc[2][j] += x2 * brow[j];
-                acc[3][j] += x3 * brow[j];
-            }
-        }
-        for (dst, src) in cblk.chunks_exact_mut(N).zip(&acc) {
-            dst.copy_from_slice(src);
-        }
-    }
-    let rest = c[blocked * N..].chunks_exact_mut(N).zip(a[blocked * k..].chunks_exact(k)).take(m - blocked);
-    for (crow, arow) in rest {
-        let mut acc = [T::ZERO; N];
-        for (&ail, brow) in arow.iter().zip(b.chunks_exact(N)) {
-            for j in 0..N {
-                acc[j] += ail * brow[j];
-            }
-        }
-        crow.copy_from_slice(&acc);
-    }
-}
-
-fn mm_dyn<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
-    c.iter_mut().for_each(|x| *x = T::ZERO);
-    for (crow, arow) in c.chunks_exact_mut(n).zip(a.chunks_exact(k)).take(m) {
-        for (&ail, brow) in arow.iter().zip(b.chunks_exact(n)) {
-            for (cj, bj) in crow.iter_mut().zip(brow) {
-                *cj += ail * *bj;
-            }
-        }
-    }
-}
-
-/// da (m×k) += dc (m×n) · bᵀ (b is k×n).
-#[inline]
-fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
-    by_width!(n, nt_fixed, nt_dyn, dc, b, da, m, n, k)
-}
-
-fn nt_fixed<T: Real, const N: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize, _n: usize, k: usize) {
-    // Four dot products at a time (independent chains; each in the same order as alone).
-    let kb = k / 4 * 4;
-    for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(N)).take(m) {
-        let drow: &[T; N] = drow.try_into().expect("row of width N");
-        let (head, tail) = darow.split_at_mut(kb);
-        for (g, bblk) in head.chunks_exact_mut(4).zip(b.chunks_exact(4 * N)) {
-            let (b01, b23) = bblk.split_at(2 * N);
-            let ((b0, b1), (b2, b3)) = (b01.split_at(N), b23.split_at(N));
-            let (b0, b1, b2, b3): (&[T; N], &[T; N], &[T; N], &[T; N]) = (
-                b0.try_into().expect("N"),
-                b1.try_into().expect("N"),
-                b2.try_into().expect("N"),
-                b3.try_into().expect("N"),
-            );
-            let mut s = [T::ZERO; 4];
-            for j in 0..N {
-                s[0] += drow[j] * b0[j];
-                s[1] += drow[j] * b1[j];
-                s[2] += drow[j] * b2[j];
-                s[3] += drow[j] * b3[j];
-            }
-            for (g, s) in g.iter_mut().zip(s) {
-                *g += s;
-            }
-        }
-        for (g, brow) in tail.iter_mut().zip(b[kb * N..].chunks_exact(N)) {
-            let mut s = T::ZERO;
-            for j in 0..N {
-                s += drow[j] * brow[j];
-            }
-            *g += s;
-        }
-    }
-}
-
-fn nt_dyn<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
-    for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(n)).take(m) {
-        for (g, brow) in darow.iter_mut().zip(b.chunks_exact(n)) {
-            let mut s = T::ZERO;
-            for (x, y) in drow.iter().zip(brow) {
-                s += *x * *y;
-            }
-            *g += s;
-        }
-    }
-}
-
-/// [`matmul_nt_acc`] for a narrow n (< 8) and a wide k: with bᵀ (n × k) made once, each row
-/// of da gets n contiguous multiply-adds of length k instead of k dot products of length n.
-fn nt_narrow<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize, bt: &mut Vec<T>) {
-    bt.clear();
-    bt.extend((0..n).flat_map(|j| (0..k).map(move |l| b[l * n + j])));
-    for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(n)).take(m) {
-        for (&d, btrow) in drow.iter().zip(bt.chunks_exact(k)) {
-            for (g, &w) in darow.iter_mut().zip(btrow) {
-                *g += d * w;
-            }
-        }
-    }
-}
-
-/// [`matmul_tn_acc`] for a narrow n (< 8) and a wide k: accumulate dbᵀ (n × k) row by row with
-/// contiguous multiply-adds of length k, then add it into db.
-fn tn_narrow<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize, dbt: &mut Vec<T>) {
-    dbt.clear();
-    dbt.resize(n * k, T::ZERO);
-    for (arow, drow) in a.chunks_exact(k).zip(dc.chunks_exact(n)).take(m) {
-        for (&d, trow) in drow.iter().zip(dbt.chunks_exact_mut(k)) {
-            for (g, &x) in trow.iter_mut().zip(arow) {
-                *g += d * x;
-            }
-        }
-    }
-    for l in 0..k {
-        for j in 0..n {
-            db[l * n + j] += dbt[j * k + l];
-        }
-    }
-}
-
-/// db (k×n) += aᵀ (a is m×k) · dc (m×n).
-#[inline]
-fn matmul_tn_acc<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize) {
-    by_width!(n, tn_fixed, tn_dyn, a, dc, db, m, k, n)
-}
-
-fn tn_fixed<T: Real, const N: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, _n: usize) {
-    for (arow, drow) in a.chunks_exact(k).zip(dc.chunks_exact(N)).take(m) {
-        let d: &[T; N] = drow.try_into().expect("row of width N");
-        for (&ail, grow) in arow.iter().zip(db.chunks_exact_mut(N)) {
-            for j in 0..N {
-                grow[j] += ail * d[j];
-            }
-        }
-    }
-}
-
-fn tn_dyn<T: Real>(a: &[T], dc: &[T], db: &mut [T], m: usize, k: usize, n: usize) {
-    for (arow, drow) in a.chunks_exact(k).zip(dc.chunks_exact(n)).take(m) {
-        for (&ail, grow) in arow.iter().zip(db.chunks_exact_mut(n)) {
-            for (g, d) in grow.iter_mut().zip(drow) {
-                *g += ail * *d;
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod kernel_tests {
-    use super::*;
-
-    fn data(len: usize, seed: u32) -> Vec<f32> {
-        let mut x = seed.wrapping_mul(2_654_435_761) | 1;
-        (0..len)
-            .map(|_| {
-                x ^= x << 13;
-                x ^= x >> 17;
-                x ^= x << 5;
-                (x as f32 / u32::MAX as f32) * 2.0 - 1.0
-            })
-            .collect()
-    }
-
-    #[test]
-    fn fixed_width_kernels_equal_the_runtime_width_ones_bit_for_bit() {
-        for (m, k, n) in [(7, 32, 4), (9, 32, 2), (5, 4, 32), (256, 32, 4), (3, 3, 1), (6, 5, 32), (1, 32, 4)]
-        {
-            let (a, b) = (data(m * k, 1), data(k * n, 2));
-            let (mut c1, mut c2) = (vec![0f32; m * n], vec![0f32; m * n]);
-            matmul_acc(&a, &b, &mut c1, m, k, n);
-            mm_dyn(&a, &b, &mut c2, m, k, n);
-            assert_eq!(c1, c2, "mm {m}×{k}×{n}");
-            // da (m×k) += dc (m×n) · bᵀ with b k×n.
-            let dc = data(m * n, 3);
-            let (mut d1, mut d2) = (data(m * k, 4), data(m * k, 4));
-            matmul_nt_acc(&dc, &b, &mut d1, m, n, k);
-            nt_dyn(&dc, &b, &mut d2, m, n, k);
-            assert_eq!(d1, d2, "nt {m}×{n}×{k}");
-            let (mut g1, mut g2) = (data(k * n, 5), data(k * n, 5));
-            matmul_tn_acc(&a, &dc, &mut g1, m, k, n);
-            tn_dyn(&a, &dc, &mut g2, m, k, n);
-            assert_eq!(g1, g2, "tn {m}×{k}×{n}");
-        }
-    }
 }

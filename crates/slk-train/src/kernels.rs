@@ -1,0 +1,427 @@
+//! The tape's dense kernels, row-major: `c = a·b`, `da += dc·bᵀ` and `db += aᵀ·dc`.
+//!
+//! One summation order for every path: each output element is the sum of its products in
+//! ascending index order, starting from zero, and the accumulating kernels add that sum to the
+//! destination once. The register-blocked kernels for the network's shapes (a width of 1, 2, 4
+//! against 32) keep their accumulators in registers across the long dimension, and they give
+//! the same bits as the plain runtime-shape kernels (tested), so a result never depends on
+//! which path its shape took.
+
+use crate::real::Real;
+
+/// Calls `$f::<T, N, K>` for the listed (n, k) pairs and `$fallback` otherwise.
+macro_rules! dispatch {
+    ($n:expr, $k:expr, $fallback:expr, [$($f:ident ($N:literal, $K:literal)),* $(,)?], $args:tt) => {
+        match ($n, $k) {
+            $(($N, $K) => $f::<T, $N, $K> $args,)*
+            _ => $fallback,
+        }
+    };
+}
+
+/// c (m×n) = a (m×k) · b (k×n), c overwritten.
+pub(crate) fn matmul<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
+    dispatch!(
+        n,
+        k,
+        mm_dyn(a, b, c, m, k, n),
+        [
+            mm_rows4(1, 1),
+            mm_rows4(1, 2),
+            mm_rows4(1, 4),
+            mm_rows4(1, 32),
+            mm_rows4(2, 1),
+            mm_rows4(2, 2),
+            mm_rows4(2, 4),
+            mm_rows4(2, 32),
+            mm_rows4(4, 1),
+            mm_rows4(4, 2),
+            mm_rows4(4, 4),
+            mm_rows4(4, 32),
+            mm_row(32, 1),
+            mm_row(32, 2),
+            mm_row(32, 4),
+        ],
+        (a, b, c, m)
+    )
+}
+
+/// da (m×k) += dc (m×n) · bᵀ, b (k×n).
+pub(crate) fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
+    dispatch!(
+        n,
+        k,
+        nt_dyn(dc, b, da, m, n, k),
+        [
+            nt_row(1, 1),
+            nt_row(1, 2),
+            nt_row(1, 4),
+            nt_row(1, 32),
+            nt_row(2, 1),
+            nt_row(2, 2),
+            nt_row(2, 4),
+            nt_row(2, 32),
+            nt_row(4, 1),
+            nt_row(4, 2),
+            nt_row(4, 4),
+            nt_row(4, 32),
+            nt_rows8(32, 1),
+            nt_rows8(32, 2),
+            nt_rows8(32, 4),
+        ],
+        (dc, b, da, m)
+    )
+}
+
+/// db (k×n) += aᵀ · dc, a (m×k), dc (m×n); `scratch` holds the runtime-shape path's sums.
+pub(crate) fn matmul_tn_acc<T: Real>(
+    a: &[T],
+    dc: &[T],
+    db: &mut [T],
+    m: usize,
+    k: usize,
+    n: usize,
+    scratch: &mut Vec<T>,
+) {
+    dispatch!(
+        n,
+        k,
+        tn_dyn(a, dc, db, m, k, n, scratch),
+        [
+            tn_whole(1, 1),
+            tn_whole(1, 2),
+            tn_whole(1, 4),
+            tn_whole(2, 1),
+            tn_whole(2, 2),
+            tn_whole(2, 4),
+            tn_whole(4, 1),
+            tn_whole(4, 2),
+            tn_whole(4, 4),
+            tn_lanes_k(1, 32),
+            tn_lanes_k(2, 32),
+            tn_lanes_k(4, 32),
+            tn_lanes_n(32, 1),
+            tn_lanes_n(32, 2),
+            tn_lanes_n(32, 4),
+        ],
+        (a, dc, db, m)
+    )
+}
+
+/// Lanes of the blocked kernels: two SSE or one AVX register of f32.
+const LANES: usize = 8;
+
+/// `b` (k×n) copied into a stack array.
+#[inline(always)]
+fn as_rows<T: Real, const N: usize, const K: usize>(b: &[T]) -> [[T; N]; K] {
+    let mut out = [[T::ZERO; N]; K];
+    for (dst, src) in out.iter_mut().zip(b.chunks_exact(N)) {
+        dst.copy_from_slice(src);
+    }
+    out
+}
+
+/// `b` (k×n) transposed into a stack array (n×k), for the small operands that need it.
+#[inline(always)]
+fn transposed<T: Real, const N: usize, const K: usize>(b: &[T]) -> [[T; K]; N] {
+    let mut bt = [[T::ZERO; K]; N];
+    for (l, brow) in b.chunks_exact(N).take(K).enumerate() {
+        for j in 0..N {
+            bt[j][l] = brow[j];
+        }
+    }
+    bt
+}
+
+/// `c = a·b` for a narrow output (N ≤ 4): four rows at a time, four independent chains.
+fn mm_rows4<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], c: &mut [T], m: usize) {
+    let b = as_rows::<T, N, K>(b);
+    let blocked = m / 4 * 4;
+    for (cblk, ablk) in c[..blocked * N].chunks_exact_mut(4 * N).zip(a.chunks_exact(4 * K)) {
+        let mut acc = [[T::ZERO; N]; 4];
+        for l in 0..K {
+            for j in 0..N {
+                let w = b[l][j];
+                for (r, acc) in acc.iter_mut().enumerate() {
+                    acc[j] += ablk[r * K + l] * w;
+                }
+            }
+        }
+        for (dst, src) in cblk.chunks_exact_mut(N).zip(&acc) {
+            dst.copy_from_slice(src);
+        }
+    }
+    for (crow, arow) in
+        c[blocked * N..].chunks_exact_mut(N).zip(a[blocked * K..].chunks_exact(K)).take(m - blocked)
+    {
+        row_times(arow, &b, crow);
+    }
+}
+
+/// `c = a·b` one row at a time, the row's accumulators in registers.
+fn mm_row<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], c: &mut [T], m: usize) {
+    let b = as_rows::<T, N, K>(b);
+    for (crow, arow) in c.chunks_exact_mut(N).zip(a.chunks_exact(K)).take(m) {
+        row_times(arow, &b, crow);
+    }
+}
+
+/// `crow = arow · b` with the row's N sums in registers.
+#[inline(always)]
+fn row_times<T: Real, const N: usize, const K: usize>(arow: &[T], b: &[[T; N]; K], crow: &mut [T]) {
+    let mut acc = [T::ZERO; N];
+    for (&x, brow) in arow.iter().zip(b) {
+        for j in 0..N {
+            acc[j] += x * brow[j];
+        }
+    }
+    crow.copy_from_slice(&acc);
+}
+
+/// `c = a·b` for any shape.
+pub(crate) fn mm_dyn<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
+    for (crow, arow) in c.chunks_exact_mut(n).zip(a.chunks_exact(k)).take(m) {
+        crow.iter_mut().for_each(|x| *x = T::ZERO);
+        for (&x, brow) in arow.iter().zip(b.chunks_exact(n)) {
+            for (cj, &bj) in crow.iter_mut().zip(brow) {
+                *cj += x * bj;
+            }
+        }
+    }
+}
+
+/// `da += dc·bᵀ` one row at a time: the row's K sums in registers, bᵀ on the stack.
+fn nt_row<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize) {
+    let bt = transposed::<T, N, K>(b);
+    for (darow, drow) in da.chunks_exact_mut(K).zip(dc.chunks_exact(N)).take(m) {
+        let mut acc = [T::ZERO; K];
+        for (j, btj) in bt.iter().enumerate() {
+            let d = drow[j];
+            for l in 0..K {
+                acc[l] += d * btj[l];
+            }
+        }
+        for (g, s) in darow.iter_mut().zip(acc) {
+            *g += s;
+        }
+    }
+}
+
+/// `da += dc·bᵀ` for a wide dc (N = 32) and a narrow da (K ≤ 4): eight rows at a time, so
+/// eight independent chains run through the N products of each sum.
+fn nt_rows8<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize) {
+    let bt = transposed::<T, N, K>(b);
+    let blocked = m / 8 * 8;
+    for (dablk, dcblk) in da[..blocked * K].chunks_exact_mut(8 * K).zip(dc.chunks_exact(8 * N)) {
+        let mut acc = [[T::ZERO; K]; 8];
+        for (j, btj) in bt.iter().enumerate() {
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let d = dcblk[r * N + j];
+                for l in 0..K {
+                    acc[l] += d * btj[l];
+                }
+            }
+        }
+        for (dst, src) in dablk.chunks_exact_mut(K).zip(&acc) {
+            for (g, &s) in dst.iter_mut().zip(src) {
+                *g += s;
+            }
+        }
+    }
+    nt_row::<T, N, K>(&dc[blocked * N..], b, &mut da[blocked * K..], m - blocked);
+}
+
+/// `da += dc·bᵀ` for any shape.
+pub(crate) fn nt_dyn<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
+    for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(n)).take(m) {
+        for (g, brow) in darow.iter_mut().zip(b.chunks_exact(n)) {
+            let mut s = T::ZERO;
+            for (&d, &w) in drow.iter().zip(brow) {
+                s += d * w;
+            }
+            *g += s;
+        }
+    }
+}
+
+/// `db += aᵀ·dc` for small K × N: every sum in registers across all m rows.
+fn tn_whole<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
+    let mut acc = [[T::ZERO; N]; K];
+    for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
+        for l in 0..K {
+            let x = arow[l];
+            for j in 0..N {
+                acc[l][j] += x * drow[j];
+            }
+        }
+    }
+    for (dst, src) in db.chunks_exact_mut(N).zip(&acc) {
+        for (g, &s) in dst.iter_mut().zip(src) {
+            *g += s;
+        }
+    }
+}
+
+/// `db += aᵀ·dc` for a wide a (K = 32) and a narrow dc (N ≤ 4): LANES rows of db at a time,
+/// their N × LANES sums in registers across all m rows.
+fn tn_lanes_k<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
+    for lb in (0..K / LANES * LANES).step_by(LANES) {
+        let mut acc = [[T::ZERO; LANES]; N];
+        for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
+            let x: &[T; LANES] = arow[lb..lb + LANES].try_into().expect("LANES values");
+            for (j, acc) in acc.iter_mut().enumerate() {
+                let d = drow[j];
+                for t in 0..LANES {
+                    acc[t] += x[t] * d;
+                }
+            }
+        }
+        for t in 0..LANES {
+            for (j, acc) in acc.iter().enumerate() {
+                db[(lb + t) * N + j] += acc[t];
+            }
+        }
+    }
+    for l in K / LANES * LANES..K {
+        let mut acc = [T::ZERO; N];
+        for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
+            for j in 0..N {
+                acc[j] += arow[l] * drow[j];
+            }
+        }
+        for (g, s) in db[l * N..(l + 1) * N].iter_mut().zip(acc) {
+            *g += s;
+        }
+    }
+}
+
+/// `db += aᵀ·dc` for a narrow a (K ≤ 4) and a wide dc (N = 32): LANES columns of db at a
+/// time, their K × LANES sums in registers across all m rows.
+fn tn_lanes_n<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
+    for jb in (0..N / LANES * LANES).step_by(LANES) {
+        let mut acc = [[T::ZERO; LANES]; K];
+        for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
+            let d: &[T; LANES] = drow[jb..jb + LANES].try_into().expect("LANES values");
+            for (l, acc) in acc.iter_mut().enumerate() {
+                let x = arow[l];
+                for t in 0..LANES {
+                    acc[t] += x * d[t];
+                }
+            }
+        }
+        for (l, acc) in acc.iter().enumerate() {
+            for (g, &s) in db[l * N + jb..l * N + jb + LANES].iter_mut().zip(acc) {
+                *g += s;
+            }
+        }
+    }
+    for j in N / LANES * LANES..N {
+        let mut acc = [T::ZERO; K];
+        for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
+            for l in 0..K {
+                acc[l] += arow[l] * drow[j];
+            }
+        }
+        for (l, s) in acc.into_iter().enumerate() {
+            db[l * N + j] += s;
+        }
+    }
+}
+
+/// `db += aᵀ·dc` for any shape, the k × n sums gathered in `scratch`.
+pub(crate) fn tn_dyn<T: Real>(
+    a: &[T],
+    dc: &[T],
+    db: &mut [T],
+    m: usize,
+    k: usize,
+    n: usize,
+    scratch: &mut Vec<T>,
+) {
+    scratch.clear();
+    scratch.resize(k * n, T::ZERO);
+    for (arow, drow) in a.chunks_exact(k).zip(dc.chunks_exact(n)).take(m) {
+        for (&x, srow) in arow.iter().zip(scratch.chunks_exact_mut(n)) {
+            for (s, &d) in srow.iter_mut().zip(drow) {
+                *s += x * d;
+            }
+        }
+    }
+    for (g, &s) in db.iter_mut().zip(scratch.iter()) {
+        *g += s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data(len: usize, seed: u32) -> Vec<f32> {
+        let mut x = seed.wrapping_mul(2_654_435_761) | 1;
+        (0..len)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 17;
+                x ^= x << 5;
+                (x as f32 / u32::MAX as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// Every (n, k) pair that has a blocked kernel, at batch sizes that leave every remainder.
+    #[test]
+    fn blocked_kernels_equal_the_runtime_shape_ones_bit_for_bit() {
+        let widths = [1usize, 2, 4, 32, 3];
+        let mut scratch = Vec::new();
+        for m in [1usize, 7, 9, 256] {
+            for n in widths {
+                for k in widths {
+                    let (a, b) = (data(m * k, 1), data(k * n, 2));
+                    let (mut c1, mut c2) = (data(m * n, 9), data(m * n, 10));
+                    matmul(&a, &b, &mut c1, m, k, n);
+                    mm_dyn(&a, &b, &mut c2, m, k, n);
+                    assert_eq!(c1, c2, "mm {m}×{k}·{k}×{n}");
+                    let dc = data(m * n, 3);
+                    let (mut d1, mut d2) = (data(m * k, 4), data(m * k, 4));
+                    matmul_nt_acc(&dc, &b, &mut d1, m, n, k);
+                    nt_dyn(&dc, &b, &mut d2, m, n, k);
+                    assert_eq!(d1, d2, "nt {m}×{n}·({k}×{n})ᵀ");
+                    let (mut g1, mut g2) = (data(k * n, 5), data(k * n, 5));
+                    matmul_tn_acc(&a, &dc, &mut g1, m, k, n, &mut scratch);
+                    tn_dyn(&a, &dc, &mut g2, m, k, n, &mut scratch);
+                    assert_eq!(g1, g2, "tn ({m}×{k})ᵀ·{m}×{n}");
+                }
+            }
+        }
+    }
+
+    /// The kernels against a plain f64 triple loop (values, not only agreement).
+    #[test]
+    fn kernels_compute_the_products() {
+        let (m, k, n) = (9, 32, 4);
+        let (a, b, dc) = (data(m * k, 1), data(k * n, 2), data(m * n, 3));
+        let at = |i: usize, l: usize| f64::from(a[i * k + l]);
+        let mut c = vec![0f32; m * n];
+        matmul(&a, &b, &mut c, m, k, n);
+        let mut da = vec![0f32; m * k];
+        matmul_nt_acc(&dc, &b, &mut da, m, n, k);
+        let mut db = vec![1f32; k * n];
+        matmul_tn_acc(&a, &dc, &mut db, m, k, n, &mut Vec::new());
+        for i in 0..m {
+            for j in 0..n {
+                let want: f64 = (0..k).map(|l| at(i, l) * f64::from(b[l * n + j])).sum();
+                assert!((f64::from(c[i * n + j]) - want).abs() < 1e-5);
+            }
+            for l in 0..k {
+                let want: f64 = (0..n).map(|j| f64::from(dc[i * n + j]) * f64::from(b[l * n + j])).sum();
+                assert!((f64::from(da[i * k + l]) - want).abs() < 1e-5);
+            }
+        }
+        for l in 0..k {
+            for j in 0..n {
+                let want: f64 = 1.0 + (0..m).map(|i| at(i, l) * f64::from(dc[i * n + j])).sum::<f64>();
+                assert!((f64::from(db[l * n + j]) - want).abs() < 1e-5);
+            }
+        }
+    }
+}
