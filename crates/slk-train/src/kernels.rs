@@ -5,15 +5,61 @@
 //! destination once. The register-blocked kernels for the network's shapes (a width of 1, 2, 4
 //! against 32) keep their accumulators in registers across the long dimension, and they give
 //! the same bits as the plain runtime-shape kernels (tested), so a result never depends on
-//! which path its shape took.
+//! which path its shape took. On x86-64 each blocked kernel also has an AVX2 build, picked at
+//! run time; it gives the same bits as the plain (SSE2) build (tested), only wider lanes.
 
 use crate::real::Real;
 
-/// Calls `$f::<T, N, K>` for the listed (n, k) pairs and `$fallback` otherwise.
+/// Whether this core has AVX2 (std caches the answer after the first question).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn avx2() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
+/// For each blocked kernel (an `#[inline(always)]` body), a plain build and one compiled for
+/// AVX2. Rust never fuses a multiply and an add on its own and the bodies fix every sum's
+/// order, so the two give the same bits (tested); AVX2 only makes the lanes wider.
+macro_rules! twins {
+    ($($body:ident => $plain:ident, $wide:ident ($($arg:ident: $ty:ty),*);)*) => {$(
+        #[inline(never)]
+        fn $plain<T: Real, const N: usize, const K: usize>($($arg: $ty),*) {
+            $body::<T, N, K>($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        #[inline(never)]
+        fn $wide<T: Real, const N: usize, const K: usize>($($arg: $ty),*) {
+            $body::<T, N, K>($($arg),*)
+        }
+    )*};
+}
+
+twins! {
+    mm_rows4 => mm_rows4_plain, mm_rows4_avx2 (a: &[T], b: &[T], c: &mut [T], m: usize);
+    mm_row => mm_row_plain, mm_row_avx2 (a: &[T], b: &[T], c: &mut [T], m: usize);
+    nt_row => nt_row_plain, nt_row_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize);
+    nt_rows8 => nt_rows8_plain, nt_rows8_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize);
+    tn_whole => tn_whole_plain, tn_whole_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
+    tn_lanes_k => tn_lanes_k_plain, tn_lanes_k_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
+    tn_lanes_n => tn_lanes_n_plain, tn_lanes_n_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
+}
+
+/// Runs the blocked kernel listed for (n, k), its AVX2 build where the core has AVX2, and
+/// `$fallback` for any other shape.
 macro_rules! dispatch {
-    ($n:expr, $k:expr, $fallback:expr, [$($f:ident ($N:literal, $K:literal)),* $(,)?], $args:tt) => {
+    ($n:expr, $k:expr, $fallback:expr, [$($plain:ident / $wide:ident [$(($N:literal, $K:literal)),*]),* $(,)?], $args:tt) => {
         match ($n, $k) {
-            $(($N, $K) => $f::<T, $N, $K> $args,)*
+            $($(($N, $K) => {
+                #[cfg(target_arch = "x86_64")]
+                if avx2() {
+                    // SAFETY: the core has AVX2 (asked just above), the one requirement of
+                    // calling a function compiled with `target_feature(enable = "avx2")`.
+                    return unsafe { $wide::<T, $N, $K> $args };
+                }
+                $plain::<T, $N, $K> $args
+            })*)*
             _ => $fallback,
         }
     };
@@ -21,56 +67,22 @@ macro_rules! dispatch {
 
 /// c (m×n) = a (m×k) · b (k×n), c overwritten.
 pub(crate) fn matmul<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
-    dispatch!(
-        n,
-        k,
-        mm_dyn(a, b, c, m, k, n),
-        [
-            mm_rows4(1, 1),
-            mm_rows4(1, 2),
-            mm_rows4(1, 4),
-            mm_rows4(1, 32),
-            mm_rows4(2, 1),
-            mm_rows4(2, 2),
-            mm_rows4(2, 4),
-            mm_rows4(2, 32),
-            mm_rows4(4, 1),
-            mm_rows4(4, 2),
-            mm_rows4(4, 4),
-            mm_rows4(4, 32),
-            mm_row(32, 1),
-            mm_row(32, 2),
-            mm_row(32, 4),
+    dispatch!(n, k, mm_dyn(a, b, c, m, k, n), [
+        mm_rows4_plain / mm_rows4_avx2 [
+            (1, 1), (1, 2), (1, 4), (1, 32), (2, 1), (2, 2), (2, 4), (2, 32), (4, 1), (4, 2), (4, 4), (4, 32)
         ],
-        (a, b, c, m)
-    )
+        mm_row_plain / mm_row_avx2 [(32, 1), (32, 2), (32, 4)],
+    ], (a, b, c, m))
 }
 
 /// da (m×k) += dc (m×n) · bᵀ, b (k×n).
 pub(crate) fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
-    dispatch!(
-        n,
-        k,
-        nt_dyn(dc, b, da, m, n, k),
-        [
-            nt_row(1, 1),
-            nt_row(1, 2),
-            nt_row(1, 4),
-            nt_row(1, 32),
-            nt_row(2, 1),
-            nt_row(2, 2),
-            nt_row(2, 4),
-            nt_row(2, 32),
-            nt_row(4, 1),
-            nt_row(4, 2),
-            nt_row(4, 4),
-            nt_row(4, 32),
-            nt_rows8(32, 1),
-            nt_rows8(32, 2),
-            nt_rows8(32, 4),
+    dispatch!(n, k, nt_dyn(dc, b, da, m, n, k), [
+        nt_row_plain / nt_row_avx2 [
+            (1, 1), (1, 2), (1, 4), (1, 32), (2, 1), (2, 2), (2, 4), (2, 32), (4, 1), (4, 2), (4, 4), (4, 32)
         ],
-        (dc, b, da, m)
-    )
+        nt_rows8_plain / nt_rows8_avx2 [(32, 1), (32, 2), (32, 4)],
+    ], (dc, b, da, m))
 }
 
 /// db (k×n) += aᵀ · dc, a (m×k), dc (m×n); `scratch` holds the runtime-shape path's sums.
@@ -83,29 +95,11 @@ pub(crate) fn matmul_tn_acc<T: Real>(
     n: usize,
     scratch: &mut Vec<T>,
 ) {
-    dispatch!(
-        n,
-        k,
-        tn_dyn(a, dc, db, m, k, n, scratch),
-        [
-            tn_whole(1, 1),
-            tn_whole(1, 2),
-            tn_whole(1, 4),
-            tn_whole(2, 1),
-            tn_whole(2, 2),
-            tn_whole(2, 4),
-            tn_whole(4, 1),
-            tn_whole(4, 2),
-            tn_whole(4, 4),
-            tn_lanes_k(1, 32),
-            tn_lanes_k(2, 32),
-            tn_lanes_k(4, 32),
-            tn_lanes_n(32, 1),
-            tn_lanes_n(32, 2),
-            tn_lanes_n(32, 4),
-        ],
-        (a, dc, db, m)
-    )
+    dispatch!(n, k, tn_dyn(a, dc, db, m, k, n, scratch), [
+        tn_whole_plain / tn_whole_avx2 [(1, 1), (1, 2), (1, 4), (2, 1), (2, 2), (2, 4), (4, 1), (4, 2), (4, 4)],
+        tn_lanes_k_plain / tn_lanes_k_avx2 [(1, 32), (2, 32), (4, 32)],
+        tn_lanes_n_plain / tn_lanes_n_avx2 [(32, 1), (32, 2), (32, 4)],
+    ], (a, dc, db, m))
 }
 
 /// Lanes of the blocked kernels: two SSE or one AVX register of f32.
@@ -134,6 +128,7 @@ fn transposed<T: Real, const N: usize, const K: usize>(b: &[T]) -> [[T; K]; N] {
 }
 
 /// `c = a·b` for a narrow output (N ≤ 4): four rows at a time, four independent chains.
+#[inline(always)]
 fn mm_rows4<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], c: &mut [T], m: usize) {
     let b = as_rows::<T, N, K>(b);
     let blocked = m / 4 * 4;
@@ -159,6 +154,7 @@ fn mm_rows4<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], c: &mut [
 }
 
 /// `c = a·b` one row at a time, the row's accumulators in registers.
+#[inline(always)]
 fn mm_row<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], c: &mut [T], m: usize) {
     let b = as_rows::<T, N, K>(b);
     for (crow, arow) in c.chunks_exact_mut(N).zip(a.chunks_exact(K)).take(m) {
@@ -191,6 +187,7 @@ pub(crate) fn mm_dyn<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 }
 
 /// `da += dc·bᵀ` one row at a time: the row's K sums in registers, bᵀ on the stack.
+#[inline(always)]
 fn nt_row<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize) {
     let bt = transposed::<T, N, K>(b);
     for (darow, drow) in da.chunks_exact_mut(K).zip(dc.chunks_exact(N)).take(m) {
@@ -209,6 +206,7 @@ fn nt_row<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [
 
 /// `da += dc·bᵀ` for a wide dc (N = 32) and a narrow da (K ≤ 4): eight rows at a time, so
 /// eight independent chains run through the N products of each sum.
+#[inline(always)]
 fn nt_rows8<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize) {
     let bt = transposed::<T, N, K>(b);
     let blocked = m / 8 * 8;
@@ -245,6 +243,7 @@ pub(crate) fn nt_dyn<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usiz
 }
 
 /// `db += aᵀ·dc` for small K × N: every sum in registers across all m rows.
+#[inline(always)]
 fn tn_whole<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
     let mut acc = [[T::ZERO; N]; K];
     for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
@@ -264,6 +263,7 @@ fn tn_whole<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut
 
 /// `db += aᵀ·dc` for a wide a (K = 32) and a narrow dc (N ≤ 4): LANES rows of db at a time,
 /// their N × LANES sums in registers across all m rows.
+#[inline(always)]
 fn tn_lanes_k<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
     for lb in (0..K / LANES * LANES).step_by(LANES) {
         let mut acc = [[T::ZERO; LANES]; N];
@@ -297,6 +297,7 @@ fn tn_lanes_k<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &m
 
 /// `db += aᵀ·dc` for a narrow a (K ≤ 4) and a wide dc (N = 32): LANES columns of db at a
 /// time, their K × LANES sums in registers across all m rows.
+#[inline(always)]
 fn tn_lanes_n<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
     for jb in (0..N / LANES * LANES).step_by(LANES) {
         let mut acc = [[T::ZERO; LANES]; K];
@@ -393,6 +394,37 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The AVX2 build of every blocked kernel against its plain build, at every listed shape.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_builds_equal_the_plain_builds_bit_for_bit() {
+        if !avx2() {
+            eprintln!("no AVX2 on this core: only the plain builds run here");
+            return;
+        }
+        macro_rules! same {
+            ($plain:ident / $wide:ident, $out_len:expr, $($N:literal x $K:literal),*) => {$({
+                let m = 37;
+                let (x, w) = (data(m * 32, 1), data(32 * 32, 2));
+                let (mut o1, mut o2) = (data($out_len(m, $N, $K), 3), data($out_len(m, $N, $K), 3));
+                $plain::<f32, $N, $K>(&x, &w, &mut o1, m);
+                // SAFETY: the core has AVX2 (checked at the top of the test).
+                unsafe { $wide::<f32, $N, $K>(&x, &w, &mut o2, m) };
+                assert_eq!(o1, o2, "{} N = {} K = {}", stringify!($plain), $N, $K);
+            })*};
+        }
+        let rows_n = |m: usize, n: usize, _k: usize| m * n;
+        let rows_k = |m: usize, _n: usize, k: usize| m * k;
+        let k_by_n = |_m: usize, n: usize, k: usize| k * n;
+        same!(mm_rows4_plain / mm_rows4_avx2, rows_n, 1 x 1, 2 x 4, 4 x 32, 2 x 32);
+        same!(mm_row_plain / mm_row_avx2, rows_n, 32 x 1, 32 x 2, 32 x 4);
+        same!(nt_row_plain / nt_row_avx2, rows_k, 1 x 1, 4 x 4, 2 x 32, 4 x 32);
+        same!(nt_rows8_plain / nt_rows8_avx2, rows_k, 32 x 1, 32 x 2, 32 x 4);
+        same!(tn_whole_plain / tn_whole_avx2, k_by_n, 1 x 1, 2 x 4, 4 x 4);
+        same!(tn_lanes_k_plain / tn_lanes_k_avx2, k_by_n, 1 x 32, 2 x 32, 4 x 32);
+        same!(tn_lanes_n_plain / tn_lanes_n_avx2, k_by_n, 32 x 1, 32 x 2, 32 x 4);
     }
 
     /// The kernels against a plain f64 triple loop (values, not only agreement).
