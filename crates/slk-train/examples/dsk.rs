@@ -2,6 +2,8 @@
 //! the NRMSE table of SPEC §6 beside the persistence and DMDc floors.
 //!
 //! `cargo run --release -p slk-train --example dsk [-- --seed 0 --trajectories 100 --out DIR]`
+//! (`--out` writes the models and the data set, `DIR/data_seed<seed>.json`, which
+//! `scripts/pytorch_check/dsk.py` trains on for the side-by-side with PyTorch)
 //! (`--epochs`, `--horizon`, `--lr`, `--goal` (the L5 weight) override the paper's defaults for experiments)
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
@@ -33,6 +35,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     }
     let scenario = Scenario::paper(1)?;
     let data = Dataset::generate(&scenario, &DatasetConfig { trajectories, ..Default::default() }, seed)?;
+    if let Some(dir) = &out {
+        std::fs::create_dir_all(dir)?;
+        data.save(&dir.join(format!("data_seed{seed}.json")))?;
+    }
     let depths = [1, 10, 50];
     let mut table = NrmseTable::floors(&data.train, &data.test, &depths)?;
     for d in [2usize, 4] {
