@@ -44,6 +44,7 @@ twins! {
     tn_whole => tn_whole_plain, tn_whole_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     tn_lanes_k => tn_lanes_k_plain, tn_lanes_k_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     tn_lanes_n => tn_lanes_n_plain, tn_lanes_n_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
+    col_sums => col_sums_plain, col_sums_avx2 (dc: &[T], db: &mut [T], m: usize);
 }
 
 /// Runs the blocked kernel listed for (n, k), its AVX2 build where the core has AVX2, and
@@ -100,6 +101,13 @@ pub(crate) fn matmul_tn_acc<T: Real>(
         tn_lanes_k_plain / tn_lanes_k_avx2 [(1, 32), (2, 32), (4, 32)],
         tn_lanes_n_plain / tn_lanes_n_avx2 [(32, 1), (32, 2), (32, 4)],
     ], (a, dc, db, m))
+}
+
+/// db (1×n) += the column sums of dc (m×n) (a bias's gradient).
+pub(crate) fn column_sums_acc<T: Real>(dc: &[T], db: &mut [T], m: usize, n: usize) {
+    dispatch!(n, 1, col_sums_dyn(dc, db, m, n), [
+        col_sums_plain / col_sums_avx2 [(1, 1), (2, 1), (4, 1), (32, 1)],
+    ], (dc, db, m))
 }
 
 /// Lanes of the blocked kernels: two SSE or one AVX register of f32.
@@ -329,6 +337,31 @@ fn tn_lanes_n<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &m
     }
 }
 
+/// Column sums of dc (m × N) with the N sums in registers (K is unused: it is 1).
+#[inline(always)]
+fn col_sums<T: Real, const N: usize, const K: usize>(dc: &[T], db: &mut [T], m: usize) {
+    let mut acc = [T::ZERO; N];
+    for row in dc.chunks_exact(N).take(m) {
+        for j in 0..N {
+            acc[j] += row[j];
+        }
+    }
+    for (g, s) in db.iter_mut().zip(acc) {
+        *g += s;
+    }
+}
+
+/// Column sums of dc for any width.
+pub(crate) fn col_sums_dyn<T: Real>(dc: &[T], db: &mut [T], m: usize, n: usize) {
+    for j in 0..n {
+        let mut s = T::ZERO;
+        for row in dc.chunks_exact(n).take(m) {
+            s += row[j];
+        }
+        db[j] += s;
+    }
+}
+
 /// `db += aᵀ·dc` for any shape, the k × n sums gathered in `scratch`.
 pub(crate) fn tn_dyn<T: Real>(
     a: &[T],
@@ -391,6 +424,10 @@ mod tests {
                     matmul_tn_acc(&a, &dc, &mut g1, m, k, n, &mut scratch);
                     tn_dyn(&a, &dc, &mut g2, m, k, n, &mut scratch);
                     assert_eq!(g1, g2, "tn ({m}×{k})ᵀ·{m}×{n}");
+                    let (mut s1, mut s2) = (data(n, 6), data(n, 6));
+                    column_sums_acc(&dc, &mut s1, m, n);
+                    col_sums_dyn(&dc, &mut s2, m, n);
+                    assert_eq!(s1, s2, "column sums {m}×{n}");
                 }
             }
         }
@@ -425,6 +462,27 @@ mod tests {
         same!(tn_whole_plain / tn_whole_avx2, k_by_n, 1 x 1, 2 x 4, 4 x 4);
         same!(tn_lanes_k_plain / tn_lanes_k_avx2, k_by_n, 1 x 32, 2 x 32, 4 x 32);
         same!(tn_lanes_n_plain / tn_lanes_n_avx2, k_by_n, 32 x 1, 32 x 2, 32 x 4);
+        for n in [1usize, 2, 4, 32] {
+            let m = 37;
+            let dc = data(m * n, 7);
+            let (mut s1, mut s2) = (data(n, 8), data(n, 8));
+            match n {
+                1 => col_sums_plain::<f32, 1, 1>(&dc, &mut s1, m),
+                2 => col_sums_plain::<f32, 2, 1>(&dc, &mut s1, m),
+                4 => col_sums_plain::<f32, 4, 1>(&dc, &mut s1, m),
+                _ => col_sums_plain::<f32, 32, 1>(&dc, &mut s1, m),
+            }
+            // SAFETY: the core has AVX2 (checked at the top of the test).
+            unsafe {
+                match n {
+                    1 => col_sums_avx2::<f32, 1, 1>(&dc, &mut s2, m),
+                    2 => col_sums_avx2::<f32, 2, 1>(&dc, &mut s2, m),
+                    4 => col_sums_avx2::<f32, 4, 1>(&dc, &mut s2, m),
+                    _ => col_sums_avx2::<f32, 32, 1>(&dc, &mut s2, m),
+                }
+            }
+            assert_eq!(s1, s2, "column sums of width {n}");
+        }
     }
 
     /// The kernels against a plain f64 triple loop (values, not only agreement).

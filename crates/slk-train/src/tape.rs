@@ -5,7 +5,7 @@
 //! training step that builds the same graph again allocates nothing. Backward is one `match`
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
-use crate::kernels::{matmul, matmul_nt_acc, matmul_tn_acc};
+use crate::kernels::{column_sums_acc, matmul, matmul_nt_acc, matmul_tn_acc};
 use crate::real::Real;
 
 /// A handle to a node of a tape.
@@ -76,21 +76,14 @@ pub struct Tape<T> {
     vals: Vec<T>,
     used: usize,
     grads: Vec<T>,
-    tmp: Vec<T>,
-    tmp2: Vec<T>,
+    /// Scratch of the runtime-shape `aᵀ·dc` kernel.
+    scratch: Vec<T>,
 }
 
 impl<T: Real> Tape<T> {
     /// An empty tape.
     pub fn new() -> Self {
-        Tape {
-            nodes: Vec::new(),
-            vals: Vec::new(),
-            used: 0,
-            grads: Vec::new(),
-            tmp: Vec::new(),
-            tmp2: Vec::new(),
-        }
+        Tape { nodes: Vec::new(), vals: Vec::new(), used: 0, grads: Vec::new(), scratch: Vec::new() }
     }
 
     /// Forgets every node, keeping the buffers' capacity.
@@ -121,7 +114,8 @@ impl<T: Real> Tape<T> {
         &self.vals[n.off..n.off + n.rows * n.cols]
     }
 
-    /// A node's gradient after [`Tape::backward`].
+    /// A node's gradient after [`Tape::backward`]; for a [`Op::Dense`] node, the gradient at its
+    /// pre-activation (backward reuses the buffer), for every other node the gradient of its value.
     pub fn grad(&self, v: Var) -> &[T] {
         let n = &self.nodes[v.0];
         &self.grads[n.off..n.off + n.rows * n.cols]
@@ -365,29 +359,28 @@ impl<T: Real> Tape<T> {
                 Op::Dense(x, w, b, act) => {
                     let ((m, k), n) = (self.shape(x), node.cols);
                     let (rx, rw, rb) = (self.range(x), self.range(w), self.range(b));
-                    // The gradient at the pre-activation, in a scratch buffer.
-                    self.tmp.clear();
-                    let (g, y) = (&self.grads[rv.clone()], &self.vals[rv.clone()]);
+                    // The gradient at the pre-activation, in place of the output's (which
+                    // nothing reads after this node).
+                    let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
+                    let dpre = &mut g_hi[..rv.len()];
+                    let y = &self.vals[rv.clone()];
                     match act {
-                        Act::Identity => self.tmp.extend_from_slice(g),
-                        Act::Relu => self
-                            .tmp
-                            .extend(g.iter().zip(y).map(|(&g, &y)| if y > T::ZERO { g } else { T::ZERO })),
-                        Act::Sigmoid => self.tmp.extend(g.iter().zip(y).map(|(&g, &y)| g * y * (T::ONE - y))),
+                        Act::Identity => {}
+                        Act::Relu => {
+                            // A select, not a branch, so that it vectorises.
+                            dpre.iter_mut()
+                                .zip(y)
+                                .for_each(|(g, &y)| *g = if y > T::ZERO { *g } else { T::ZERO })
+                        }
+                        Act::Sigmoid => dpre.iter_mut().zip(y).for_each(|(g, &y)| *g = *g * y * (T::ONE - y)),
                     }
-                    let dpre = &self.tmp[..];
-                    let g_lo = &mut self.grads[..rv.start];
+                    let dpre = &*dpre;
                     if self.nodes[w.0].needs_grad {
                         let (x, gw) = (&self.vals[rx.clone()], &mut g_lo[rw.clone()]);
-                        matmul_tn_acc(x, dpre, gw, m, k, n, &mut self.tmp2);
+                        matmul_tn_acc(x, dpre, gw, m, k, n, &mut self.scratch);
                     }
                     if self.nodes[b.0].needs_grad {
-                        let gb = &mut g_lo[rb];
-                        for row in dpre.chunks_exact(n) {
-                            for (gb, &d) in gb.iter_mut().zip(row) {
-                                *gb += d;
-                            }
-                        }
+                        column_sums_acc(dpre, &mut g_lo[rb], m, n);
                     }
                     if self.nodes[x.0].needs_grad {
                         matmul_nt_acc(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k);
@@ -403,7 +396,7 @@ impl<T: Real> Tape<T> {
                         matmul_nt_acc(dc, &self.vals[rb.clone()], &mut g_lo[ra.clone()], m, n, k);
                     }
                     if self.nodes[b.0].needs_grad {
-                        matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n, &mut self.tmp2);
+                        matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n, &mut self.scratch);
                     }
                 }
                 Op::AddBias(a, b) => {
