@@ -4,9 +4,11 @@ use criterion::{BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::data::Windows;
-use slk_train::network::{NetDims, NetIds, Normaliser};
-use slk_train::{Adam, DskConfig, Tape};
+use slk_train::autodiff::Tape;
+use slk_train::model::{NetDims, NetIds, Normaliser};
+use slk_train::optim::Adam;
+use slk_train::train::DskConfig;
+use slk_train::train::Windows;
 
 pub fn bench(c: &mut Criterion) {
     let data = Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig::default(), 0).unwrap();
@@ -23,7 +25,7 @@ pub fn bench(c: &mut Criterion) {
         let mut adam = Adam::new(cfg.adam);
         let mut tape = Tape::new();
         g.bench_function(BenchmarkId::new("epoch_25k", d), |b| {
-            b.iter(|| slk_train::dsk::train_epoch(&cfg, &windows, &mut store, &ids, &mut adam, &mut tape))
+            b.iter(|| slk_train::train::train_epoch(&cfg, &windows, &mut store, &ids, &mut adam, &mut tape))
         });
     }
     g.finish();

@@ -9,8 +9,8 @@ use std::sync::Mutex;
 use slk_sim::DatasetConfig;
 use slk_train::config::Config;
 use slk_train::experiment::{Experiment, Method, Progress};
-use slk_train::report::Report;
-use slk_train::run::finish_run;
+use slk_train::output::Report;
+use slk_train::output::finish_run;
 
 fn temp_dir(tag: &str) -> PathBuf {
     let p = std::env::temp_dir().join(format!("slk-e2e-{tag}-{}", std::process::id()));

@@ -9,9 +9,9 @@ use slk_train::experiment::Experiment;
 
 use crate::errors::{file, invalid};
 
-fn train_err(e: slk_train::Error) -> PyErr {
+fn train_err(e: slk_train::error::Error) -> PyErr {
     match e {
-        slk_train::Error::Io { .. } => file(e.to_string()),
+        slk_train::error::Error::Io { .. } => file(e.to_string()),
         other => invalid(other.to_string()),
     }
 }
@@ -44,12 +44,12 @@ pub fn train<'py>(
             Config::from_toml(&text, "config").map_err(train_err)?
         }
     };
-    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(slk_train::run::utc_timestamp()));
+    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(slk_train::output::utc_timestamp()));
     let report = py
-        .detach(|| -> Result<String, slk_train::Error> {
+        .detach(|| -> Result<String, slk_train::error::Error> {
             let exp = Experiment::create(cfg, &out, resume)?;
             let results = exp.run(&|_| {})?;
-            let report = slk_train::run::finish_run(&exp, &results)?;
+            let report = slk_train::output::finish_run(&exp, &results)?;
             Ok(serde_json::to_string(&report).expect("the report serialises"))
         })
         .map_err(train_err)?;

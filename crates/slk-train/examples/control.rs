@@ -6,8 +6,9 @@
 
 use slk_channel::LinkParams;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::network::LossWeights;
-use slk_train::{ControlConfig, ControllerKind, Dmdc, DskConfig, run_control, train_dsk};
+use slk_train::eval::{ControlConfig, ControllerKind, Dmdc, run_control};
+use slk_train::model::LossWeights;
+use slk_train::train::{DskConfig, train_dsk};
 
 fn main() {
     if let Err(e) = run() {

@@ -7,7 +7,8 @@
 //! (`--epochs`, `--horizon`, `--lr`, `--goal` (the L5 weight) override the paper's defaults for experiments)
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::{DskConfig, NrmseTable, train_dsk};
+use slk_train::eval::NrmseTable;
+use slk_train::train::{DskConfig, train_dsk};
 
 fn main() {
     if let Err(e) = run() {

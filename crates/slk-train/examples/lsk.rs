@@ -8,7 +8,8 @@
 //! (`--per-system` refits the normalisation on each system's 10 %; default: the reference's)
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::{DskConfig, LskConfig, NrmseTable, train_dsk, train_lsk};
+use slk_train::eval::NrmseTable;
+use slk_train::train::{DskConfig, LskConfig, train_dsk, train_lsk};
 
 fn main() {
     if let Err(e) = run() {
@@ -19,14 +20,14 @@ fn main() {
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (mut seed, mut d) = (0u64, 2usize);
-    let mut normalisation = slk_train::Normalisation::Reference;
+    let mut normalisation = slk_train::train::Normalisation::Reference;
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
         match flag.as_str() {
             "--seed" => seed = value()?.parse()?,
             "--d" => d = value()?.parse()?,
-            "--per-system" => normalisation = slk_train::Normalisation::PerSystem,
+            "--per-system" => normalisation = slk_train::train::Normalisation::PerSystem,
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
@@ -55,8 +56,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         table.add_model("individual", &individual.model, &full.test);
         let rho = match &lsk.rule {
             Some(rule) => {
-                let r: Result<Vec<f64>, _> =
-                    full.test.iter().map(|t| slk_train::lsk::rule_robustness(&lsk.model, rule, t)).collect();
+                let r: Result<Vec<f64>, _> = full
+                    .test
+                    .iter()
+                    .map(|t| slk_train::train::rule_robustness(&lsk.model, rule, t))
+                    .collect();
                 let r = r?;
                 format!("{:.4} ({})", r.iter().sum::<f64>() / r.len() as f64, rule.text)
             }

@@ -7,10 +7,10 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use slk_channel::LinkParams;
 
-use crate::control::ControlConfig;
-use crate::dsk::DskConfig;
 use crate::error::{Error, Result};
-use crate::lsk::LskConfig;
+use crate::eval::ControlConfig;
+use crate::train::DskConfig;
+use crate::train::LskConfig;
 
 /// The commented default configuration, as `--print-config` prints it.
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");

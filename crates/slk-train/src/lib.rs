@@ -1,38 +1,17 @@
-//! Training for slk (SPEC §4): a hand-written reverse-mode autodiff tape, layers and Adam, the
-//! DSK phase on the reference plant, and the evaluation of §6 with its honest floors.
+//! Training for slk: a hand-written reverse-mode autodiff tape, Adam, the encoder/decoder/
+//! Koopman network, phase 1 (DSK) and phase 2 (LSK) with their baselines, the evaluation
+//! beside honest floors, the closed loop over the link, and the experiment that runs them all.
+//!
+//! Each room is one module and every public item has one path, `slk_train::<room>::Item`:
+//! [`autodiff`], [`optim`], [`model`], [`train`], [`eval`], [`experiment`], [`output`], with
+//! the run's [`config`] and the crate's [`error`] beside them.
 
-pub mod adam;
+pub mod autodiff;
 pub mod config;
-pub mod control;
-pub mod data;
-pub mod dsk;
 pub mod error;
 pub mod eval;
 pub mod experiment;
-pub mod gradcheck;
-pub mod io;
-mod kernels;
-pub mod link_data;
-pub mod lsk;
-pub mod mcap_log;
-pub mod network;
-pub mod params;
-pub mod plots;
-pub mod real;
-pub mod report;
-pub mod run;
-pub mod tape;
-
-pub use adam::{Adam, AdamConfig};
-pub use control::{
-    ControlConfig, ControlSummary, ControllerKind, EpisodeLog, run_control, run_control_recorded,
-};
-pub use dsk::{
-    DskConfig, DskOutcome, EpochLog, train_dsk, train_individual, train_individual_linked, train_shared,
-};
-pub use error::{Error, Result};
-pub use eval::{Dmdc, NrmseTable};
-pub use link_data::{LinkedData, Received, collect_over_link};
-pub use lsk::{LatentRule, LogicGradient, LskConfig, LskOutcome, Normalisation, train_lsk, train_lsk_linked};
-pub use real::Real;
-pub use tape::{Act, Op, Tape, Var};
+pub mod model;
+pub mod optim;
+pub mod output;
+pub mod train;

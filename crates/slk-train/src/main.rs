@@ -9,7 +9,7 @@ use std::time::Instant;
 use clap::Parser;
 use slk_train::config::{Config, DEFAULT_TOML};
 use slk_train::experiment::{Experiment, Progress};
-use slk_train::run::{finish_run, utc_timestamp};
+use slk_train::output::{finish_run, utc_timestamp};
 
 /// Trains and evaluates the semantic logical Koopman autoencoder of the paper against its
 /// baselines and the persistence and DMDc floors, on five cart-pole systems over lossy
@@ -77,7 +77,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(utc_timestamp()));
     let config = if cli.resume {
         let p = out.join("config.toml");
-        Config::from_toml(&slk_train::io::read_text(&p)?, &p.display().to_string())?
+        Config::from_toml(&slk_train::output::read_text(&p)?, &p.display().to_string())?
     } else {
         let mut c = match (&cli.config, cli.quick) {
             (Some(p), _) => Config::load(p)?,

@@ -2,7 +2,8 @@
 
 use slk_channel::LinkParams;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::{ControlConfig, ControllerKind, Dmdc, DskConfig, run_control, train_dsk};
+use slk_train::eval::{ControlConfig, ControllerKind, Dmdc, run_control};
+use slk_train::train::{DskConfig, train_dsk};
 
 fn perfect() -> LinkParams {
     LinkParams::with_snr_db(150.0)

@@ -14,14 +14,14 @@ use slk_channel::LinkParams;
 use slk_sim::{Dataset, DatasetConfig, Scenario, Trajectory};
 
 use crate::config::Config;
-use crate::control::{ControlSummary, ControllerKind, run_control_recorded};
-use crate::dsk::{DskConfig, train_dsk, train_individual_linked, train_shared};
 use crate::error::{Error, Result};
+use crate::eval::{ControlSummary, ControllerKind, run_control_recorded};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
-use crate::io::{create_dir, read_text, write_atomic};
-use crate::link_data::{LinkedData, collect_over_link};
-use crate::lsk::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
-use crate::network::LossWeights;
+use crate::model::LossWeights;
+use crate::output::{create_dir, read_text, write_atomic};
+use crate::train::{DskConfig, train_dsk, train_individual_linked, train_shared};
+use crate::train::{LinkedData, collect_over_link};
+use crate::train::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
 
 /// A method of the report.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -447,7 +447,7 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         samples.push((Method::Dmdc, ledger_of(&sd.full)));
         lap("evaluation", &mut stages);
         // Closed loop.
-        let ccfg = crate::control::ControlConfig { seed: unit.seed, ..cfg.control };
+        let ccfg = crate::eval::ControlConfig { seed: unit.seed, ..cfg.control };
         let mut control = Vec::new();
         let mut learned: Vec<(Method, &slk_core::Model)> = vec![(Method::Proposed, &proposed)];
         if let Some((m, _)) = &per_system {

@@ -6,14 +6,14 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use slk_sim::Dataset;
 
-use crate::adam::{Adam, AdamConfig};
-use crate::data::Windows;
+use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::link_data::LinkedData;
-use crate::lsk::{LatentRule, LogicData, LogicLoss, LskConfig, complete};
-use crate::network::{LossWeights, NetDims, NetIds, Normaliser, phase1_loss, to_core_model};
-use crate::params::ParamStore;
-use crate::tape::{Tape, Var};
+use crate::model::ParamStore;
+use crate::model::{LossWeights, NetDims, NetIds, Normaliser, phase1_loss, to_core_model};
+use crate::optim::{Adam, AdamConfig};
+use crate::train::LinkedData;
+use crate::train::Windows;
+use crate::train::{LatentRule, LogicData, LogicLoss, LskConfig, complete};
 
 /// Phase-1 settings; the defaults are the paper's (SPEC §4).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -140,7 +140,7 @@ struct Scratch {
 }
 
 /// Loads the network (and L5's gain) onto a fresh tape.
-fn load(s: &mut Scratch, ids: &NetIds, store: &ParamStore) -> crate::network::NetVars {
+fn load(s: &mut Scratch, ids: &NetIds, store: &ParamStore) -> crate::model::NetVars {
     s.tape.reset();
     let mut nv = ids.load(&mut s.tape, store);
     if let Some(k) = s.goal {
@@ -181,7 +181,7 @@ pub fn train_individual(
 }
 
 /// Baseline 1 on data received over the link (the logic loss on the original time axis, lost
-/// samples held, as in [`crate::lsk::train_lsk_linked`]).
+/// samples held, as in [`crate::train::train_lsk_linked`]).
 pub fn train_individual_linked(
     cfg: &DskConfig,
     logic: &LskConfig,
@@ -214,7 +214,7 @@ fn train(
     let (mut store, ids) = NetIds::init(dims, &mut init_rng);
     let mut adam = Adam::new(cfg.adam);
     let goal =
-        if cfg.weights.goal > 0.0 { Some(crate::network::goal_gain(&data.scenario, &norm)?) } else { None };
+        if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
     let mut s = Scratch { tape: Tape::new(), xs: Vec::new(), us: Vec::new(), goal };
     let mut order: Vec<usize> = (0..train.len()).collect();
     let mut history = Vec::new();

@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
-use crate::control::ControllerKind;
+use crate::eval::ControllerKind;
 use crate::experiment::{Method, UnitResult};
 
 /// Mean, sample standard deviation and count of one quantity over seeds.

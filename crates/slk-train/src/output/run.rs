@@ -3,18 +3,21 @@
 
 use crate::error::Result;
 use crate::experiment::{Experiment, UnitResult};
-use crate::io::write_atomic;
-use crate::report::Report;
+use crate::output::Report;
+use crate::output::write_atomic;
 
-/// Writes report.md, report.json, plots/ and episodes.mcap for `results`; returns the report.
+/// Writes report.md, report.json, plots/ (feature `plots`) and episodes.mcap (feature `mcap`)
+/// for `results`; returns the report.
 pub fn finish_run(exp: &Experiment, results: &[UnitResult]) -> Result<Report> {
     let report = Report::build(&exp.config, results);
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     write_atomic(&exp.out.join("report.json"), json.as_bytes())?;
     write_atomic(&exp.out.join("report.md"), report.markdown().as_bytes())?;
-    crate::plots::write_plots(&exp.out.join("plots"), &report, results.first())?;
+    #[cfg(feature = "plots")]
+    crate::output::write_plots(&exp.out.join("plots"), &report, results.first())?;
+    #[cfg(feature = "mcap")]
     if let Some(first) = results.first() {
-        crate::mcap_log::write_episodes(
+        crate::output::write_episodes(
             &exp.out.join("episodes.mcap"),
             first,
             exp.config.link.sampling_period_s,

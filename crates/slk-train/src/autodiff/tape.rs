@@ -5,8 +5,8 @@
 //! training step that builds the same graph again allocates nothing. Backward is one `match`
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
-use crate::kernels::{column_sums_acc, matmul, matmul_nt_acc, matmul_tn_acc};
-use crate::real::Real;
+use crate::autodiff::Real;
+use crate::autodiff::kernels::{column_sums_acc, matmul, matmul_nt_acc, matmul_tn_acc};
 
 /// A handle to a node of a tape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

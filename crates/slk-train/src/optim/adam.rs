@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::params::ParamStore;
+use crate::model::ParamStore;
 
 /// Adam settings; defaults are SPEC §4's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -8,9 +8,9 @@
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::params::{ParamId, ParamStore, uniform_fan_in};
-use crate::real::Real;
-use crate::tape::{Act, Tape, Var};
+use crate::autodiff::Real;
+use crate::autodiff::{Act, Tape, Var};
+use crate::model::{ParamId, ParamStore, uniform_fan_in};
 
 /// Network dimensions (SPEC §4: p = 4, q = 1, h1 = 32, d ∈ {2, 4}).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -392,7 +392,7 @@ pub fn to_core_model_with(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gradcheck::grad_check_worst;
+    use crate::autodiff::gradcheck::grad_check_worst;
     use rand::SeedableRng;
 
     /// The network's leaves from a grad-check input list: 10 parameters first.

@@ -3,10 +3,10 @@
 
 use slk_sim::Trajectory;
 
+use crate::autodiff::Real;
+use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::network::Normaliser;
-use crate::real::Real;
-use crate::tape::{Tape, Var};
+use crate::model::Normaliser;
 
 impl Normaliser {
     /// z-score statistics of the states and the scale (standard deviation) of the inputs over

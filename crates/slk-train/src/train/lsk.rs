@@ -16,17 +16,17 @@ use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Trajectory};
 use slk_stl::{Formula, Params, Ties, Trace};
 
-use crate::adam::{Adam, AdamConfig};
-use crate::data::Windows;
-use crate::dsk::DskOutcome;
+use crate::autodiff::Real;
+use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::link_data::{LinkedData, Received};
-use crate::network::{
+use crate::model::ParamStore;
+use crate::model::{
     LossWeights, LskIds, NetIds, NetVars, Normaliser, encode, koopman_step, phase1_loss, to_core_model_with,
 };
-use crate::params::ParamStore;
-use crate::real::Real;
-use crate::tape::{Tape, Var};
+use crate::optim::{Adam, AdamConfig};
+use crate::train::DskOutcome;
+use crate::train::Windows;
+use crate::train::{LinkedData, Received};
 
 /// How the logic loss is differentiated.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -411,7 +411,7 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
     let goal =
-        if cfg.weights.goal > 0.0 { Some(crate::network::goal_gain(&data.scenario, &norm)?) } else { None };
+        if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
     let load = |tape: &mut Tape<f32>, store: &ParamStore| {
         tape.reset();
         let mut nv = ids.load_with(tape, store, Some(&lsk));
@@ -493,7 +493,7 @@ pub fn rule_robustness(model: &slk_core::Model, rule: &LatentRule, t: &Trajector
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::network::NetDims;
+    use crate::model::NetDims;
     use slk_sim::{DatasetConfig, Scenario};
 
     #[test]

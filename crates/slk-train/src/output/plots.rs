@@ -8,10 +8,10 @@ use plotters::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::experiment::{Method, UnitResult};
-use crate::io::write_atomic;
-use crate::report::{Report, controller_name};
+use crate::output::write_atomic;
+use crate::output::{Report, controller_name};
 
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
 fn font() {
@@ -174,7 +174,7 @@ where
 
 /// Writes every plot of `report` (and the recorded episodes of `first`) into `dir`.
 pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> Result<Vec<String>> {
-    crate::io::create_dir(dir)?;
+    crate::output::create_dir(dir)?;
     let mut written = Vec::new();
     for cell in &report.cells {
         let tag = format!("d{}_snr{}_goal{}", cell.latent_dim, cell.snr_db, cell.goal);
@@ -268,7 +268,7 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
 fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult) -> Result<()> {
     let scenario = slk_sim::Scenario::paper(s.system)?;
     let beta = scenario.system.beta;
-    let logs: Vec<(String, &crate::control::EpisodeLog)> = s
+    let logs: Vec<(String, &crate::eval::EpisodeLog)> = s
         .control
         .iter()
         .filter(|c| c.method == Method::Proposed || c.method == Method::Dmdc)

@@ -10,11 +10,11 @@ use std::path::Path;
 use serde_json::json;
 use slk_stl::{Monitor, Params};
 
-use crate::control::EpisodeLog;
 use crate::error::{Error, Result};
+use crate::eval::EpisodeLog;
 use crate::experiment::UnitResult;
-use crate::io::write_atomic;
-use crate::report::controller_name;
+use crate::output::controller_name;
+use crate::output::write_atomic;
 
 /// The five message kinds: (topic suffix, schema name, JSON schema).
 pub const SCHEMAS: [(&str, &str, &str); 5] = [

@@ -1,0 +1,11 @@
+//! The trainable network: parameters, the encoder/decoder/Koopman blocks on the tape, their
+//! losses, the normalisation, and the export to a deployable `slk_core::Model`.
+
+mod network;
+mod params;
+
+pub use network::{
+    LossVars, LossWeights, LskIds, NetDims, NetIds, NetVars, Normaliser, decode, encode, goal_gain,
+    koopman_step, phase1_loss, to_core_model, to_core_model_with,
+};
+pub use params::{Param, ParamId, ParamStore, uniform_fan_in};

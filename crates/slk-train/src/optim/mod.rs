@@ -1,0 +1,5 @@
+//! Optimisers and learning-rate schedules.
+
+mod adam;
+
+pub use adam::{Adam, AdamConfig};

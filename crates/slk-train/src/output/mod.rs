@@ -1,0 +1,21 @@
+//! What a run writes: files (atomically), the report in Markdown and JSON, the plots and the
+//! MCAP log of the closed-loop episodes (features `plots` and `mcap`).
+
+mod io;
+#[cfg(feature = "mcap")]
+mod mcap_log;
+#[cfg(feature = "plots")]
+mod plots;
+mod report;
+mod run;
+
+pub use io::{create_dir, read_text, write_atomic};
+#[cfg(feature = "mcap")]
+pub use mcap_log::{SCHEMAS, write_episodes};
+#[cfg(feature = "plots")]
+pub use plots::write_plots;
+pub use report::{
+    Cell, ControlStat, Headline, INTERPRETATIONS, NrmseStat, Report, SampleStat, Stat, SystemSummary,
+    controller_name,
+};
+pub use run::{finish_run, utc_timestamp};
