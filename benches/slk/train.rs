@@ -4,11 +4,9 @@ use criterion::{BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::autodiff::Tape;
 use slk_train::model::{NetDims, NetIds, Normaliser};
 use slk_train::optim::Adam;
-use slk_train::train::DskConfig;
-use slk_train::train::Windows;
+use slk_train::train::{DskConfig, EpochScratch, Windows};
 
 pub fn bench(c: &mut Criterion) {
     let data = Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig::default(), 0).unwrap();
@@ -23,9 +21,20 @@ pub fn bench(c: &mut Criterion) {
         let (mut store, ids) =
             NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
         let mut adam = Adam::new(cfg.adam);
-        let mut tape = Tape::new();
+        let mut scratch = EpochScratch::default();
         g.bench_function(BenchmarkId::new("epoch_25k", d), |b| {
-            b.iter(|| slk_train::train::train_epoch(&cfg, &windows, &mut store, &ids, &mut adam, &mut tape))
+            b.iter(|| {
+                slk_train::train::train_epoch(
+                    &cfg,
+                    &windows,
+                    &mut store,
+                    &ids,
+                    &mut adam,
+                    &norm,
+                    &mut scratch,
+                )
+                .unwrap()
+            })
         });
     }
     g.finish();

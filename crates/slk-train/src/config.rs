@@ -15,10 +15,35 @@ use crate::train::LskConfig;
 /// The commented default configuration, as `--print-config` prints it.
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 
-/// The whole experiment; defaults are the paper's set-up (SPEC §2–§6).
+/// A named set of training defaults; fields a config gives override it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Train every phase until the validation loss plateaus (default): learning rate halved
+    /// on plateaus, epoch cap 400, patience 20.
+    #[default]
+    Converged,
+    /// The paper's literal training: 50 epochs, patience 10, constant learning rate.
+    Paper,
+}
+
+impl Preset {
+    /// The name in configs and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Converged => "converged",
+            Preset::Paper => "paper",
+        }
+    }
+}
+
+/// The whole experiment; defaults are the paper's set-up with the converged training preset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// Training preset whose values the `dsk` and `lsk` fields start from (default
+    /// converged); fields the config gives override it.
+    pub preset: Preset,
     /// Systems of the paper to run (default 1–5).
     pub systems: Vec<u8>,
     /// The reference system of phase 1 (default 1); must be among `systems`.
@@ -52,6 +77,7 @@ pub struct Config {
 impl Default for Config {
     fn default() -> Self {
         Config {
+            preset: Preset::Converged,
             systems: vec![1, 2, 3, 4, 5],
             reference: 1,
             latent_dims: vec![2, 4],
@@ -88,10 +114,32 @@ impl Config {
         c
     }
 
-    /// Parses TOML text (`origin` names it in errors) and validates the result.
+    /// The defaults of a preset.
+    pub fn preset(preset: Preset) -> Config {
+        match preset {
+            Preset::Converged => Config::default(),
+            Preset::Paper => {
+                Config { preset, dsk: DskConfig::paper(), lsk: LskConfig::paper(), ..Config::default() }
+            }
+        }
+    }
+
+    /// Parses TOML text (`origin` names it in errors) and validates the result. Fields left
+    /// out take the value of the config's `preset`.
     pub fn from_toml(text: &str, origin: &str) -> Result<Config> {
-        let c: Config = toml::from_str(text)
-            .map_err(|e| Error::ConfigFile { path: origin.into(), message: e.to_string() })?;
+        let file_err =
+            |e: &dyn std::fmt::Display| Error::ConfigFile { path: origin.into(), message: e.to_string() };
+        // Parsed once on the defaults, for errors with positions and field names ...
+        let c: Config = toml::from_str(text).map_err(|e| file_err(&e))?;
+        let c = if c.preset == Preset::Converged {
+            c
+        } else {
+            // ... and, for another preset, the given fields laid over that preset's values.
+            let given: toml::Table = toml::from_str(text).map_err(|e| file_err(&e))?;
+            let mut base = toml::Table::try_from(Config::preset(c.preset)).map_err(|e| file_err(&e))?;
+            overlay(&mut base, given);
+            base.try_into().map_err(|e| file_err(&e))?
+        };
         c.validate()?;
         Ok(c)
     }
@@ -179,6 +227,18 @@ impl Config {
     }
 }
 
+/// Lays the fields of `top` over `base`, table by table.
+fn overlay(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -192,6 +252,22 @@ mod tests {
         // The plain TOML form reads back to the same config.
         let q = Config::quick();
         assert_eq!(Config::from_toml(&q.to_toml(), "quick").unwrap(), q);
+    }
+
+    #[test]
+    fn the_paper_preset_is_the_papers_training_and_fields_override_it() {
+        let p = Config::from_toml("preset = \"paper\"", "p").unwrap();
+        assert_eq!(p, Config::preset(Preset::Paper));
+        for (epochs, patience) in [(p.dsk.max_epochs, p.dsk.patience), (p.lsk.max_epochs, p.lsk.patience)] {
+            assert_eq!((epochs, patience), (50, 10));
+        }
+        assert_eq!(p.dsk.schedule, crate::optim::Schedule::Constant);
+        assert_eq!(p.dsk.min_delta, 0.0);
+        let q = Config::from_toml("preset = \"paper\"\n[dsk]\nmax_epochs = 7", "p").unwrap();
+        assert_eq!((q.dsk.max_epochs, q.dsk.patience, q.lsk.max_epochs), (7, 10, 50));
+        let c = Config::default();
+        assert!(c.dsk.max_epochs > 50 && c.lsk.max_epochs > 50);
+        assert!(Config::from_toml("preset = \"fast\"", "p").unwrap_err().to_string().contains("preset"));
     }
 
     #[test]

@@ -10,6 +10,7 @@ use clap::Parser;
 use slk_train::config::{Config, DEFAULT_TOML};
 use slk_train::experiment::{Experiment, Progress};
 use slk_train::output::{finish_run, utc_timestamp};
+use slk_train::train::{DskConfig, LskConfig};
 
 /// Trains and evaluates the semantic logical Koopman autoencoder of the paper against its
 /// baselines and the persistence and DMDc floors, on five cart-pole systems over lossy
@@ -33,8 +34,12 @@ struct Cli {
     out: Option<PathBuf>,
     /// Finish the run in --out DIR: units already on disk are kept, the rest computed, the
     /// report rewritten. The config is the one saved in DIR.
-    #[arg(long, requires = "out", conflicts_with_all = ["config", "quick", "seeds", "d", "snr", "goal"])]
+    #[arg(long, requires = "out", conflicts_with_all = ["config", "quick", "preset", "seeds", "d", "snr", "goal"])]
     resume: bool,
+    /// Training preset: `converged` (default) or `paper` (50 epochs, patience 10, constant
+    /// learning rate); with --config, the file's own `preset` is used instead.
+    #[arg(long, value_name = "NAME", conflicts_with = "config")]
+    preset: Option<String>,
     /// Seeds, comma-separated (overrides the config).
     #[arg(long, value_delimiter = ',', value_name = "LIST")]
     seeds: Option<Vec<u64>>,
@@ -84,6 +89,16 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             (None, true) => Config::quick(),
             (None, false) => Config::default(),
         };
+        if let Some(name) = &cli.preset {
+            let text = format!("preset = {name:?}");
+            let preset = Config::from_toml(&text, "--preset")?.preset;
+            let base = Config::preset(preset);
+            (c.preset, c.dsk, c.lsk) = (preset, DskConfig { ..base.dsk }, LskConfig { ..base.lsk });
+            if cli.quick {
+                (c.dsk.max_epochs, c.lsk.max_epochs) =
+                    (Config::quick().dsk.max_epochs, Config::quick().lsk.max_epochs);
+            }
+        }
         if let Some(v) = cli.seeds {
             c.seeds = v;
         }

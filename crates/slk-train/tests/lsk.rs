@@ -36,7 +36,7 @@ fn phase_two_adapts_with_dsk_frozen_and_a_mined_rule() {
         let rule = out.rule.as_ref().expect("mined after 2 epochs");
         assert!(rule.epsilon >= 0.0 && rule.beta > 0.0 && rule.beta < 1.0, "{rule:?}");
         assert!(rule.text.starts_with("always[151,251]"));
-        assert!(out.history.iter().all(|(a, b)| a.is_finite() && b.is_finite()));
+        assert!(out.history.iter().all(|h| h.train_loss.is_finite() && h.val_loss.is_finite()));
         let rho = slk_train::train::rule_robustness(&out.model, rule, &target.test[0]).unwrap();
         assert!(rho.is_finite());
         // The file round trip keeps the LSK block.

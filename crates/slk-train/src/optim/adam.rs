@@ -39,6 +39,16 @@ impl Adam {
         Adam { cfg, t: 0 }
     }
 
+    /// The current learning rate.
+    pub fn lr(&self) -> f64 {
+        self.cfg.lr
+    }
+
+    /// Sets the learning rate of the next steps (a schedule's decision); moments are kept.
+    pub fn set_lr(&mut self, lr: f64) {
+        self.cfg.lr = lr;
+    }
+
     /// Steps taken.
     pub fn steps(&self) -> i32 {
         self.t

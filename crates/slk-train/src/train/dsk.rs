@@ -1,21 +1,17 @@
 //! Phase 1 (SPEC §4): train Ψ, Ψ⁻¹, D_A and D_B on the reference plant's data.
 
 use rand::SeedableRng;
-use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use slk_sim::Dataset;
 
-use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::ParamStore;
-use crate::model::{LossWeights, NetDims, NetIds, Normaliser, phase1_loss, to_core_model};
-use crate::optim::{Adam, AdamConfig};
-use crate::train::LinkedData;
-use crate::train::Windows;
-use crate::train::{LatentRule, LogicData, LogicLoss, LskConfig, complete};
+use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore};
+use crate::optim::{Adam, AdamConfig, Schedule};
+use crate::train::fit::{EpochLog, EpochScratch, FitSettings, Fitted, Net, epoch, fit};
+use crate::train::{LatentRule, LinkedData, LogicData, LogicLoss, LskConfig, Windows, complete};
 
-/// Phase-1 settings; the defaults are the paper's (SPEC §4).
+/// Phase-1 settings; the defaults train to convergence, [`DskConfig::paper`] is the paper's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DskConfig {
@@ -31,10 +27,16 @@ pub struct DskConfig {
     pub adam: AdamConfig,
     /// Batch size (default 256).
     pub batch_size: usize,
-    /// Epoch cap (default 50).
+    /// Epoch cap (default 400; the paper's preset 50).
     pub max_epochs: usize,
-    /// Epochs without a better validation loss before stopping (default 10).
+    /// Epochs without a better validation loss before stopping (default 20; paper 10).
     pub patience: usize,
+    /// Relative improvement of the validation loss that counts as better (default 1e-3;
+    /// paper 0).
+    pub min_delta: f64,
+    /// Learning-rate schedule (default halve after 5 flat epochs down to 1e-5; paper
+    /// constant).
+    pub schedule: Schedule,
     /// Seed of initialisation and shuffling (default 0).
     pub seed: u64,
 }
@@ -48,9 +50,37 @@ impl Default for DskConfig {
             weights: LossWeights::default(),
             adam: AdamConfig::default(),
             batch_size: 256,
+            max_epochs: 400,
+            patience: 20,
+            min_delta: 1e-3,
+            schedule: Schedule::PLATEAU,
+            seed: 0,
+        }
+    }
+}
+
+impl DskConfig {
+    /// The paper's literal training: 50 epochs, patience 10, constant learning rate.
+    pub fn paper() -> Self {
+        DskConfig {
             max_epochs: 50,
             patience: 10,
-            seed: 0,
+            min_delta: 0.0,
+            schedule: Schedule::Constant,
+            ..Self::default()
+        }
+    }
+
+    /// What the shared fit loop is told.
+    pub(crate) fn fit_settings(&self) -> FitSettings {
+        FitSettings {
+            weights: self.weights,
+            adam: self.adam,
+            batch_size: self.batch_size,
+            max_epochs: self.max_epochs,
+            patience: self.patience,
+            min_delta: self.min_delta,
+            schedule: self.schedule,
         }
     }
 }
@@ -74,6 +104,13 @@ impl DskConfig {
         if self.max_epochs == 0 {
             return bad("max_epochs", "must be >= 1");
         }
+        if self.patience == 0 {
+            return bad("patience", "must be >= 1");
+        }
+        if !(0.0..1.0).contains(&self.min_delta) {
+            return bad("min_delta", "must be in [0, 1)");
+        }
+        self.schedule.validate("schedule")?;
         let w = self.weights;
         for (field, v) in [
             ("weights.reconstruction", w.reconstruction),
@@ -101,17 +138,6 @@ impl DskConfig {
     }
 }
 
-/// Losses of one epoch.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct EpochLog {
-    /// Epoch (0-based).
-    pub epoch: usize,
-    /// Mean training loss over the epoch's batches (weighted by batch size).
-    pub train_loss: f64,
-    /// Validation loss after the epoch.
-    pub val_loss: f64,
-}
-
 /// What phase 1 returns.
 #[derive(Debug, Clone)]
 pub struct DskOutcome {
@@ -129,37 +155,6 @@ pub struct DskOutcome {
     pub history: Vec<EpochLog>,
     /// Epoch whose weights were kept.
     pub best_epoch: usize,
-}
-
-/// Reusable buffers of a training or evaluation pass, and L5's gain when it is on.
-struct Scratch {
-    tape: Tape<f32>,
-    xs: Vec<Var>,
-    us: Vec<Var>,
-    goal: Option<[f64; 4]>,
-}
-
-/// Loads the network (and L5's gain) onto a fresh tape.
-fn load(s: &mut Scratch, ids: &NetIds, store: &ParamStore) -> crate::model::NetVars {
-    s.tape.reset();
-    let mut nv = ids.load(&mut s.tape, store);
-    if let Some(k) = s.goal {
-        nv.goal = Some(s.tape.input_with(4, 1, |d| d.iter_mut().zip(k).for_each(|(d, k)| *d = k as f32)));
-    }
-    nv
-}
-
-/// Mean loss over `windows` (batches of `batch`), without gradients.
-fn mean_loss(s: &mut Scratch, w: &Windows, ids: &NetIds, store: &ParamStore, cfg: &DskConfig) -> f64 {
-    let idx: Vec<usize> = (0..w.len()).collect();
-    let mut total = 0.0;
-    for chunk in idx.chunks(cfg.batch_size) {
-        let nv = load(s, ids, store);
-        w.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
-        let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
-        total += f64::from(s.tape.value(lv.total)[0]) * chunk.len() as f64;
-    }
-    total / w.len() as f64 + cfg.adam.weight_decay * store.decay_norm()
 }
 
 /// Trains the DSK model on `data` (train split; validation split for early stopping).
@@ -212,88 +207,32 @@ fn train(
     let mut shuffle_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     shuffle_rng.set_stream(1);
     let (mut store, ids) = NetIds::init(dims, &mut init_rng);
-    let mut adam = Adam::new(cfg.adam);
     let goal =
         if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
-    let mut s = Scratch { tape: Tape::new(), xs: Vec::new(), us: Vec::new(), goal };
-    let mut order: Vec<usize> = (0..train.len()).collect();
-    let mut history = Vec::new();
-    let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
+    let net = Net { ids: &ids, lsk: None, dims, norm: &norm, goal };
     let mut logic = logic.and_then(|(l, d)| LogicLoss::new(l, d, &norm));
-    for epoch in 0..cfg.max_epochs {
-        if let Some(l) = &mut logic
-            && l.mine_at(epoch, || Ok(to_core_model(&store, &ids, dims, &norm)?))?
-        {
-            best = f64::INFINITY; // the loss changes here: earlier epochs are not comparable
-        }
-        order.shuffle(&mut shuffle_rng);
-        let mut sum = 0.0;
-        for chunk in order.chunks(cfg.batch_size) {
-            let nv = load(&mut s, &ids, &store);
-            train.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
-            let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
-            let mut total = lv.total;
-            let mut loss = f64::from(s.tape.value(total)[0]);
-            if let Some(l) = &mut logic {
-                let (t, v) = l.add(&mut s.tape, &nv, total)?;
-                (total, loss) = (t, loss + v);
-            }
-            if !loss.is_finite() {
-                return Err(Error::Diverged { epoch, loss });
-            }
-            sum += loss * chunk.len() as f64;
-            s.tape.backward(total);
-            store.zero_grad();
-            ids.accumulate(&s.tape, &nv, &mut store);
-            adam.step(&mut store);
-        }
-        let mut val_loss = mean_loss(&mut s, &val, &ids, &store, cfg);
-        if let Some(l) = &logic {
-            val_loss += l.validation(&mut s.tape, |t| {
-                t.reset();
-                ids.load(t, &store)
-            })?;
-        }
-        if !val_loss.is_finite() {
-            return Err(Error::Diverged { epoch, loss: val_loss });
-        }
-        history.push(EpochLog { epoch, train_loss: sum / train.len() as f64, val_loss });
-        if val_loss < best {
-            (best, best_epoch, best_snap) = (val_loss, epoch, store.snapshot());
-        } else if epoch - best_epoch >= cfg.patience {
-            break;
-        }
-    }
-    store.restore(&best_snap);
-    let model = to_core_model(&store, &ids, dims, &norm)?;
+    let fitted = fit(&cfg.fit_settings(), &net, &mut store, (&train, &val), &mut logic, &mut shuffle_rng)?;
+    let model = net.export(&store)?;
     let rule = logic.and_then(LogicLoss::into_rule);
+    let Fitted { history, best_epoch } = fitted;
     Ok((DskOutcome { model, store, ids, dims, norm, history, best_epoch }, rule))
 }
 
-/// One pass over `windows` with updates, for benchmarks: returns the mean loss.
+/// One phase-1 pass over `windows` in order with updates (the fit's epoch, for benchmarks):
+/// returns the mean loss.
 pub fn train_epoch(
     cfg: &DskConfig,
     windows: &Windows,
     store: &mut ParamStore,
     ids: &NetIds,
     adam: &mut Adam,
-    tape: &mut Tape<f32>,
-) -> f64 {
-    let (mut xs, mut us) = (Vec::new(), Vec::new());
-    let idx: Vec<usize> = (0..windows.len()).collect();
-    let mut sum = 0.0;
-    for chunk in idx.chunks(cfg.batch_size) {
-        tape.reset();
-        let nv = ids.load(tape, store);
-        windows.batch(tape, chunk, &mut xs, &mut us);
-        let lv = phase1_loss(tape, &nv, &xs, &us, &cfg.weights);
-        sum += f64::from(tape.value(lv.total)[0]) * chunk.len() as f64;
-        tape.backward(lv.total);
-        store.zero_grad();
-        ids.accumulate(tape, &nv, store);
-        adam.step(store);
-    }
-    sum / windows.len() as f64
+    norm: &Normaliser,
+    scratch: &mut EpochScratch,
+) -> Result<f64> {
+    let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
+    let net = Net { ids, lsk: None, dims, norm, goal: None };
+    let order: Vec<usize> = (0..windows.len()).collect();
+    epoch(scratch, &net, store, adam, windows, &order, &cfg.fit_settings(), &mut None, 0)
 }
 
 /// Baseline 2 of SPEC §4: one model on the pooled data of several systems (train, validation

@@ -10,23 +10,17 @@
 //! `∂L4/∂s` dotted with the predictions, whose gradient is exactly that.
 
 use rand::SeedableRng;
-use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Trajectory};
 use slk_stl::{Formula, Params, Ties, Trace};
 
-use crate::autodiff::Real;
-use crate::autodiff::{Tape, Var};
+use crate::autodiff::{Real, Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::ParamStore;
-use crate::model::{
-    LossWeights, LskIds, NetIds, NetVars, Normaliser, encode, koopman_step, phase1_loss, to_core_model_with,
-};
-use crate::optim::{Adam, AdamConfig};
-use crate::train::DskOutcome;
-use crate::train::Windows;
-use crate::train::{LinkedData, Received};
+use crate::model::{LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, encode, koopman_step};
+use crate::optim::{AdamConfig, Schedule};
+use crate::train::fit::{EpochLog, FitSettings, Fitted, Net, fit};
+use crate::train::{DskOutcome, LinkedData, Received, Windows};
 
 /// How the logic loss is differentiated.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -72,10 +66,16 @@ pub struct LskConfig {
     pub adam: AdamConfig,
     /// Batch size of the windows (default 256).
     pub batch_size: usize,
-    /// Epoch cap (default 50).
+    /// Epoch cap (default 400; the paper's preset 50).
     pub max_epochs: usize,
-    /// Early-stopping patience (default 10).
+    /// Early-stopping patience (default 20; paper 10).
     pub patience: usize,
+    /// Relative improvement of the validation loss that counts as better (default 1e-3;
+    /// paper 0).
+    pub min_delta: f64,
+    /// Learning-rate schedule (default halve after 5 flat epochs down to 1e-5; paper
+    /// constant).
+    pub schedule: Schedule,
     /// Seed of the shuffling (default 0).
     pub seed: u64,
     /// Normalisation statistics (default the reference system's).
@@ -93,10 +93,38 @@ impl Default for LskConfig {
             mine_after: 3,
             adam: AdamConfig::default(),
             batch_size: 256,
-            max_epochs: 50,
-            patience: 10,
+            max_epochs: 400,
+            patience: 20,
+            min_delta: 1e-3,
+            schedule: Schedule::PLATEAU,
             seed: 0,
             normalisation: Normalisation::Reference,
+        }
+    }
+}
+
+impl LskConfig {
+    /// The paper's literal training: 50 epochs, patience 10, constant learning rate.
+    pub fn paper() -> Self {
+        LskConfig {
+            max_epochs: 50,
+            patience: 10,
+            min_delta: 0.0,
+            schedule: Schedule::Constant,
+            ..Self::default()
+        }
+    }
+
+    /// What the shared fit loop is told.
+    pub(crate) fn fit_settings(&self) -> FitSettings {
+        FitSettings {
+            weights: self.weights,
+            adam: self.adam,
+            batch_size: self.batch_size,
+            max_epochs: self.max_epochs,
+            patience: self.patience,
+            min_delta: self.min_delta,
+            schedule: self.schedule,
         }
     }
 }
@@ -119,9 +147,13 @@ impl LskConfig {
         if !(0.0..=1.0).contains(&self.quantile) {
             return bad("quantile", "must be in [0, 1]");
         }
-        if self.batch_size == 0 || self.max_epochs == 0 {
-            return bad("batch_size/max_epochs", "must be >= 1");
+        if self.batch_size == 0 || self.max_epochs == 0 || self.patience == 0 {
+            return bad("batch_size/max_epochs/patience", "must be >= 1");
         }
+        if !(0.0..1.0).contains(&self.min_delta) {
+            return bad("min_delta", "must be in [0, 1)");
+        }
+        self.schedule.validate("schedule")?;
         Ok(())
     }
 }
@@ -156,8 +188,8 @@ pub struct LskOutcome {
     pub lsk: LskIds,
     /// The latent rule, once mined.
     pub rule: Option<LatentRule>,
-    /// Per-epoch (train, validation) loss, L4 included once the rule is mined.
-    pub history: Vec<(f64, f64)>,
+    /// Per-epoch losses, L4 included once the rule is mined.
+    pub history: Vec<EpochLog>,
     /// Epoch whose weights were kept.
     pub best_epoch: usize,
 }
@@ -403,72 +435,13 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
     }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     rng.set_stream(2);
-    let mut adam = Adam::new(cfg.adam);
-    let mut tape = Tape::<f32>::new();
-    let (mut xs, mut us) = (Vec::new(), Vec::new());
-    let mut order: Vec<usize> = (0..train.len()).collect();
-    let mut logic = LogicLoss::new(cfg, logic_data, &norm);
-    let mut history = Vec::new();
-    let (mut best, mut best_epoch, mut best_snap) = (f64::INFINITY, 0, store.snapshot());
     let goal =
         if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
-    let load = |tape: &mut Tape<f32>, store: &ParamStore| {
-        tape.reset();
-        let mut nv = ids.load_with(tape, store, Some(&lsk));
-        if let Some(k) = goal {
-            nv.goal = Some(tape.input_with(4, 1, |d| d.iter_mut().zip(k).for_each(|(d, k)| *d = k as f32)));
-        }
-        nv
-    };
-    for epoch in 0..cfg.max_epochs {
-        if let Some(l) = &mut logic
-            && l.mine_at(epoch, || Ok(to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?))?
-        {
-            best = f64::INFINITY;
-        }
-        order.shuffle(&mut rng);
-        let mut sum = 0.0;
-        for chunk in order.chunks(cfg.batch_size) {
-            let nv = load(&mut tape, &store);
-            train.batch(&mut tape, chunk, &mut xs, &mut us);
-            let lv = phase1_loss(&mut tape, &nv, &xs, &us, &cfg.weights);
-            let mut total = lv.total;
-            let mut value = f64::from(tape.value(total)[0]);
-            if let Some(l) = &mut logic {
-                let (t, v) = l.add(&mut tape, &nv, total)?;
-                (total, value) = (t, value + v);
-            }
-            if !value.is_finite() {
-                return Err(Error::Diverged { epoch, loss: value });
-            }
-            sum += value * chunk.len() as f64;
-            tape.backward(total);
-            store.zero_grad();
-            ids.accumulate_with(&tape, &nv, &mut store, Some(&lsk));
-            adam.step(&mut store);
-        }
-        // Validation: L1–L3 over windows, plus the mean L4 over validation trajectories.
-        let mut vsum = 0.0;
-        let idx: Vec<usize> = (0..val.len()).collect();
-        for chunk in idx.chunks(cfg.batch_size) {
-            let nv = load(&mut tape, &store);
-            val.batch(&mut tape, chunk, &mut xs, &mut us);
-            let lv = phase1_loss(&mut tape, &nv, &xs, &us, &cfg.weights);
-            vsum += f64::from(tape.value(lv.total)[0]) * chunk.len() as f64;
-        }
-        let mut val_loss = vsum / val.len() as f64;
-        if let Some(l) = &logic {
-            val_loss += l.validation(&mut tape, |t| load(t, &store))?;
-        }
-        history.push((sum / train.len() as f64, val_loss));
-        if val_loss < best {
-            (best, best_epoch, best_snap) = (val_loss, epoch, store.snapshot());
-        } else if epoch - best_epoch >= cfg.patience {
-            break;
-        }
-    }
-    store.restore(&best_snap);
-    let model = to_core_model_with(&store, &ids, Some(&lsk), dims, &norm)?;
+    let net = Net { ids: &ids, lsk: Some(&lsk), dims, norm: &norm, goal };
+    let mut logic = LogicLoss::new(cfg, logic_data, &norm);
+    let Fitted { history, best_epoch } =
+        fit(&cfg.fit_settings(), &net, &mut store, (&train, &val), &mut logic, &mut rng)?;
+    let model = net.export(&store)?;
     Ok(LskOutcome { model, store, ids, lsk, rule: logic.and_then(LogicLoss::into_rule), history, best_epoch })
 }
 

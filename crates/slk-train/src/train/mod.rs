@@ -3,14 +3,15 @@
 //! mined latent rule and its logic loss.
 
 mod dsk;
+mod fit;
 mod link_data;
 mod lsk;
 mod windows;
 
 pub use dsk::{
-    DskConfig, DskOutcome, EpochLog, train_dsk, train_epoch, train_individual, train_individual_linked,
-    train_shared,
+    DskConfig, DskOutcome, train_dsk, train_epoch, train_individual, train_individual_linked, train_shared,
 };
+pub use fit::{EpochLog, EpochScratch};
 pub use link_data::{LinkedData, Received, collect_over_link};
 pub use lsk::{
     LatentRule, LogicGradient, LskConfig, LskOutcome, Normalisation, rule_robustness, train_lsk,

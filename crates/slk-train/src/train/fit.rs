@@ -1,0 +1,198 @@
+//! The one training loop that phase 1, phase 2 and both baselines plug into: shuffled
+//! mini-batches of windows, the phase-1 losses plus the logic loss once its rule is mined,
+//! Adam, a validation pass per epoch, the learning-rate schedule, early stopping and the best
+//! weights restored. A phase differs only in what it loads (with or without the LSK block,
+//! which blocks are frozen), its data and its normalisation.
+
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::autodiff::{Tape, Var};
+use crate::error::{Error, Result};
+use crate::model::{LossWeights, LskIds, NetDims, NetIds, NetVars, Normaliser, ParamStore, phase1_loss};
+use crate::optim::{Adam, AdamConfig, Decision, Plateau, Schedule};
+use crate::train::{LogicLoss, Windows};
+
+/// Losses of one epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Mean training loss over the epoch's batches (weighted by batch size), L4 included.
+    pub train_loss: f64,
+    /// Validation loss after the epoch (L1–L3 over the windows, plus the mean L4).
+    pub val_loss: f64,
+    /// Learning rate of the epoch.
+    pub lr: f64,
+}
+
+/// The network blocks a phase trains: which leaves it loads and where gradients go.
+#[derive(Clone, Copy)]
+pub(crate) struct Net<'a> {
+    /// The encoder, decoder and Koopman blocks.
+    pub ids: &'a NetIds,
+    /// The LSK adapters (phase 2).
+    pub lsk: Option<&'a LskIds>,
+    /// Dimensions.
+    pub dims: NetDims,
+    /// Normalisation of the data and the exported model.
+    pub norm: &'a Normaliser,
+    /// L5's gain in normalised units, when L5 is on.
+    pub goal: Option<[f64; 4]>,
+}
+
+impl Net<'_> {
+    /// Loads the network (and L5's gain) onto a fresh tape.
+    pub(crate) fn load(&self, tape: &mut Tape<f32>, store: &ParamStore) -> NetVars {
+        tape.reset();
+        let mut nv = self.ids.load_with(tape, store, self.lsk);
+        if let Some(k) = self.goal {
+            nv.goal = Some(tape.input_with(4, 1, |d| d.iter_mut().zip(k).for_each(|(d, k)| *d = k as f32)));
+        }
+        nv
+    }
+
+    /// The deployable model of `store`.
+    pub(crate) fn export(&self, store: &ParamStore) -> Result<slk_core::Model> {
+        Ok(crate::model::to_core_model_with(store, self.ids, self.lsk, self.dims, self.norm)?)
+    }
+}
+
+/// What every fit is told, whichever phase runs it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FitSettings {
+    /// L1–L3 (and L5) weights.
+    pub weights: LossWeights,
+    /// Optimiser.
+    pub adam: AdamConfig,
+    /// Mini-batch size.
+    pub batch_size: usize,
+    /// Epoch cap.
+    pub max_epochs: usize,
+    /// Epochs without a better validation loss before stopping.
+    pub patience: usize,
+    /// Relative improvement that counts as better.
+    pub min_delta: f64,
+    /// Learning-rate schedule.
+    pub schedule: Schedule,
+}
+
+/// The loss history and the epoch whose weights were kept.
+pub(crate) struct Fitted {
+    pub history: Vec<EpochLog>,
+    pub best_epoch: usize,
+}
+
+/// Reusable buffers of a training or validation pass (the tape and its leaves).
+#[derive(Default)]
+pub struct EpochScratch {
+    tape: Tape<f32>,
+    xs: Vec<Var>,
+    us: Vec<Var>,
+}
+
+/// One pass over `windows` in `order` with an Adam step per batch; the mean loss (L4 added
+/// when `logic` has its rule).
+#[allow(clippy::too_many_arguments)] // the pieces of one step; bundling them would hide which a phase sets
+pub(crate) fn epoch(
+    s: &mut EpochScratch,
+    net: &Net<'_>,
+    store: &mut ParamStore,
+    adam: &mut Adam,
+    windows: &Windows,
+    order: &[usize],
+    cfg: &FitSettings,
+    logic: &mut Option<LogicLoss<'_>>,
+    epoch: usize,
+) -> Result<f64> {
+    let mut sum = 0.0;
+    for chunk in order.chunks(cfg.batch_size) {
+        let nv = net.load(&mut s.tape, store);
+        windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
+        let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
+        let mut total = lv.total;
+        let mut loss = f64::from(s.tape.value(total)[0]);
+        if let Some(l) = logic {
+            let (t, v) = l.add(&mut s.tape, &nv, total)?;
+            (total, loss) = (t, loss + v);
+        }
+        if !loss.is_finite() {
+            return Err(Error::Diverged { epoch, loss });
+        }
+        sum += loss * chunk.len() as f64;
+        s.tape.backward(total);
+        store.zero_grad();
+        net.ids.accumulate_with(&s.tape, &nv, store, net.lsk);
+        adam.step(store);
+    }
+    Ok(sum / order.len().max(1) as f64)
+}
+
+/// Mean L1–L3 (+ L5) over `windows` without gradients, plus the logic loss's validation term.
+fn validation(
+    s: &mut EpochScratch,
+    net: &Net<'_>,
+    store: &ParamStore,
+    windows: &Windows,
+    cfg: &FitSettings,
+    logic: &Option<LogicLoss<'_>>,
+) -> Result<f64> {
+    let idx: Vec<usize> = (0..windows.len()).collect();
+    let mut total = 0.0;
+    for chunk in idx.chunks(cfg.batch_size) {
+        let nv = net.load(&mut s.tape, store);
+        windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
+        let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
+        total += f64::from(s.tape.value(lv.total)[0]) * chunk.len() as f64;
+    }
+    let mut v = total / windows.len().max(1) as f64;
+    if let Some(l) = logic {
+        v += l.validation(&mut s.tape, |t| net.load(t, store))?;
+    }
+    Ok(v)
+}
+
+/// Trains `store` on `train` until the validation loss on `val` stops improving (or the epoch
+/// cap), then restores the best weights. The logic loss's rule is mined at its epoch from the
+/// model of the weights then; the best loss is forgotten at that point, since the loss changed.
+pub(crate) fn fit(
+    cfg: &FitSettings,
+    net: &Net<'_>,
+    store: &mut ParamStore,
+    (train, val): (&Windows, &Windows),
+    logic: &mut Option<LogicLoss<'_>>,
+    shuffle: &mut ChaCha8Rng,
+) -> Result<Fitted> {
+    if train.is_empty() || val.is_empty() {
+        return Err(Error::Data("a fit needs training and validation windows".into()));
+    }
+    let mut s = EpochScratch::default();
+    let mut adam = Adam::new(cfg.adam);
+    let mut stop = Plateau::new(cfg.schedule, cfg.adam.lr, cfg.patience, cfg.min_delta);
+    let mut order: Vec<usize> = (0..train.len()).collect();
+    let mut history = Vec::new();
+    let (mut best_epoch, mut best_snap) = (0, store.snapshot());
+    for e in 0..cfg.max_epochs {
+        if let Some(l) = logic
+            && l.mine_at(e, || net.export(store))?
+        {
+            stop.reset_best();
+        }
+        order.shuffle(shuffle);
+        let lr = adam.lr();
+        let train_loss = epoch(&mut s, net, store, &mut adam, train, &order, cfg, logic, e)?;
+        let val_loss = validation(&mut s, net, store, val, cfg, logic)?;
+        if !val_loss.is_finite() {
+            return Err(Error::Diverged { epoch: e, loss: val_loss });
+        }
+        history.push(EpochLog { epoch: e, train_loss, val_loss, lr });
+        match stop.observe(val_loss) {
+            Decision::Improved => (best_epoch, best_snap) = (e, store.snapshot()),
+            Decision::Continue(lr) => adam.set_lr(lr),
+            Decision::Stop => break,
+        }
+    }
+    store.restore(&best_snap);
+    Ok(Fitted { history, best_epoch })
+}
