@@ -42,11 +42,19 @@ pub struct Link {
 impl Link {
     /// A link with validated `params`, its random stream seeded by `seed`.
     pub fn new(params: LinkParams, seed: u64) -> Result<Self> {
+        Self::with_stream(params, seed, 0)
+    }
+
+    /// A link with validated `params` drawing from stream `stream` of the generator seeded by
+    /// `seed` (so a run's links and its other random streams share one key and one layout).
+    pub fn with_stream(params: LinkParams, seed: u64, stream: u64) -> Result<Self> {
         use rand::SeedableRng;
         params.validate()?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
         Ok(Link {
             params,
-            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+            rng,
             fading: FadingProcess::new(params.draw_correlation()),
             snr_per_gain: params.snr(1.0),
             next: Direction::Uplink,

@@ -29,7 +29,7 @@ pub use error::{Error, Result};
 pub use lqr::{Lqr, LqrConfig};
 pub use params::CartPoleParams;
 pub use plant::{CartPole, SimConfig};
-pub use rng::{SimRng, stream_rng};
+pub use rng::{SimRng, Stream, stream_rng};
 pub use scenario::{InitialStateBox, RuleFollower, Scenario};
 pub use score::ScoreConfig;
 pub use system::System;

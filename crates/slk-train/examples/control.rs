@@ -6,7 +6,7 @@
 
 use slk_channel::LinkParams;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::{ControlConfig, ControllerKind, Dmdc, run_control};
+use slk_train::eval::{ControlConfig, Controller, Dmdc, run_control};
 use slk_train::model::LossWeights;
 use slk_train::train::{DskConfig, train_dsk};
 
@@ -34,13 +34,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "| model | controller | perfect link | 15 dB | reference | uplink kbit (15 dB) | solver fallbacks |"
     );
     println!("|---|---|---|---|---|---|---|");
-    let row = |name: &str,
-               kind,
-               model: Option<&slk_core::Model>,
-               dmdc: Option<&Dmdc>|
-     -> Result<(), Box<dyn std::error::Error>> {
-        let a = run_control(&s, kind, model, dmdc, &LinkParams::with_snr_db(150.0), &cfg)?;
-        let b = run_control(&s, kind, model, dmdc, &LinkParams::with_snr_db(15.0), &cfg)?;
+    let row = |name: &str, controller: Controller<'_>| -> Result<(), Box<dyn std::error::Error>> {
+        let a = run_control(&s, controller, &LinkParams::with_snr_db(150.0), &cfg)?;
+        let b = run_control(&s, controller, &LinkParams::with_snr_db(15.0), &cfg)?;
+        let kind = controller.kind();
         println!(
             "| {name} | {kind:?} | {:.3} | {:.3} | {:.3} | {:.1} | {} |",
             a.score,
@@ -51,13 +48,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         );
         Ok(())
     };
-    row("DMDc (full state)", ControllerKind::DmdcMpc, None, Some(&dmdc))?;
+    row("DMDc (full state)", Controller::DmdcMpc(&dmdc))?;
     for d in [2usize, 4] {
         for goal in [0.0, 10.0] {
             let weights = LossWeights { goal, ..Default::default() };
             let m = train_dsk(&DskConfig { latent_dim: d, seed, weights, ..Default::default() }, &data)?;
-            for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
-                row(&format!("DSK d = {d}, L5 = {goal}"), kind, Some(&m.model), None)?;
+            for controller in [Controller::LatentMpc(&m.model), Controller::DecodedLqr(&m.model)] {
+                row(&format!("DSK d = {d}, L5 = {goal}"), controller)?;
             }
         }
     }

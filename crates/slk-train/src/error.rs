@@ -1,7 +1,8 @@
 //! The one error type of slk-train.
 
-/// Everything that can go wrong in training and evaluation, naming the field or stage.
+/// Everything that can go wrong in training and evaluation, naming the field, file or stage.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A config field is out of range.
     #[error("invalid config `{field}`: {reason}")]
@@ -27,6 +28,26 @@ pub enum Error {
         /// The cause.
         source: std::io::Error,
     },
+    /// A new run's folder exists already.
+    #[error("{path} exists; pass --resume to finish that run, or choose another folder")]
+    RunExists {
+        /// The folder.
+        path: String,
+    },
+    /// `--resume` on a folder that holds a run of another config.
+    #[error("{path} holds a run of another config; resume it with that config (or start a new folder)")]
+    ConfigMismatch {
+        /// The folder.
+        path: String,
+    },
+    /// One unit of the grid failed.
+    #[error("unit {unit}: {source}")]
+    Unit {
+        /// The unit's name.
+        unit: String,
+        /// What went wrong in it.
+        source: Box<Error>,
+    },
     /// The data cannot be used (empty split, too short trajectories, …).
     #[error("data: {0}")]
     Data(String),
@@ -44,6 +65,35 @@ pub enum Error {
     /// The simulator refused something.
     #[error("simulation: {0}")]
     Sim(#[from] slk_sim::Error),
+    /// The link refused its parameters or a payload.
+    #[error("link: {0}")]
+    Link(#[from] slk_channel::Error),
+    /// A temporal-logic formula or trace was refused.
+    #[error("temporal logic: {0}")]
+    Stl(#[from] slk_stl::Error),
+    /// An MPC could not be set up or stepped.
+    #[error("MPC: {0}")]
+    Mpc(#[from] slk_core::mpc::MpcError),
+    /// A controller was asked for without the model it needs.
+    #[error("controller {controller}: {reason}")]
+    Controller {
+        /// The controller.
+        controller: &'static str,
+        /// What is missing.
+        reason: String,
+    },
+    /// A plot could not be drawn.
+    #[error("plot {path}: {message}")]
+    Plot {
+        /// The file.
+        path: String,
+        /// The plotting library's message.
+        message: String,
+    },
+    /// The MCAP log could not be written.
+    #[cfg(feature = "mcap")]
+    #[error("mcap: {0}")]
+    Mcap(#[from] mcap::McapError),
 }
 
 /// Result alias of slk-train.

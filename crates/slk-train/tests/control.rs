@@ -1,30 +1,38 @@
-//! Closed loop over the link: the floor controls, the accounting adds up, losses show.
+//! Closed loop over the link: the floor controls, the accounting adds up, losses show, and
+//! packetised predictive control plays its buffer.
 
 use slk_channel::LinkParams;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::{ControlConfig, ControllerKind, Dmdc, run_control};
+use slk_train::eval::{ControlConfig, Controller, Dmdc, episode_start, run_control, run_control_recorded};
 use slk_train::train::{DskConfig, train_dsk};
 
 fn perfect() -> LinkParams {
     LinkParams::with_snr_db(150.0)
 }
 
-#[test]
-fn dmdc_mpc_on_a_perfect_link_holds_system_1_and_counts_every_packet() {
-    let s = Scenario::paper(1).unwrap();
+fn dmdc_of(system: u8) -> (Scenario, Dmdc) {
+    let s = Scenario::paper(system).unwrap();
     let data = Dataset::generate(&s, &DatasetConfig { trajectories: 20, ..Default::default() }, 1).unwrap();
     let dmdc = Dmdc::fit(&data.train).unwrap();
+    (s, dmdc)
+}
+
+#[test]
+fn dmdc_mpc_on_a_perfect_link_holds_system_1_and_counts_every_packet() {
+    let (s, dmdc) = dmdc_of(1);
     let cfg = ControlConfig { episodes: 4, ..Default::default() };
-    let out = run_control(&s, ControllerKind::DmdcMpc, None, Some(&dmdc), &perfect(), &cfg).unwrap();
+    let out = run_control(&s, Controller::DmdcMpc(&dmdc), &perfect(), &cfg).unwrap();
     assert!(out.score >= 0.9, "{out:?}");
     assert!(out.reference_score >= 0.95);
     assert_eq!(out.uplink_packets, 4 * 251);
     assert_eq!(out.uplink_delivered, out.uplink_packets);
     assert_eq!(out.uplink_bits, out.uplink_packets * 4 * 32);
+    assert_eq!(out.downlink_bits, out.downlink_packets * 32);
+    // The floor's own model predicts the loop it runs, 10 and 20 steps ahead.
+    let [e10, e20] = out.loop_prediction_error;
+    assert!(e10.unwrap() > 0.0 && e10.unwrap() <= e20.unwrap(), "{:?}", out.loop_prediction_error);
     // At 5 dB about a quarter of the packets are lost, and the loop knows it.
-    let lossy =
-        run_control(&s, ControllerKind::DmdcMpc, None, Some(&dmdc), &LinkParams::with_snr_db(5.0), &cfg)
-            .unwrap();
+    let lossy = run_control(&s, Controller::DmdcMpc(&dmdc), &LinkParams::with_snr_db(5.0), &cfg).unwrap();
     let lost = 1.0 - lossy.uplink_delivered as f64 / lossy.uplink_packets as f64;
     assert!((0.2..0.35).contains(&lost), "loss rate {lost}");
 }
@@ -35,12 +43,90 @@ fn latent_controllers_run_and_send_d_values_a_packet() {
     let data = Dataset::generate(&s, &DatasetConfig { trajectories: 20, ..Default::default() }, 1).unwrap();
     let dsk = train_dsk(&DskConfig { latent_dim: 2, max_epochs: 5, ..Default::default() }, &data).unwrap();
     let cfg = ControlConfig { episodes: 2, ..Default::default() };
-    for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
-        let out =
-            run_control(&s, kind, Some(&dsk.model), None, &LinkParams::with_snr_db(15.0), &cfg).unwrap();
+    for controller in [Controller::LatentMpc(&dsk.model), Controller::DecodedLqr(&dsk.model)] {
+        let out = run_control(&s, controller, &LinkParams::with_snr_db(15.0), &cfg).unwrap();
         assert!((0.0..=1.0).contains(&out.score), "{out:?}");
-        assert_eq!(out.uplink_bits, out.uplink_packets * 2 * 32, "{kind:?}");
+        assert_eq!(out.uplink_bits, out.uplink_packets * 2 * 32, "{controller:?}");
         assert!(out.uplink_delivered < out.uplink_packets);
     }
-    assert!(run_control(&s, ControllerKind::LatentMpc, None, None, &perfect(), &cfg).is_err());
+}
+
+#[test]
+fn without_losses_the_plan_length_and_the_ack_bit_change_nothing_but_the_bits() {
+    let (s, dmdc) = dmdc_of(2);
+    let base = ControlConfig { episodes: 2, ..Default::default() };
+    let one = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &base, true).unwrap();
+    for (m, ack) in [(1, true), (5, false), (5, true)] {
+        let cfg = ControlConfig { packet_inputs: m, ack, ..base };
+        let other = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &cfg, true).unwrap();
+        let (a, b) = (one.episode.as_ref().unwrap(), other.episode.as_ref().unwrap());
+        assert_eq!(a.states, b.states, "M = {m}, ack {ack}");
+        assert_eq!(a.applied, b.applied);
+        assert_eq!(one.score.to_bits(), other.score.to_bits());
+        assert_eq!(other.buffered_steps, 0);
+        let ack_bits = if ack { other.uplink_packets } else { 0 };
+        assert_eq!(other.uplink_bits, one.uplink_bits + ack_bits);
+        assert_eq!(other.downlink_bits, m as u64 * 32 * other.downlink_packets, "M = {m}");
+    }
+}
+
+#[test]
+fn through_downlink_losses_the_actuator_plays_the_buffered_plan_value_by_value() {
+    let (s, dmdc) = dmdc_of(3);
+    let m = 4;
+    let cfg = ControlConfig { episodes: 1, packet_inputs: m, ..Default::default() };
+    let out = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &LinkParams::with_snr_db(5.0), &cfg, true)
+        .unwrap();
+    let log = out.episode.as_ref().unwrap();
+    let (mut buffered, mut held, mut last): (u64, u64, Option<usize>) = (0, 0, None);
+    for k in 0..log.applied.len() {
+        if log.downlink[k] {
+            assert_eq!(log.applied[k], log.packets[k][0], "k = {k}");
+            last = Some(k);
+            continue;
+        }
+        match last {
+            Some(j) if k - j < log.packets[j].len() => {
+                assert_eq!(log.applied[k], log.packets[j][k - j], "k = {k}, plan of {j}");
+                buffered += 1;
+            }
+            Some(_) => {
+                assert_eq!(log.applied[k], log.applied[k - 1], "k = {k}: held");
+                held += 1;
+            }
+            None => assert_eq!(log.applied[k], 0.0),
+        }
+    }
+    assert!(buffered > 10, "the 5 dB link must lose some downlink packets: {buffered}");
+    assert_eq!(buffered, out.buffered_steps);
+    assert!(held > 0 || buffered > 0);
+    assert!(log.packets.iter().all(|p| p.len() <= m));
+    // Bits: M values of 32 bits in every downlink packet but the floor's first ones before
+    // its first state arrives (a plan of one zero).
+    let values: u64 = log.packets.iter().map(|p| p.len() as u64).sum();
+    assert_eq!(out.downlink_bits, values * 32);
+}
+
+#[test]
+fn no_evaluation_episode_starts_where_a_data_trajectory_starts() {
+    for system in 1..=5u8 {
+        let s = Scenario::paper(system).unwrap();
+        for seed in [0u64, 1, 4] {
+            let data = Dataset::generate(&s, &DatasetConfig::default(), seed).unwrap();
+            let starts: Vec<_> = data.all().map(|t| t.states[0]).collect();
+            assert_eq!(starts.len(), 100);
+            for e in 0..20 {
+                let (x0, _) = episode_start(&s, seed, e);
+                assert!(
+                    !starts.contains(&x0),
+                    "system {system}, seed {seed}: episode {e} starts on a data trajectory"
+                );
+            }
+        }
+    }
+    // The loop itself starts where `episode_start` says.
+    let (s, dmdc) = dmdc_of(1);
+    let cfg = ControlConfig { episodes: 1, seed: 3, ..Default::default() };
+    let out = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &cfg, true).unwrap();
+    assert_eq!(out.episode.unwrap().states[0], episode_start(&s, 3, 0).0);
 }

@@ -1,17 +1,24 @@
-//! Closed-loop control over the link (SPEC §5): the true plant, the sensor's encoder, uplink
-//! loss bridged by the model's prediction, one of three controllers, downlink loss with hold,
-//! the score, and the uplink bits spent.
+//! Closed-loop control over the link: the true plant, the sensor's encoder, uplink loss
+//! bridged by the model's prediction, one of three controllers, packetised predictive control
+//! on the downlink (each packet carries the next M planned inputs; the actuator plays from its
+//! buffer through losses), the score, and the bits spent in each direction.
+//!
+//! What the controller knows of the actuator: it sends a plan every period and assumes it
+//! arrived, so during an uplink gap its estimate is propagated with the input the actuator
+//! would apply had every downlink packet since arrived. With `ack` on, every uplink packet
+//! also carries one bit, whether the previous downlink packet arrived; on receiving it the
+//! controller corrects its record of the input applied last period.
 
 use serde::{Deserialize, Serialize};
 use slk_channel::{Direction, Link, LinkParams};
 use slk_core::mpc::{Mpc, MpcConfig};
 use slk_core::{Model, Predictor};
-use slk_sim::{Scenario, State, stream_rng};
+use slk_sim::{RuleFollower, Scenario, State, Stream};
 
 use crate::error::{Error, Result};
 use crate::eval::Dmdc;
 
-/// Which controller closes the loop.
+/// Which controller closes the loop (the name of a [`Controller`] in results).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
@@ -69,6 +76,11 @@ pub struct ControlConfig {
     /// measured, d = 4, 15 dB, seeds 0–1: latent MPC on system 1 scores 1.0 with it at N = 5
     /// and 20, against 0.0 and 0.5 with the stage weight of SPEC §5, which needs N ≥ 30).
     pub terminal: TerminalCost,
+    /// Planned inputs per downlink packet, M (default 1: the command of this period only).
+    pub packet_inputs: usize,
+    /// Whether each uplink packet carries one acknowledgement bit of the last downlink packet
+    /// (default false).
+    pub ack: bool,
     /// Seed of initial states, noise and the link (default 0).
     pub seed: u64,
 }
@@ -84,6 +96,8 @@ impl Default for ControlConfig {
             on_loss: OnLoss::Hold,
             mpc_tol_gap: 1e-6,
             terminal: TerminalCost::Riccati,
+            packet_inputs: 1,
+            ack: false,
             seed: 0,
         }
     }
@@ -108,10 +122,35 @@ impl ControlConfig {
         if !(self.r_delta.is_finite() && self.r_delta >= 0.0) {
             return bad("control.r_delta", "must be finite and >= 0");
         }
+        if !(1..=200).contains(&self.packet_inputs) {
+            return bad("control.packet_inputs", "must be in 1..=200");
+        }
         if !(self.mpc_tol_gap.is_finite() && self.mpc_tol_gap > 0.0 && self.mpc_tol_gap < 1.0) {
             return bad("control.mpc_tol_gap", "must be in (0, 1)");
         }
         Ok(())
+    }
+}
+
+/// A controller with the model it plans with.
+#[derive(Debug, Clone, Copy)]
+pub enum Controller<'a> {
+    /// Clarabel MPC on the model's latent dynamics.
+    LatentMpc(&'a Model),
+    /// The system's own LQR on the decoded latent estimate; its plan is the model's rollout.
+    DecodedLqr(&'a Model),
+    /// The floor: full states uplink, MPC on the DMDc model.
+    DmdcMpc(&'a Dmdc),
+}
+
+impl Controller<'_> {
+    /// Its name in results.
+    pub fn kind(&self) -> ControllerKind {
+        match self {
+            Controller::LatentMpc(_) => ControllerKind::LatentMpc,
+            Controller::DecodedLqr(_) => ControllerKind::DecodedLqr,
+            Controller::DmdcMpc(_) => ControllerKind::DmdcMpc,
+        }
     }
 }
 
@@ -128,13 +167,37 @@ pub struct ControlSummary {
     pub uplink_packets: u64,
     /// Uplink packets delivered.
     pub uplink_delivered: u64,
-    /// Uplink bits attempted.
+    /// Uplink bits attempted (acknowledgement bits included).
     pub uplink_bits: u64,
+    /// Downlink packets attempted.
+    #[serde(default)]
+    pub downlink_packets: u64,
+    /// Downlink packets delivered.
+    #[serde(default)]
+    pub downlink_delivered: u64,
+    /// Downlink bits attempted.
+    #[serde(default)]
+    pub downlink_bits: u64,
+    /// Planned inputs per downlink packet.
+    #[serde(default = "one")]
+    pub packet_inputs: usize,
+    /// Periods in which the actuator played a buffered input because the packet was lost.
+    #[serde(default)]
+    pub buffered_steps: u64,
+    /// Closed-loop prediction error (percent of the reference episodes' state range) at 10
+    /// and 20 steps: from the controller's estimate at k, its model rolled forward under the
+    /// inputs the actuator then applied, against the plant's state at k + 10 and k + 20.
+    #[serde(default)]
+    pub loop_prediction_error: [Option<f64>; 2],
     /// Controller solves that fell back to the previous input.
     pub solver_failures: u64,
     /// The first episode step by step, when asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episode: Option<EpisodeLog>,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// One closed-loop episode, step by step (k = 0..T−1 unless a field says otherwise).
@@ -145,7 +208,7 @@ pub struct EpisodeLog {
     /// The controller's estimate after the uplink at k: the latent ẑ_k, or the state for the
     /// full-state floor (empty before its first packet).
     pub estimates: Vec<Vec<f64>>,
-    /// Commanded input u_k.
+    /// Commanded input u_k (the first of the plan sent at k).
     pub commanded: Vec<f64>,
     /// Input the actuator applied at k.
     pub applied: Vec<f64>,
@@ -153,44 +216,185 @@ pub struct EpisodeLog {
     pub uplink: Vec<bool>,
     /// Whether the downlink packet at k arrived.
     pub downlink: Vec<bool>,
+    /// The plan sent at k as it went over the air (quantised), M inputs.
+    #[serde(default)]
+    pub packets: Vec<Vec<f64>>,
 }
 
-enum Estimator<'a> {
+/// The actuator's end of packetised predictive control: the last plan received and where in
+/// it the actuator is. The controller keeps a copy as its belief of the actuator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Actuator {
+    plan: Vec<f64>,
+    next: usize,
+    applied: f64,
+    on_loss: OnLoss,
+}
+
+impl Actuator {
+    /// An actuator that has received nothing (it applies 0 until the first packet).
+    pub fn new(on_loss: OnLoss) -> Self {
+        Actuator { plan: Vec::new(), next: 0, applied: 0.0, on_loss }
+    }
+
+    /// Takes this period's downlink packet (`None` when lost) and returns the input applied:
+    /// the packet's first input; on a loss the next buffered input, once the buffer is spent
+    /// the last input held (or zero).
+    pub fn receive(&mut self, packet: Option<&[f64]>) -> f64 {
+        match packet {
+            Some(p) if !p.is_empty() => {
+                self.plan.clear();
+                self.plan.extend_from_slice(p);
+                self.next = 1;
+                self.applied = p[0];
+            }
+            _ if self.next < self.plan.len() => {
+                self.applied = self.plan[self.next];
+                self.next += 1;
+            }
+            _ => {
+                if self.on_loss == OnLoss::Zero {
+                    self.applied = 0.0;
+                }
+            }
+        }
+        self.applied
+    }
+
+    /// The input applied last.
+    pub fn applied(&self) -> f64 {
+        self.applied
+    }
+}
+
+/// The controller's estimate of the plant.
+enum Estimate<'a> {
     Latent { model: &'a Model, pred: Predictor },
     State { dmdc: &'a Dmdc, x: Option<State> },
 }
 
+impl Estimate<'_> {
+    fn values(&self) -> Vec<f64> {
+        match self {
+            Estimate::Latent { pred, .. } => pred.estimate().iter().map(|&v| f64::from(v)).collect(),
+            Estimate::State { x, .. } => x.map_or(Vec::new(), |v| v.to_vec()),
+        }
+    }
+}
+
+/// The plan of `m` inputs from the estimate: the MPC's first m inputs (its first alone when the
+/// solve fell back), or the decoded LQR along the model's rollout.
+fn plan(
+    controller: &Controller<'_>,
+    mpc: Option<&mut Mpc>,
+    est: &Estimate<'_>,
+    rf: &RuleFollower,
+    u_prev: f64,
+    m: usize,
+) -> Result<Vec<f64>> {
+    let u_max = rf.plant.u_max();
+    let from_mpc = |mpc: &mut Mpc, z: &[f64]| -> Result<Vec<f64>> {
+        let step = mpc.step(z, &[u_prev])?;
+        let mut out = vec![step.u[0]];
+        if m > 1
+            && step.status.is_ok()
+            && let Some(all) = mpc.planned_inputs()
+        {
+            out.extend(all.iter().skip(1).take(m - 1).map(|u| u.clamp(-u_max, u_max)));
+        }
+        Ok(out)
+    };
+    match (controller, est, mpc) {
+        (Controller::LatentMpc(_), Estimate::Latent { pred, .. }, Some(mpc)) => {
+            let z: Vec<f64> = pred.estimate().iter().map(|&v| f64::from(v)).collect();
+            from_mpc(mpc, &z)
+        }
+        (Controller::DmdcMpc(_), Estimate::State { x, .. }, Some(mpc)) => match x {
+            Some(x) => from_mpc(mpc, x),
+            None => Ok(vec![0.0]),
+        },
+        (Controller::DecodedLqr(model), Estimate::Latent { pred, .. }, _) => {
+            let d = model.dims().d;
+            let (mut z, mut next, mut xh) = (pred.estimate().to_vec(), vec![0f32; d], [0f32; 4]);
+            let mut out = Vec::with_capacity(m);
+            for j in 0..m {
+                model.decode(&z, &mut xh)?;
+                let u = rf.plant.saturate(rf.lqr.control(&xh.map(f64::from)));
+                out.push(u);
+                if j + 1 < m {
+                    model.predict(&z, &[u as f32], &mut next)?;
+                    z.copy_from_slice(&next);
+                }
+            }
+            Ok(out)
+        }
+        _ => Err(Error::Controller { controller: controller_label(controller), reason: "no planner".into() }),
+    }
+}
+
+fn controller_label(c: &Controller<'_>) -> &'static str {
+    match c.kind() {
+        ControllerKind::LatentMpc => "latent-mpc",
+        ControllerKind::DecodedLqr => "decoded-lqr",
+        ControllerKind::DmdcMpc => "dmdc-mpc",
+    }
+}
+
+/// The closed-loop prediction error at `depth`: `100 · sqrt(mean_k ‖x̃_{k+depth} − x_{k+depth}‖²)
+/// / range`, where `roll(k, u_k..u_{k+depth−1})` is the controller's prediction from its
+/// estimate at k under the inputs applied; starts whose estimate is missing (`roll` gives
+/// `None`) or whose prediction is not finite are skipped. `None` when no start counts.
+pub fn loop_prediction_error(
+    states: &[State],
+    applied: &[f64],
+    depth: usize,
+    range: f64,
+    mut roll: impl FnMut(usize, &[f64]) -> Option<State>,
+) -> Option<(f64, usize)> {
+    let (mut sq, mut n) = (0.0, 0usize);
+    for k in 0..applied.len().saturating_sub(depth - 1) {
+        let Some(truth) = states.get(k + depth) else { break };
+        let Some(pred) = roll(k, &applied[k..k + depth]) else { continue };
+        if !pred.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        sq += (0..4).map(|i| (pred[i] - truth[i]).powi(2)).sum::<f64>();
+        n += 1;
+    }
+    (n > 0 && range > 0.0).then(|| (100.0 * (sq / n as f64).sqrt() / range, n))
+}
+
 /// Runs `cfg.episodes` episodes of `scenario` with `controller` over a link of `link`.
-/// `model` is needed by the latent controllers, `dmdc` by the floor.
 pub fn run_control(
     scenario: &Scenario,
-    controller: ControllerKind,
-    model: Option<&Model>,
-    dmdc: Option<&Dmdc>,
+    controller: Controller<'_>,
     link: &LinkParams,
     cfg: &ControlConfig,
 ) -> Result<ControlSummary> {
-    run_control_recorded(scenario, controller, model, dmdc, link, cfg, false)
+    run_control_recorded(scenario, controller, link, cfg, false)
 }
 
+/// Closed-loop prediction depths of [`ControlSummary::loop_prediction_error`].
+pub const LOOP_DEPTHS: [usize; 2] = [10, 20];
+
 /// [`run_control`], keeping the first episode step by step in the summary when `record`.
+/// Episode e draws its initial state and noise from [`Stream::Episode`] and its link from
+/// [`Stream::EpisodeLink`], never from a data or training stream.
 pub fn run_control_recorded(
     scenario: &Scenario,
-    controller: ControllerKind,
-    model: Option<&Model>,
-    dmdc: Option<&Dmdc>,
+    controller: Controller<'_>,
     link: &LinkParams,
     cfg: &ControlConfig,
     record: bool,
 ) -> Result<ControlSummary> {
+    cfg.validate()?;
     let rf = scenario.rule_follower()?;
     let xs = scenario.setpoint();
-    let u_max = rf.plant.u_max();
     let mpc_cfg = MpcConfig {
         horizon: cfg.horizon,
         r: cfg.r,
         r_delta: cfg.r_delta,
-        u_max,
+        u_max: rf.plant.u_max(),
         tol_gap: cfg.mpc_tol_gap,
         terminal: match cfg.terminal {
             TerminalCost::Stage => slk_core::mpc::Terminal::Stage,
@@ -198,116 +402,113 @@ pub fn run_control_recorded(
         },
         ..Default::default()
     };
-    let mpc_err = |e: slk_core::mpc::MpcError| Error::Data(format!("MPC: {e}"));
-    let need_model = || model.ok_or_else(|| Error::Data(format!("{controller:?} needs a latent model")));
     let mut mpc = match controller {
-        ControllerKind::LatentMpc => {
-            let target = xs.map(|v| v as f32);
-            Some(Mpc::for_model(need_model()?, &target, &cfg.q_x, mpc_cfg).map_err(mpc_err)?)
-        }
-        ControllerKind::DmdcMpc => {
-            let m = dmdc.ok_or_else(|| Error::Data("dmdc-mpc needs a DMDc model".into()))?;
+        Controller::LatentMpc(m) => Some(Mpc::for_model(m, &xs.map(|v| v as f32), &cfg.q_x, mpc_cfg)?),
+        Controller::DmdcMpc(m) => {
             let a: Vec<f64> = m.a.iter().flatten().copied().collect();
             let q: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { cfg.q_x[k / 5] } else { 0.0 }).collect();
-            let mut mpc = Mpc::new(&a, &m.b, &q, 4, 1, mpc_cfg).map_err(mpc_err)?;
-            mpc.set_target(&xs).map_err(mpc_err)?;
+            let mut mpc = Mpc::new(&a, &m.b, &q, 4, 1, mpc_cfg)?;
+            mpc.set_target(&xs)?;
             Some(mpc)
         }
-        ControllerKind::DecodedLqr => None,
+        Controller::DecodedLqr(_) => None,
     };
-    let d = model.map_or(4, |m| m.dims().d);
+    let m_inputs = cfg.packet_inputs;
     let mut summary = ControlSummary {
-        controller,
+        controller: controller.kind(),
         score: 0.0,
         reference_score: 0.0,
         uplink_packets: 0,
         uplink_delivered: 0,
         uplink_bits: 0,
+        downlink_packets: 0,
+        downlink_delivered: 0,
+        downlink_bits: 0,
+        packet_inputs: m_inputs,
+        buffered_steps: 0,
+        loop_prediction_error: [None, None],
         solver_failures: 0,
         episode: None,
     };
+    let system = scenario.system.id;
+    let mut ideal_states = Vec::new();
+    let mut episodes = Vec::new();
     for e in 0..cfg.episodes {
-        let mut rng = stream_rng(cfg.seed, (u64::from(scenario.system.id) << 40) | e);
-        let x0 = scenario.initial.sample(&mut rng);
+        let (x0, mut rng) = episode_start(scenario, cfg.seed, e);
         let ideal = rf.episode(x0, false, &mut rng.clone())?;
         summary.reference_score += scenario.score.score(&ideal.states, scenario.system.beta);
-        let link_seed =
-            cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (u64::from(scenario.system.id) << 32) ^ e;
-        let mut channel = Link::new(*link, link_seed).map_err(|e| Error::Data(format!("link: {e}")))?;
+        ideal_states.extend(ideal.states);
+        let mut channel = Link::with_stream(*link, cfg.seed, Stream::EpisodeLink { system, index: e }.id())?;
         let mut est = match controller {
-            ControllerKind::DmdcMpc => Estimator::State { dmdc: dmdc.expect("checked above"), x: None },
-            _ => {
-                let m = need_model()?;
-                let mut z_star = vec![0f32; d];
-                m.encode(&xs.map(|v| v as f32), &mut z_star)?;
-                Estimator::Latent { model: m, pred: Predictor::with_initial(m, &z_star)? }
+            Controller::DmdcMpc(dmdc) => Estimate::State { dmdc, x: None },
+            Controller::LatentMpc(model) | Controller::DecodedLqr(model) => {
+                let mut z_star = vec![0f32; model.dims().d];
+                model.encode(&xs.map(|v| v as f32), &mut z_star)?;
+                Estimate::Latent { model, pred: Predictor::with_initial(model, &z_star)? }
             }
         };
-        let (mut x, mut commanded, mut applied) = (x0, 0.0f64, 0.0f64);
+        let mut actuator = Actuator::new(cfg.on_loss);
+        // The controller's record of the actuator: after this period's send (assumed
+        // delivered), and as it was before it, for the acknowledgement to correct.
+        let (mut belief, mut belief_before) = (actuator.clone(), actuator.clone());
+        let (mut last_plan, mut last_down): (Vec<f64>, bool) = (Vec::new(), false);
+        let mut x = x0;
         let mut states = vec![x];
+        let (mut estimates, mut applied_log) = (Vec::new(), Vec::new());
         let mut log = (record && e == 0).then(EpisodeLog::default);
-        for _ in 0..scenario.steps {
+        for k in 0..scenario.steps {
             // Sensor → controller.
             let up = match &mut est {
-                Estimator::Latent { model, pred } => {
-                    let mut z = vec![0f32; d];
+                Estimate::Latent { model, .. } => {
+                    let mut z = vec![0f32; model.dims().d];
                     model.encode(&x.map(|v| v as f32), &mut z)?;
                     let mut payload: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
-                    let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
-                    if delivered {
-                        let zq: Vec<f32> = payload.iter().map(|&v| v as f32).collect();
-                        pred.observe(&zq)?;
-                    } else {
-                        pred.propagate(model, &[commanded as f32])?;
-                    }
-                    delivered
+                    (channel.transmit(Direction::Uplink, &mut payload).delivered, Some(payload))
                 }
-                Estimator::State { dmdc, x: xhat } => {
-                    let mut payload = x;
-                    let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
-                    if delivered {
-                        *xhat = Some(payload);
-                    } else if let Some(prev) = xhat {
-                        *xhat = Some(dmdc.predict(prev, &[commanded]));
-                    }
-                    delivered
+                Estimate::State { .. } => {
+                    let mut payload = x.to_vec();
+                    (channel.transmit(Direction::Uplink, &mut payload).delivered, Some(payload))
                 }
             };
-            // Controller.
-            commanded = match (&est, controller) {
-                (Estimator::Latent { pred, .. }, ControllerKind::LatentMpc) => {
-                    let z: Vec<f64> = pred.estimate().iter().map(|&v| f64::from(v)).collect();
-                    mpc.as_mut().expect("built above").step(&z, &[applied]).map_err(mpc_err)?.u[0]
-                }
-                (Estimator::Latent { model, pred }, _) => {
-                    let mut xh = [0f32; 4];
-                    model.decode(pred.estimate(), &mut xh)?;
-                    rf.plant.saturate(rf.lqr.control(&xh.map(f64::from)))
-                }
-                (Estimator::State { x: xhat, .. }, _) => match xhat {
-                    Some(xh) => {
-                        mpc.as_mut().expect("built above").step(xh, &[applied]).map_err(mpc_err)?.u[0]
-                    }
-                    None => 0.0,
-                },
-            };
-            // Controller → actuator.
-            let mut cmd = [commanded];
-            let down = channel.transmit(Direction::Downlink, &mut cmd).delivered;
-            if down {
-                applied = cmd[0];
-            } else if cfg.on_loss == OnLoss::Zero {
-                applied = 0.0;
+            let (delivered, payload) = up;
+            if cfg.ack && delivered && k > 0 {
+                belief = belief_before.clone();
+                belief.receive(last_down.then_some(last_plan.as_slice()));
             }
+            let u_prev = belief.applied();
+            match (&mut est, payload.filter(|_| delivered)) {
+                (Estimate::Latent { pred, .. }, Some(p)) => {
+                    pred.observe(&p.iter().map(|&v| v as f32).collect::<Vec<_>>())?
+                }
+                (Estimate::Latent { model, pred }, None) => pred.propagate(model, &[u_prev as f32])?,
+                (Estimate::State { x: xhat, .. }, Some(p)) => *xhat = Some([p[0], p[1], p[2], p[3]]),
+                (Estimate::State { dmdc, x: xhat }, None) => {
+                    if let Some(prev) = xhat {
+                        *xhat = Some(dmdc.predict(prev, &[u_prev]));
+                    }
+                }
+            }
+            estimates.push(est.values());
+            // Controller → actuator.
+            let plan = plan(&controller, mpc.as_mut(), &est, &rf, u_prev, m_inputs)?;
+            belief_before = belief.clone();
+            belief.receive(Some(&plan));
+            let mut packet = plan.clone();
+            let down = channel.transmit(Direction::Downlink, &mut packet).delivered;
+            let buffered_before = actuator.next < actuator.plan.len();
+            let applied = actuator.receive(down.then_some(packet.as_slice()));
+            if !down && buffered_before {
+                summary.buffered_steps += 1;
+            }
+            (last_plan, last_down) = (plan, down);
+            applied_log.push(applied);
             if let Some(l) = &mut log {
-                l.estimates.push(match &est {
-                    Estimator::Latent { pred, .. } => pred.estimate().iter().map(|&v| f64::from(v)).collect(),
-                    Estimator::State { x: xhat, .. } => xhat.map_or(Vec::new(), |v| v.to_vec()),
-                });
-                l.commanded.push(commanded);
+                l.estimates.push(est.values());
+                l.commanded.push(last_plan[0]);
                 l.applied.push(applied);
-                l.uplink.push(up);
+                l.uplink.push(delivered);
                 l.downlink.push(down);
+                l.packets.push(packet.clone());
             }
             x = rf.plant.step_noisy(&x, applied, &mut rng);
             if !x.iter().all(|v| v.is_finite()) {
@@ -316,18 +517,117 @@ pub fn run_control_recorded(
             states.push(x);
         }
         summary.score += scenario.score.score(&states, scenario.system.beta);
+        let ledger = channel.ledger();
+        summary.uplink_packets += ledger.uplink.packets_attempted;
+        summary.uplink_delivered += ledger.uplink.packets_delivered;
+        summary.uplink_bits +=
+            ledger.uplink.bits_attempted + if cfg.ack { ledger.uplink.packets_attempted } else { 0 };
+        summary.downlink_packets += ledger.downlink.packets_attempted;
+        summary.downlink_delivered += ledger.downlink.packets_delivered;
+        summary.downlink_bits += ledger.downlink.bits_attempted;
+        episodes.push((states.clone(), estimates, applied_log));
         if let Some(mut l) = log {
             l.states = states;
             summary.episode = Some(l);
         }
-        let up = channel.ledger().uplink;
-        summary.uplink_packets += up.packets_attempted;
-        summary.uplink_delivered += up.packets_delivered;
-        summary.uplink_bits += up.bits_attempted;
     }
     let n = cfg.episodes.max(1) as f64;
     summary.score /= n;
     summary.reference_score /= n;
     summary.solver_failures = mpc.as_ref().map_or(0, Mpc::failures);
+    let range = state_range_of(&ideal_states);
+    for (slot, depth) in summary.loop_prediction_error.iter_mut().zip(LOOP_DEPTHS) {
+        let (mut sq, mut count) = (0.0, 0usize);
+        for (states, estimates, applied) in &episodes {
+            let roll = |k: usize, us: &[f64]| -> Option<State> {
+                let est = estimates.get(k).filter(|v| !v.is_empty())?;
+                Some(match controller {
+                    Controller::DmdcMpc(dmdc) => dmdc.predict(&[est[0], est[1], est[2], est[3]], us),
+                    Controller::LatentMpc(m) | Controller::DecodedLqr(m) => {
+                        let z: Vec<f32> = est.iter().map(|&v| v as f32).collect();
+                        crate::eval::latent_rollout(m, &z, us)
+                    }
+                })
+            };
+            if let Some((v, c)) = loop_prediction_error(states, applied, depth, range, roll) {
+                sq += (v * range / 100.0).powi(2) * c as f64;
+                count += c;
+            }
+        }
+        *slot = (count > 0 && range > 0.0).then(|| 100.0 * (sq / count as f64).sqrt() / range);
+    }
     Ok(summary)
+}
+
+/// Episode `e`'s initial state and the generator its process noise then draws from
+/// ([`Stream::Episode`] of `seed`).
+pub fn episode_start(scenario: &Scenario, seed: u64, e: u64) -> (State, slk_sim::SimRng) {
+    let mut rng = Stream::Episode { system: scenario.system.id, index: e }.rng(seed);
+    let x0 = scenario.initial.sample(&mut rng);
+    (x0, rng)
+}
+
+/// `‖max(x) − min(x)‖₂` over `states`.
+fn state_range_of(states: &[State]) -> f64 {
+    let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
+    for x in states {
+        for i in 0..4 {
+            lo[i] = lo[i].min(x[i]);
+            hi[i] = hi[i].max(x[i]);
+        }
+    }
+    (0..4).map(|i| (hi[i] - lo[i]).powi(2)).sum::<f64>().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_actuator_plays_its_buffer_through_losses_then_holds_or_zeroes() {
+        let mut a = Actuator::new(OnLoss::Hold);
+        assert_eq!(a.receive(None), 0.0);
+        assert_eq!(a.receive(Some(&[1.0, 2.0, 3.0])), 1.0);
+        assert_eq!(a.receive(None), 2.0);
+        assert_eq!(a.receive(None), 3.0);
+        assert_eq!(a.receive(None), 3.0);
+        assert_eq!(a.receive(Some(&[4.0, 5.0, 6.0])), 4.0);
+        assert_eq!(a.receive(Some(&[7.0, 8.0, 9.0])), 7.0);
+        assert_eq!(a.receive(None), 8.0);
+        let mut z = Actuator::new(OnLoss::Zero);
+        assert_eq!(z.receive(Some(&[1.0, 2.0])), 1.0);
+        assert_eq!(z.receive(None), 2.0);
+        assert_eq!(z.receive(None), 0.0);
+        // M = 1 is hold-last (or zero) on a loss, the loop before packetised control.
+        let mut h = Actuator::new(OnLoss::Hold);
+        assert_eq!(h.receive(Some(&[1.5])), 1.5);
+        assert_eq!(h.receive(None), 1.5);
+    }
+
+    #[test]
+    fn loop_prediction_error_is_zero_for_the_true_model_of_a_linear_plant() {
+        // x_{k+1} = A x_k + B u_k, exactly the model the controller rolls.
+        let a = [[1.0, 0.1, 0.0, 0.0], [0.0, 1.0, 0.1, 0.0], [0.0, 0.0, 0.9, 0.1], [0.0, 0.0, 0.0, 0.95]];
+        let b = [0.0, 0.0, 0.1, 0.5];
+        let step = |x: &State, u: f64| -> State {
+            let mut y = [0.0; 4];
+            for i in 0..4 {
+                y[i] = (0..4).map(|j| a[i][j] * x[j]).sum::<f64>() + b[i] * u;
+            }
+            y
+        };
+        let applied: Vec<f64> = (0..60).map(|k| (k as f64 * 0.3).sin()).collect();
+        let mut states = vec![[1.0, -0.5, 0.2, 0.0]];
+        for &u in &applied {
+            let next = step(states.last().unwrap(), u);
+            states.push(next);
+        }
+        let roll = |k: usize, us: &[f64]| Some(us.iter().fold(states[k], |x, &u| step(&x, u)));
+        let (e, n) = loop_prediction_error(&states, &applied, 10, 1.0, roll).unwrap();
+        assert_eq!(n, 51);
+        assert!(e < 1e-12, "{e}");
+        // A wrong model shows.
+        let wrong = |k: usize, us: &[f64]| Some(us.iter().fold(states[k], |x, &u| step(&x, 0.5 * u)));
+        assert!(loop_prediction_error(&states, &applied, 10, 1.0, wrong).unwrap().0 > 0.1);
+    }
 }

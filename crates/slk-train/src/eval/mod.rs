@@ -5,7 +5,7 @@ mod control;
 mod nrmse;
 
 pub use control::{
-    ControlConfig, ControlSummary, ControllerKind, EpisodeLog, OnLoss, TerminalCost, run_control,
-    run_control_recorded,
+    Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, LOOP_DEPTHS, OnLoss,
+    TerminalCost, episode_start, loop_prediction_error, run_control, run_control_recorded,
 };
-pub use nrmse::{Dmdc, NrmseRow, NrmseTable, latent_predict, nrmse, state_range};
+pub use nrmse::{Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, nrmse, state_range};

@@ -42,13 +42,24 @@ pub fn nrmse(
 /// Prediction by the deployable model: encode, roll the latent with the true inputs, decode.
 pub fn latent_predict(model: &slk_core::Model, x: &State, us: &[f64]) -> State {
     let d = model.dims().d;
-    let xf = x.map(|v| v as f32);
+    let mut z = [0f32; 16];
+    if model.encode(&x.map(|v| v as f32), &mut z[..d]).is_err() {
+        return [f64::NAN; 4];
+    }
+    latent_rollout(model, &z[..d], us)
+}
+
+/// The decoded state after rolling the latent `z` forward with the inputs `us` (NaN where
+/// the model refuses).
+pub fn latent_rollout(model: &slk_core::Model, z0: &[f32], us: &[f64]) -> State {
+    let d = model.dims().d;
+    if z0.len() != d {
+        return [f64::NAN; 4];
+    }
     let mut z = [0f32; 16];
     let mut next = [0f32; 16];
     let mut out = [0f32; 4];
-    if model.encode(&xf, &mut z[..d]).is_err() {
-        return [f64::NAN; 4];
-    }
+    z[..d].copy_from_slice(z0);
     for &u in us {
         if model.predict(&z[..d], &[u as f32], &mut next[..d]).is_err() {
             return [f64::NAN; 4];

@@ -4,6 +4,6 @@
 mod unit;
 
 pub use unit::{
-    ControlCell, Experiment, Method, NrmseCell, Progress, Samples, SystemResult, Unit, UnitResult, run_unit,
-    units,
+    ControlCell, Experiment, LossCurve, Method, NrmseCell, Progress, Samples, SystemResult, Unit, UnitResult,
+    run_unit, units,
 };

@@ -15,11 +15,11 @@ use slk_sim::{Dataset, DatasetConfig, Scenario, Trajectory};
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::eval::{ControlSummary, ControllerKind, run_control_recorded};
+use crate::eval::{ControlSummary, Controller, run_control_recorded};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
 use crate::model::LossWeights;
 use crate::output::{create_dir, read_text, write_atomic};
-use crate::train::{DskConfig, train_dsk, train_individual_linked, train_shared};
+use crate::train::{DskConfig, EpochLog, train_dsk, train_individual_linked, train_shared};
 use crate::train::{LinkedData, collect_over_link};
 use crate::train::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
 
@@ -30,8 +30,11 @@ pub enum Method {
     /// The paper's method: DSK on the reference system, DSK + LSK (10 % of the data) elsewhere.
     Proposed,
     /// The proposed method with phase 2 refitting the normalisation on the target system's
-    /// data (SPEC §4's other reading); run when the config's phase 2 uses the reference's.
+    /// data; run when the config's phase 2 uses the reference's statistics.
     ProposedPerSystem,
+    /// The proposed method with phase 2 keeping the reference system's normalisation; run
+    /// when the config's phase 2 refits it per system.
+    ProposedReference,
     /// Baseline 1: a full model per system on all its data, with the logic loss.
     Individual,
     /// Baseline 2: one model on the pooled data of every system.
@@ -44,9 +47,10 @@ pub enum Method {
 
 impl Method {
     /// Every method in report order.
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 7] = [
         Method::Proposed,
         Method::ProposedPerSystem,
+        Method::ProposedReference,
         Method::Individual,
         Method::Shared,
         Method::Persistence,
@@ -58,6 +62,7 @@ impl Method {
         match self {
             Method::Proposed => "proposed",
             Method::ProposedPerSystem => "proposed-per-system",
+            Method::ProposedReference => "proposed-reference",
             Method::Individual => "individual",
             Method::Shared => "shared",
             Method::Persistence => "persistence",
@@ -152,6 +157,31 @@ pub struct SystemResult {
     pub latent_rule: Option<String>,
     /// Epochs trained (best epoch + 1) per learned method.
     pub epochs: Vec<(Method, usize)>,
+    /// Training and validation loss per epoch of every learned method's last phase.
+    #[serde(default)]
+    pub curves: Vec<(Method, LossCurve)>,
+}
+
+/// A fit's loss per epoch (f32 is plenty for a curve and halves the unit files).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct LossCurve {
+    /// Mean training loss per epoch.
+    pub train: Vec<f32>,
+    /// Validation loss per epoch.
+    pub validation: Vec<f32>,
+    /// Learning rate per epoch.
+    pub lr: Vec<f32>,
+}
+
+impl LossCurve {
+    /// The curve of a fit's history.
+    pub fn of(history: &[EpochLog]) -> LossCurve {
+        LossCurve {
+            train: history.iter().map(|h| h.train_loss as f32).collect(),
+            validation: history.iter().map(|h| h.val_loss as f32).collect(),
+            lr: history.iter().map(|h| h.lr as f32).collect(),
+        }
+    }
 }
 
 /// Everything one unit measured.
@@ -199,17 +229,11 @@ impl Experiment {
             let text = read_text(&saved)?;
             let old = Config::from_toml(&text, &saved.display().to_string())?;
             if old != config {
-                return Err(Error::Data(format!(
-                    "{} holds a run of another config; resume it with that config (or start a new folder)",
-                    out.display()
-                )));
+                return Err(Error::ConfigMismatch { path: out.display().to_string() });
             }
         } else {
             if out.exists() {
-                return Err(Error::Data(format!(
-                    "{} exists; pass --resume to finish that run, or choose another folder",
-                    out.display()
-                )));
+                return Err(Error::RunExists { path: out.display().to_string() });
             }
             create_dir(out)?;
             write_atomic(&saved, config.to_toml().as_bytes())?;
@@ -276,7 +300,7 @@ impl Experiment {
                                 failed.store(true, Ordering::SeqCst);
                                 let mut slot = first_error.lock().expect("no worker panics");
                                 if slot.is_none() {
-                                    *slot = Some(Error::Data(format!("unit {}: {e}", u.name())));
+                                    *slot = Some(Error::Unit { unit: u.name(), source: Box::new(e) });
                                 }
                             }
                         }
@@ -296,11 +320,6 @@ impl Experiment {
     }
 }
 
-/// Per-stream link seeds: one per (seed, system, data set).
-fn link_seed(seed: u64, system: u8, which: u64) -> u64 {
-    seed.wrapping_mul(0xA24B_AED4_963E_E407) ^ (u64::from(system) << 48) ^ (which << 40) ^ 0x5EED
-}
-
 struct SystemData {
     scenario: Scenario,
     /// All trajectories, sent over the link (train + validation); test kept clean.
@@ -310,21 +329,55 @@ struct SystemData {
     test: Vec<Trajectory>,
 }
 
+/// A learned method's model on one system, with what it cost and how it trained.
+struct Trained {
+    method: Method,
+    model: slk_core::Model,
+    samples: Samples,
+    epochs: usize,
+    curve: LossCurve,
+}
+
+/// Stage timer of a unit.
+struct Stages {
+    mark: Instant,
+    seconds: Vec<(String, f64)>,
+}
+
+impl Stages {
+    fn lap(&mut self, name: &str) {
+        let now = Instant::now();
+        let dt = (now - self.mark).as_secs_f64();
+        self.mark = now;
+        match self.seconds.iter_mut().find(|s| s.0 == name) {
+            Some(s) => s.1 += dt,
+            None => self.seconds.push((name.to_string(), dt)),
+        }
+    }
+}
+
+fn ledger_of(l: &LinkedData) -> Samples {
+    Samples {
+        attempted: l.ledger.uplink.packets_attempted,
+        delivered: l.ledger.uplink.packets_delivered,
+        bits: l.ledger.uplink.bits_attempted,
+    }
+}
+
+/// The normalisation reading the report adds beside the config's, and its method.
+fn other_reading(n: Normalisation) -> (Normalisation, Method) {
+    match n {
+        Normalisation::Reference => (Normalisation::PerSystem, Method::ProposedPerSystem),
+        Normalisation::PerSystem => (Normalisation::Reference, Method::ProposedReference),
+    }
+}
+
 /// Runs one unit: every method on every system. `record` keeps the first closed-loop
 /// episode of each controller; `models`, when given, receives the trained `.slk` files.
 pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) -> Result<UnitResult> {
+    cfg.validate()?;
     let t0 = Instant::now();
-    let mut stages: Vec<(String, f64)> = Vec::new();
-    let mut mark = Instant::now();
-    let mut lap = |name: &str, stages: &mut Vec<(String, f64)>| {
-        let now = Instant::now();
-        let dt = (now - mark).as_secs_f64();
-        mark = now;
-        match stages.iter_mut().find(|s| s.0 == name) {
-            Some(s) => s.1 += dt,
-            None => stages.push((name.to_string(), dt)),
-        }
-    };
+    let mut stages = Stages { mark: t0, seconds: Vec::new() };
     let link = LinkParams { mean_snr_db: unit.snr_db, ..cfg.link };
     let weights = LossWeights { goal: unit.goal, ..cfg.dsk.weights };
     let dsk_cfg = DskConfig { latent_dim: unit.latent_dim, seed: unit.seed, weights, ..cfg.dsk };
@@ -342,22 +395,25 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         } else {
             // The first trajectories of the same recipe; its own test split is not used.
             let s = Dataset::generate(&scenario, &small_cfg, unit.seed)?;
-            Some(collect_over_link(&s, &link, link_seed(unit.seed, id, 1))?)
+            Some(collect_over_link(&s, &link, 1)?)
         };
-        let full = collect_over_link(&full, &link, link_seed(unit.seed, id, 0))?;
+        let full = collect_over_link(&full, &link, 0)?;
         data.push(SystemData { scenario, full, small, test });
     }
-    lap("data", &mut stages);
-    let reference = data.iter().find(|s| s.scenario.system.id == cfg.reference).expect("validated");
+    stages.lap("data");
+    let reference = data
+        .iter()
+        .find(|s| s.scenario.system.id == cfg.reference)
+        .ok_or(Error::InvalidConfig { field: "reference", reason: "must be one of `systems`".into() })?;
     let dsk = train_dsk(&dsk_cfg, &reference.full.dataset)?;
-    lap("phase 1", &mut stages);
+    stages.lap("phase 1");
     let shared = if unit.goal == 0.0 {
         let pooled: Vec<Dataset> = data.iter().map(|s| s.full.dataset.clone()).collect();
         Some(train_shared(&dsk_cfg, &pooled)?)
     } else {
         None // L5 needs one system's LQR gain; the pooled model has none
     };
-    lap("shared", &mut stages);
+    stages.lap("shared");
     let models = models.map(|dir| dir.join(unit.name()));
     if let Some(dir) = &models {
         create_dir(dir)?;
@@ -374,133 +430,110 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
     let mut systems = Vec::new();
     for sd in &data {
         let id = sd.scenario.system.id;
-        let ledger_of = |l: &LinkedData| Samples {
-            attempted: l.ledger.uplink.packets_attempted,
-            delivered: l.ledger.uplink.packets_delivered,
-            bits: l.ledger.uplink.bits_attempted,
-        };
-        let (proposed, rule, proposed_epochs) = match &sd.small {
-            None => (dsk.model.clone(), None, dsk.best_epoch + 1),
+        // Every learned method, once; every table below is mapped from this list.
+        let mut learned = Vec::new();
+        let mut rule = None;
+        let (other_norm, other_method) = other_reading(cfg.lsk.normalisation);
+        match &sd.small {
+            None => {
+                // On the reference system both readings are the phase-1 model.
+                for method in [Method::Proposed, other_method] {
+                    learned.push(Trained {
+                        method,
+                        model: dsk.model.clone(),
+                        samples: ledger_of(&sd.full),
+                        epochs: dsk.best_epoch + 1,
+                        curve: LossCurve::of(&dsk.history),
+                    });
+                }
+            }
             Some(small) => {
-                let o = train_lsk_linked(&dsk, small, &lsk_cfg)?;
-                (o.model, o.rule, o.best_epoch + 1)
+                for (method, normalisation) in
+                    [(Method::Proposed, cfg.lsk.normalisation), (other_method, other_norm)]
+                {
+                    let o = train_lsk_linked(&dsk, small, &LskConfig { normalisation, ..lsk_cfg })?;
+                    if method == Method::Proposed {
+                        rule = o.rule.clone();
+                    }
+                    learned.push(Trained {
+                        method,
+                        model: o.model,
+                        samples: ledger_of(small),
+                        epochs: o.best_epoch + 1,
+                        curve: LossCurve::of(&o.history),
+                    });
+                }
             }
-        };
-        lap("phase 2", &mut stages);
-        // The other normalisation reading, when the config's is the reference's.
-        let per_system = match &sd.small {
-            Some(small) if cfg.lsk.normalisation == Normalisation::Reference => {
-                let c = LskConfig { normalisation: Normalisation::PerSystem, ..lsk_cfg };
-                let o = train_lsk_linked(&dsk, small, &c)?;
-                Some((o.model, o.best_epoch + 1))
-            }
-            None if cfg.lsk.normalisation == Normalisation::Reference => {
-                Some((dsk.model.clone(), dsk.best_epoch + 1))
-            }
-            _ => None,
-        };
-        let proposed_samples = ledger_of(sd.small.as_ref().unwrap_or(&sd.full));
-        let (individual, _) = train_individual_linked(&dsk_cfg, &lsk_cfg, &sd.full)?;
-        lap("individual", &mut stages);
-        save(format!("proposed_system{id}.slk"), &proposed)?;
-        if let Some((m, _)) = &per_system {
-            save(format!("proposed-per-system_system{id}.slk"), m)?;
         }
-        save(format!("individual_system{id}.slk"), &individual.model)?;
+        stages.lap("phase 2");
+        let (individual, _) = train_individual_linked(&dsk_cfg, &lsk_cfg, &sd.full)?;
+        learned.push(Trained {
+            method: Method::Individual,
+            model: individual.model,
+            samples: ledger_of(&sd.full),
+            epochs: individual.best_epoch + 1,
+            curve: LossCurve::of(&individual.history),
+        });
+        if let Some(s) = &shared {
+            learned.push(Trained {
+                method: Method::Shared,
+                model: s.model.clone(),
+                samples: ledger_of(&sd.full),
+                epochs: s.best_epoch + 1,
+                curve: LossCurve::of(&s.history),
+            });
+        }
+        stages.lap("individual");
+        for t in learned.iter().filter(|t| t.method != Method::Shared) {
+            save(format!("{}_system{id}.slk", t.method.name()), &t.model)?;
+        }
         let dmdc = Dmdc::fit(&sd.full.dataset.train)?;
         // NRMSE on the clean test split.
         let range = state_range(&sd.test);
-        let latent_row = |m: &slk_core::Model| {
-            finite(
-                cfg.depths
-                    .iter()
-                    .map(|&t| nrmse(&sd.test, t, range, |x, us| latent_predict(m, x, us)))
-                    .collect(),
-            )
+        let row = |predict: &dyn Fn(&slk_sim::State, &[f64]) -> slk_sim::State| {
+            finite(cfg.depths.iter().map(|&t| nrmse(&sd.test, t, range, predict)).collect())
         };
-        let mut nrmse_cells = vec![NrmseCell { method: Method::Proposed, values: latent_row(&proposed) }];
-        if let Some((m, _)) = &per_system {
-            nrmse_cells.push(NrmseCell { method: Method::ProposedPerSystem, values: latent_row(m) });
-        }
-        nrmse_cells.push(NrmseCell { method: Method::Individual, values: latent_row(&individual.model) });
-        if let Some(s) = &shared {
-            nrmse_cells.push(NrmseCell { method: Method::Shared, values: latent_row(&s.model) });
-        }
-        nrmse_cells.push(NrmseCell {
-            method: Method::Persistence,
-            values: finite(cfg.depths.iter().map(|&t| nrmse(&sd.test, t, range, |x, _| *x)).collect()),
-        });
-        nrmse_cells.push(NrmseCell {
-            method: Method::Dmdc,
-            values: finite(
-                cfg.depths.iter().map(|&t| nrmse(&sd.test, t, range, |x, us| dmdc.predict(x, us))).collect(),
-            ),
-        });
-        let mut samples = vec![(Method::Proposed, proposed_samples)];
-        if per_system.is_some() {
-            samples.push((Method::ProposedPerSystem, proposed_samples));
-        }
-        samples.push((Method::Individual, ledger_of(&sd.full)));
-        if shared.is_some() {
-            samples.push((Method::Shared, ledger_of(&sd.full)));
-        }
+        let mut nrmse_cells: Vec<NrmseCell> = learned
+            .iter()
+            .map(|t| NrmseCell { method: t.method, values: row(&|x, us| latent_predict(&t.model, x, us)) })
+            .collect();
+        nrmse_cells.push(NrmseCell { method: Method::Persistence, values: row(&|x, _| *x) });
+        nrmse_cells.push(NrmseCell { method: Method::Dmdc, values: row(&|x, us| dmdc.predict(x, us)) });
+        let mut samples: Vec<(Method, Samples)> = learned.iter().map(|t| (t.method, t.samples)).collect();
         samples.push((Method::Dmdc, ledger_of(&sd.full)));
-        lap("evaluation", &mut stages);
-        // Closed loop.
+        stages.lap("evaluation");
+        // Closed loop: both latent controllers on every learned model, then the floor.
         let ccfg = crate::eval::ControlConfig { seed: unit.seed, ..cfg.control };
-        let mut control = Vec::new();
-        let mut learned: Vec<(Method, &slk_core::Model)> = vec![(Method::Proposed, &proposed)];
-        if let Some((m, _)) = &per_system {
-            learned.push((Method::ProposedPerSystem, m));
-        }
-        learned.push((Method::Individual, &individual.model));
-        if let Some(s) = &shared {
-            learned.push((Method::Shared, &s.model));
-        }
-        for (method, m) in learned {
-            for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
-                // On the reference system both proposed readings are the same DSK model.
-                let same = (method == Method::ProposedPerSystem && sd.small.is_none())
+        let mut control: Vec<ControlCell> = Vec::new();
+        for t in &learned {
+            for controller in [Controller::LatentMpc(&t.model), Controller::DecodedLqr(&t.model)] {
+                // On the reference system both readings are one model: run it once.
+                let same = (sd.small.is_none() && t.method == other_method)
                     .then(|| {
-                        control.iter().find(|c: &&ControlCell| {
-                            c.method == Method::Proposed && c.summary.controller == kind
+                        control.iter().find(|c| {
+                            c.method == Method::Proposed && c.summary.controller == controller.kind()
                         })
                     })
                     .flatten();
                 let summary = match same {
                     Some(c) => c.summary.clone(),
-                    None => run_control_recorded(&sd.scenario, kind, Some(m), None, &link, &ccfg, record)?,
+                    None => run_control_recorded(&sd.scenario, controller, &link, &ccfg, record)?,
                 };
-                control.push(ControlCell { method, summary });
+                control.push(ControlCell { method: t.method, summary });
             }
         }
-        let summary = run_control_recorded(
-            &sd.scenario,
-            ControllerKind::DmdcMpc,
-            None,
-            Some(&dmdc),
-            &link,
-            &ccfg,
-            record,
-        )?;
+        let summary = run_control_recorded(&sd.scenario, Controller::DmdcMpc(&dmdc), &link, &ccfg, record)?;
         control.push(ControlCell { method: Method::Dmdc, summary });
-        lap("control", &mut stages);
+        stages.lap("control");
+        let proposed = &learned[0].model;
         let latent_rule_robustness = match &rule {
             Some(r) => {
-                let v: Result<Vec<f64>> = sd.test.iter().map(|t| rule_robustness(&proposed, r, t)).collect();
-                let v = v?;
+                let v =
+                    sd.test.iter().map(|t| rule_robustness(proposed, r, t)).collect::<Result<Vec<f64>>>()?;
                 Some(v.iter().sum::<f64>() / v.len().max(1) as f64)
             }
             None => None,
         };
-        let mut epochs = vec![(Method::Proposed, proposed_epochs)];
-        if let Some((_, e)) = &per_system {
-            epochs.push((Method::ProposedPerSystem, *e));
-        }
-        epochs.push((Method::Individual, individual.best_epoch + 1));
-        if let Some(s) = &shared {
-            epochs.push((Method::Shared, s.best_epoch + 1));
-        }
         systems.push(SystemResult {
             system: id,
             nrmse: nrmse_cells,
@@ -508,8 +541,14 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
             control,
             latent_rule_robustness,
             latent_rule: rule.map(|r| r.text),
-            epochs,
+            epochs: learned.iter().map(|t| (t.method, t.epochs)).collect(),
+            curves: learned.into_iter().map(|t| (t.method, t.curve)).collect(),
         });
     }
-    Ok(UnitResult { unit: *unit, systems, seconds: t0.elapsed().as_secs_f64(), stage_seconds: stages })
+    Ok(UnitResult {
+        unit: *unit,
+        systems,
+        seconds: t0.elapsed().as_secs_f64(),
+        stage_seconds: stages.seconds,
+    })
 }

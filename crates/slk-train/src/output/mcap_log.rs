@@ -46,7 +46,7 @@ pub const SCHEMAS: [(&str, &str, &str); 5] = [
 ];
 
 fn mcap_err(e: mcap::McapError) -> Error {
-    Error::Data(format!("mcap: {e}"))
+    Error::Mcap(e)
 }
 
 /// Writes the recorded episodes of `unit` to `path`; returns (topic, messages) per channel.
@@ -64,7 +64,7 @@ pub fn write_episodes(path: &Path, unit: &UnitResult, sampling_period_s: f64) ->
     let dt_ns = (sampling_period_s * 1e9).round() as u64;
     for s in &unit.systems {
         let scenario = slk_sim::Scenario::paper(s.system)?;
-        let rule = slk_stl::parse(&scenario.rule_text()).map_err(|e| Error::Data(format!("rule: {e}")))?;
+        let rule = slk_stl::parse(&scenario.rule_text())?;
         for c in &s.control {
             let Some(log) = &c.summary.episode else { continue };
             let base =
@@ -105,8 +105,7 @@ pub fn write_episodes(path: &Path, unit: &UnitResult, sampling_period_s: f64) ->
 /// (schema index, step, message) of one episode in time order.
 fn messages(log: &EpisodeLog, rule: &slk_stl::Formula) -> Result<Vec<(usize, usize, serde_json::Value)>> {
     let mut out = Vec::new();
-    let mut monitor =
-        Monitor::new(rule, &["p"], &Params::new()).map_err(|e| Error::Data(format!("monitor: {e}")))?;
+    let mut monitor = Monitor::new(rule, &["p"], &Params::new())?;
     let mut final_sent = false;
     for (k, x) in log.states.iter().enumerate() {
         out.push((0, k, json!({"k": k, "p": x[0], "v": x[1], "theta": x[2], "omega": x[3]})));
@@ -116,7 +115,7 @@ fn messages(log: &EpisodeLog, rule: &slk_stl::Formula) -> Result<Vec<(usize, usi
             out.push((3, k, json!({"k": k, "uplink": log.uplink[k], "downlink": log.downlink[k]})));
         }
         if !final_sent {
-            monitor.push(&[x[0]]).map_err(|e| Error::Data(format!("monitor: {e}")))?;
+            monitor.push(&[x[0]])?;
             if let Some(&v) = monitor.values().first() {
                 out.push((4, k, json!({"k": k, "lower": v, "upper": v, "final": true})));
                 final_sent = true;

@@ -1,9 +1,7 @@
 //! Phase 1 (SPEC §4): train Ψ, Ψ⁻¹, D_A and D_B on the reference plant's data.
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use slk_sim::Dataset;
+use slk_sim::{Dataset, Stream};
 
 use crate::error::{Error, Result};
 use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore};
@@ -203,9 +201,8 @@ fn train(
         return Err(Error::Data("the validation split is empty: early stopping needs it".into()));
     }
     let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
-    let mut init_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut shuffle_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    shuffle_rng.set_stream(1);
+    let mut init_rng = Stream::Init { phase: 0 }.rng(cfg.seed);
+    let mut shuffle_rng = Stream::Shuffle { phase: 1 }.rng(cfg.seed);
     let (mut store, ids) = NetIds::init(dims, &mut init_rng);
     let goal =
         if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };

@@ -8,9 +8,9 @@
 //! The test split is not sent: it stays the clean ground truth for evaluation.
 
 use slk_channel::{Direction, Ledger, Link, LinkParams};
-use slk_sim::{Dataset, Trajectory};
+use slk_sim::{Dataset, Stream, Trajectory};
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 /// One trajectory as received, on its original time axis: lost states are marked and hold
 /// the last received one (the first received one before any), so time-indexed rules such as
@@ -97,9 +97,11 @@ fn hold_fill(r: &mut Received) {
     }
 }
 
-/// Sends the train and validation states of `data` over a link of `params` seeded by `seed`.
-pub fn collect_over_link(data: &Dataset, params: &LinkParams, seed: u64) -> Result<LinkedData> {
-    let mut link = Link::new(*params, seed).map_err(|e| Error::Data(format!("link: {e}")))?;
+/// Sends the train and validation states of `data` over a link of `params`; the link draws
+/// from stream [`Stream::DataLink`] (`which` names the data set) of the data's seed.
+pub fn collect_over_link(data: &Dataset, params: &LinkParams, which: u64) -> Result<LinkedData> {
+    let stream = Stream::DataLink { system: data.scenario.system.id, which }.id();
+    let mut link = Link::with_stream(*params, data.seed, stream)?;
     let before: usize = data.train.iter().map(Trajectory::transitions).sum();
     let (train, received_train) = send(&data.train, &mut link);
     let (validation, received_validation) = send(&data.validation, &mut link);

@@ -9,10 +9,8 @@
 //! comes from slk-stl (exact sub-gradient or smooth) and enters the tape as the constant
 //! `∂L4/∂s` dotted with the predictions, whose gradient is exactly that.
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use slk_sim::{Dataset, Trajectory};
+use slk_sim::{Dataset, Stream, Trajectory};
 use slk_stl::{Formula, Params, Ties, Trace};
 
 use crate::autodiff::{Real, Tape, Var};
@@ -242,14 +240,13 @@ fn predictions<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj) -> (Var, T
 
 /// L4 = ReLU(−ρ) at time 0 and ∂L4/∂s for the signal s = (s_0, z̃_1[0], …, z̃_T[0]).
 fn logic_loss(rule: &Formula, s: Vec<f64>, grad_mode: LogicGradient) -> Result<(f64, Vec<f64>)> {
-    let trace = Trace::new([("s", s)]).map_err(|e| Error::Data(format!("latent trace: {e}")))?;
+    let trace = Trace::new([("s", s)])?;
     let (rho, g) = match grad_mode {
         LogicGradient::Exact => slk_stl::robustness_gradient(rule, &trace, &Params::new(), 0, Ties::First),
         LogicGradient::Smooth { temperature } => {
             slk_stl::smooth_gradient(rule, &trace, &Params::new(), temperature, 0)
         }
-    }
-    .map_err(|e| Error::Data(format!("logic loss: {e}")))?;
+    }?;
     if rho < 0.0 { Ok((-rho, g[0].iter().map(|v| -v).collect())) } else { Ok((0.0, vec![0.0; trace.len()])) }
 }
 
@@ -433,8 +430,7 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
     if train.is_empty() || val.is_empty() {
         return Err(Error::Data("phase 2 needs training and validation windows".into()));
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    rng.set_stream(2);
+    let mut rng = Stream::Shuffle { phase: 2 }.rng(cfg.seed);
     let goal =
         if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
     let net = Net { ids: &ids, lsk: Some(&lsk), dims, norm: &norm, goal };
@@ -457,9 +453,8 @@ pub fn rule_robustness(model: &slk_core::Model, rule: &LatentRule, t: &Trajector
         model.predict(&z, &[u as f32], &mut next)?;
         s.push(f64::from(next[0]));
     }
-    let trace = Trace::new([("s", s)]).map_err(|e| Error::Data(format!("latent trace: {e}")))?;
-    let r = slk_stl::robustness(&rule.formula(), &trace, &Params::new())
-        .map_err(|e| Error::Data(e.to_string()))?;
+    let trace = Trace::new([("s", s)])?;
+    let r = slk_stl::robustness(&rule.formula(), &trace, &Params::new())?;
     Ok(r[0])
 }
 
@@ -467,6 +462,8 @@ pub fn rule_robustness(model: &slk_core::Model, rule: &LatentRule, t: &Trajector
 mod tests {
     use super::*;
     use crate::model::NetDims;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
     use slk_sim::{DatasetConfig, Scenario};
 
     #[test]
