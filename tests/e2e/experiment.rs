@@ -57,7 +57,9 @@ fn quick_run_report_is_complete_sane_and_resumable() {
             // Samples: exactly the states the link was handed, delivered ≤ sent, bits 128 per state.
             for x in &s.samples {
                 let expect = match x.method {
-                    Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference if s.system != cfg.reference => {
+                    Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference
+                        if s.system != cfg.reference =>
+                    {
                         states_sent(cfg.adapt_trajectories())
                     }
                     _ => states_sent(cfg.trajectories),

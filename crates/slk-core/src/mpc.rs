@@ -69,6 +69,10 @@ pub struct MpcConfig {
     pub refine: bool,
     /// Weight on the last predicted state (default [`Terminal::Stage`]).
     pub terminal: Terminal,
+    /// Exact fast path (default true): when the unconstrained optimum, precomputed in
+    /// condensed form, satisfies the input bounds it is the QP's solution and no
+    /// interior-point solve runs. Off when a latent box is set.
+    pub fast_path: bool,
 }
 
 impl Default for MpcConfig {
@@ -84,6 +88,7 @@ impl Default for MpcConfig {
             fallback: Fallback::Hold,
             refine: false,
             terminal: Terminal::Stage,
+            fast_path: true,
         }
     }
 }
@@ -176,6 +181,7 @@ pub struct Mpc {
     n: usize,
     cfg: MpcConfig,
     a: Vec<f64>,
+    b_mat: Vec<f64>,
     q_z: Vec<f64>,
     q_n: Vec<f64>,
     target: Vec<f64>,
@@ -183,6 +189,172 @@ pub struct Mpc {
     b_vec: Vec<f64>,
     solver: DefaultSolver<f64>,
     failures: u64,
+    fast: Option<Condensed>,
+    fast_steps: u64,
+    /// The last solve's inputs (N × q) and latents (N × d) when the fast path served it.
+    fast_plan: Option<(Vec<f64>, Vec<f64>)>,
+}
+
+/// The unconstrained optimum in condensed form, `U = K z0 + k + K_u u_prev` (U the N·q
+/// inputs), and the prediction matrices to roll the plan forward.
+#[derive(Debug, Clone)]
+struct Condensed {
+    /// −H⁻¹ F, (N·q) × d.
+    k_z: Vec<f64>,
+    /// −H⁻¹ g(z*), N·q (rebuilt when the target changes).
+    k_0: Vec<f64>,
+    /// H⁻¹ times the rate term's column of u_prev, (N·q) × q.
+    k_u: Vec<f64>,
+    /// −H⁻¹ applied to the target part: k_0 = k_t · z*, (N·q) × d.
+    k_t: Vec<f64>,
+}
+
+/// Lower Cholesky factor of the n × n symmetric positive-definite `h`, or None.
+fn cholesky(h: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let s: f64 = h[i * n + j] - (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum::<f64>();
+            if i == j {
+                if !(s > 0.0 && s.is_finite()) {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    Some(l)
+}
+
+/// Solves `L Lᵀ x = b` in place for every column of the n × m matrix `b` (row-major).
+fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64], m: usize) {
+    for c in 0..m {
+        for i in 0..n {
+            let s: f64 = (0..i).map(|k| l[i * n + k] * b[k * m + c]).sum();
+            b[i * m + c] = (b[i * m + c] - s) / l[i * n + i];
+        }
+        for i in (0..n).rev() {
+            let s: f64 = (i + 1..n).map(|k| l[k * n + i] * b[k * m + c]).sum();
+            b[i * m + c] = (b[i * m + c] - s) / l[i * n + i];
+        }
+    }
+}
+
+impl Condensed {
+    /// The condensed unconstrained problem of `(A, B)` with stage weight `q_z`, terminal
+    /// weight `q_n`, horizon n; None when its Hessian is not positive definite (r = 0 with a
+    /// degenerate B, say), in which case every step goes to the QP.
+    #[allow(clippy::too_many_arguments)] // the problem's data, as Mpc::new receives it
+    fn new(
+        a: &[f64],
+        b: &[f64],
+        q_z: &[f64],
+        q_n: &[f64],
+        d: usize,
+        q: usize,
+        n: usize,
+        cfg: &MpcConfig,
+    ) -> Option<Self> {
+        let nu = n * q;
+        // Γ_t (d × nu): z_t = Φ_t z0 + Γ_t U, Φ_t = A^t.
+        let mut phi = vec![vec![0.0; d * d]; n + 1];
+        for i in 0..d {
+            phi[0][i * d + i] = 1.0;
+        }
+        for t in 1..=n {
+            for i in 0..d {
+                for j in 0..d {
+                    phi[t][i * d + j] = (0..d).map(|k| a[i * d + k] * phi[t - 1][k * d + j]).sum();
+                }
+            }
+        }
+        let mut gamma = vec![vec![0.0; d * nu]; n + 1];
+        for t in 1..=n {
+            for s in 0..t {
+                // A^{t−1−s} B into the columns of u_s.
+                let p = &phi[t - 1 - s];
+                for i in 0..d {
+                    for k in 0..q {
+                        gamma[t][i * nu + s * q + k] = (0..d).map(|m| p[i * d + m] * b[m * q + k]).sum();
+                    }
+                }
+            }
+        }
+        let sym =
+            |w: &[f64]| -> Vec<f64> { (0..d * d).map(|x| 0.5 * (w[x] + w[(x % d) * d + x / d])).collect() };
+        let (ws, wn) = (sym(q_z), sym(q_n));
+        // H = Σ Γᵀ W Γ + R, F = Σ Γᵀ W Φ, G = Σ Γᵀ W (for the target: g = −G z*).
+        let mut h = vec![0.0; nu * nu];
+        let mut f = vec![0.0; nu * d];
+        let mut g = vec![0.0; nu * d];
+        for t in 1..=n {
+            let w = if t == n { &wn } else { &ws };
+            // WΓ (d × nu) and WΦ (d × d).
+            let mut wg = vec![0.0; d * nu];
+            let mut wp = vec![0.0; d * d];
+            for i in 0..d {
+                for c in 0..nu {
+                    wg[i * nu + c] = (0..d).map(|m| w[i * d + m] * gamma[t][m * nu + c]).sum();
+                }
+                for c in 0..d {
+                    wp[i * d + c] = (0..d).map(|m| w[i * d + m] * phi[t][m * d + c]).sum();
+                }
+            }
+            for r in 0..nu {
+                for c in 0..nu {
+                    h[r * nu + c] += (0..d).map(|m| gamma[t][m * nu + r] * wg[m * nu + c]).sum::<f64>();
+                }
+                for c in 0..d {
+                    f[r * d + c] += (0..d).map(|m| gamma[t][m * nu + r] * wp[m * d + c]).sum::<f64>();
+                    g[r * d + c] += (0..d).map(|m| gamma[t][m * nu + r] * w[m * d + c]).sum::<f64>();
+                }
+            }
+        }
+        for s in 0..n {
+            let rate_terms = if s + 1 < n { 2.0 } else { 1.0 };
+            for k in 0..q {
+                let i = s * q + k;
+                h[i * nu + i] += cfg.r + cfg.r_delta * rate_terms;
+                if s > 0 {
+                    let j = (s - 1) * q + k;
+                    h[i * nu + j] -= cfg.r_delta;
+                    h[j * nu + i] -= cfg.r_delta;
+                }
+            }
+        }
+        let l = cholesky(&h, nu)?;
+        // K = −H⁻¹ F; K_t = H⁻¹ G (so k_0 = K_t z*); K_u = H⁻¹ E with E the r_Δ u_prev column on u_0.
+        let mut k_z = f;
+        cholesky_solve(&l, nu, &mut k_z, d);
+        k_z.iter_mut().for_each(|v| *v = -*v);
+        let mut k_t = g;
+        cholesky_solve(&l, nu, &mut k_t, d);
+        let mut k_u = vec![0.0; nu * q];
+        for k in 0..q {
+            k_u[k * q + k] = cfg.r_delta;
+        }
+        cholesky_solve(&l, nu, &mut k_u, q);
+        let fin = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        (fin(&k_z) && fin(&k_t) && fin(&k_u)).then(|| Condensed { k_z, k_0: vec![0.0; nu], k_u, k_t })
+    }
+
+    fn set_target(&mut self, z_star: &[f64], d: usize) {
+        for (r, k0) in self.k_0.iter_mut().enumerate() {
+            *k0 = (0..d).map(|c| self.k_t[r * d + c] * z_star[c]).sum();
+        }
+    }
+
+    /// The unconstrained optimum U for `z0` and `u_prev`.
+    fn inputs(&self, z0: &[f64], u_prev: &[f64], out: &mut Vec<f64>) {
+        let (d, q) = (z0.len(), u_prev.len());
+        out.clear();
+        out.extend(self.k_0.iter().enumerate().map(|(r, &k0)| {
+            k0 + (0..d).map(|c| self.k_z[r * d + c] * z0[c]).sum::<f64>()
+                + (0..q).map(|c| self.k_u[r * q + c] * u_prev[c]).sum::<f64>()
+        }));
+    }
 }
 
 impl core::fmt::Debug for Mpc {
@@ -470,12 +642,16 @@ impl Mpc {
         let q_vec = vec![0.0; nv];
         let solver = DefaultSolver::new(&p_mat, &q_vec, &a_mat, &b_vec, &cones, settings)
             .map_err(|e| MpcError::Solver(format!("{e:?}")))?;
+        let fast = (cfg.fast_path && cfg.latent_box.is_none())
+            .then(|| Condensed::new(a, b, q_z, &q_n, d, q, n, &cfg))
+            .flatten();
         Ok(Mpc {
             d,
             q,
             n,
             cfg,
             a: a.to_vec(),
+            b_mat: b.to_vec(),
             q_z: q_z.to_vec(),
             q_n,
             target: vec![0.0; d],
@@ -483,6 +659,9 @@ impl Mpc {
             b_vec,
             solver,
             failures: 0,
+            fast,
+            fast_steps: 0,
+            fast_plan: None,
         })
     }
 
@@ -523,7 +702,44 @@ impl Mpc {
     pub fn set_target(&mut self, z_star: &[f64]) -> Result<(), MpcError> {
         check_len("z_star", z_star, self.d)?;
         self.target.copy_from_slice(z_star);
+        if let Some(f) = &mut self.fast {
+            f.set_target(z_star, self.d);
+        }
         Ok(())
+    }
+
+    /// Steps the fast path served (no interior-point solve).
+    pub fn fast_steps(&self) -> u64 {
+        self.fast_steps
+    }
+
+    /// The unconstrained optimum if it meets the input bounds (then it is the QP's solution).
+    fn try_fast(&mut self, z0: &[f64], u_prev: &[f64]) -> Option<MpcStep> {
+        let fast = self.fast.as_ref()?;
+        let (d, q, n) = (self.d, self.q, self.n);
+        let (mut us, mut zs) = self.fast_plan.take().unwrap_or_default();
+        fast.inputs(z0, u_prev, &mut us);
+        let u_max = self.cfg.u_max;
+        if !us.iter().all(|u| u.is_finite() && u.abs() <= u_max) {
+            self.fast_plan = None;
+            return None;
+        }
+        // The latent plan, z_{t+1} = A z_t + B u_t.
+        zs.clear();
+        let mut z = z0.to_vec();
+        let mut next = vec![0.0; d];
+        for t in 0..n {
+            for i in 0..d {
+                next[i] = (0..d).map(|j| self.a[i * d + j] * z[j]).sum::<f64>()
+                    + (0..q).map(|k| self.b_mat[i * q + k] * us[t * q + k]).sum::<f64>();
+            }
+            zs.extend_from_slice(&next);
+            core::mem::swap(&mut z, &mut next);
+        }
+        let u = us[..q].to_vec();
+        self.fast_plan = Some((us, zs));
+        self.fast_steps += 1;
+        Some(MpcStep { u, status: MpcStatus::Solved, iterations: 0 })
     }
 
     /// One control step from the latent estimate `z0`, `u_prev` being the input applied last
@@ -532,6 +748,9 @@ impl Mpc {
         let (d, q, n) = (self.d, self.q, self.n);
         check_len("z0", z0, d)?;
         check_len("u_prev", u_prev, q)?;
+        if let Some(step) = self.try_fast(z0, u_prev) {
+            return Ok(step);
+        }
         // Linear cost: −(W + Wᵀ) z* on every z_t (W = Q_z, the terminal weight at t = N),
         // −2 r_Δ u_prev on u_0.
         for i in 0..d {
@@ -580,6 +799,9 @@ impl Mpc {
 
     /// The whole optimal input sequence of the last solve (N × q), if it succeeded.
     pub fn planned_inputs(&self) -> Option<Vec<f64>> {
+        if let Some((us, _)) = &self.fast_plan {
+            return Some(us.clone());
+        }
         let sol = &self.solver.solution;
         if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             return None;
@@ -590,6 +812,9 @@ impl Mpc {
 
     /// The predicted latent trajectory of the last solve (N × d), if it succeeded.
     pub fn planned_latents(&self) -> Option<Vec<f64>> {
+        if let Some((_, zs)) = &self.fast_plan {
+            return Some(zs.clone());
+        }
         let sol = &self.solver.solution;
         if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             return None;
@@ -766,6 +991,52 @@ mod tests {
         // A second step from another state reuses the solver and gives that state's answer.
         let u1 = rough.step(&[2.0], &[0.0]).unwrap().u[0];
         assert!((u1 - 1.0).abs() < 1e-3, "one step to the target: {u1}");
+    }
+
+    #[test]
+    fn the_fast_path_is_the_qp_solution_when_the_bounds_are_inactive_and_defers_when_they_bind() {
+        // A 3-state unstable model with a rate penalty and a target; states from a fixed LCG.
+        let a = [1.2, 0.1, 0.0, 0.0, 1.05, 0.3, 0.2, 0.0, 0.9];
+        let b = [0.5, -0.3, 1.0];
+        let qz = [2.0, 0.3, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 0.5];
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for (terminal, r_delta) in [(Terminal::Stage, 0.0), (Terminal::Riccati, 0.05)] {
+            let cfg = MpcConfig {
+                horizon: 20,
+                r: 0.05,
+                r_delta,
+                u_max: 1.0,
+                tol_gap: 1e-10,
+                terminal,
+                ..Default::default()
+            };
+            let mut fast = Mpc::new(&a, &b, &qz, 3, 1, cfg.clone()).unwrap();
+            let mut qp = Mpc::new(&a, &b, &qz, 3, 1, MpcConfig { fast_path: false, ..cfg }).unwrap();
+            for m in [&mut fast, &mut qp] {
+                m.set_target(&[0.2, -0.1, 0.05]).unwrap();
+            }
+            let mut served = 0;
+            for k in 0..200 {
+                let scale = if k % 2 == 0 { 0.05 } else { 2.0 }; // bounds inactive, then active
+                let z0 = [scale * next(), scale * next(), scale * next()];
+                let u_prev = [0.3 * next()];
+                let before = fast.fast_steps();
+                let (f, s) = (fast.step(&z0, &u_prev).unwrap(), qp.step(&z0, &u_prev).unwrap());
+                assert!(f.status.is_ok() && s.status.is_ok());
+                assert!((f.u[0] - s.u[0]).abs() < 1e-6, "k = {k}: {} vs {}", f.u[0], s.u[0]);
+                let (pf, ps) = (fast.planned_inputs().unwrap(), qp.planned_inputs().unwrap());
+                assert!(pf.iter().zip(&ps).all(|(x, y)| (x - y).abs() < 1e-6), "k = {k}");
+                let (lf, ls) = (fast.planned_latents().unwrap(), qp.planned_latents().unwrap());
+                assert!(lf.iter().zip(&ls).all(|(x, y)| (x - y).abs() < 1e-5), "k = {k}");
+                served += fast.fast_steps() - before;
+            }
+            assert_eq!(qp.fast_steps(), 0);
+            assert!((60..200).contains(&served), "fast path served {served} of 200");
+        }
     }
 
     #[test]

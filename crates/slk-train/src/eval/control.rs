@@ -191,6 +191,12 @@ pub struct ControlSummary {
     pub loop_prediction_error: [Option<f64>; 2],
     /// Controller solves that fell back to the previous input.
     pub solver_failures: u64,
+    /// MPC steps the exact fast path served without an interior-point solve.
+    #[serde(default)]
+    pub mpc_fast_steps: u64,
+    /// MPC steps in all.
+    #[serde(default)]
+    pub mpc_steps: u64,
     /// The first episode step by step, when asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episode: Option<EpisodeLog>,
@@ -283,7 +289,8 @@ impl Estimate<'_> {
 }
 
 /// The plan of `m` inputs from the estimate: the MPC's first m inputs (its first alone when the
-/// solve fell back), or the decoded LQR along the model's rollout.
+/// solve fell back), or the decoded LQR along the model's rollout; `steps` counts MPC steps.
+#[allow(clippy::too_many_arguments)] // one controller step's inputs; a struct would only rename them
 fn plan(
     controller: &Controller<'_>,
     mpc: Option<&mut Mpc>,
@@ -291,10 +298,12 @@ fn plan(
     rf: &RuleFollower,
     u_prev: f64,
     m: usize,
+    steps: &mut u64,
 ) -> Result<Vec<f64>> {
     let u_max = rf.plant.u_max();
-    let from_mpc = |mpc: &mut Mpc, z: &[f64]| -> Result<Vec<f64>> {
+    let mut from_mpc = |mpc: &mut Mpc, z: &[f64]| -> Result<Vec<f64>> {
         let step = mpc.step(z, &[u_prev])?;
+        *steps += 1;
         let mut out = vec![step.u[0]];
         if m > 1
             && step.status.is_ok()
@@ -428,6 +437,8 @@ pub fn run_control_recorded(
         buffered_steps: 0,
         loop_prediction_error: [None, None],
         solver_failures: 0,
+        mpc_fast_steps: 0,
+        mpc_steps: 0,
         episode: None,
     };
     let system = scenario.system.id;
@@ -490,7 +501,7 @@ pub fn run_control_recorded(
             }
             estimates.push(est.values());
             // Controller → actuator.
-            let plan = plan(&controller, mpc.as_mut(), &est, &rf, u_prev, m_inputs)?;
+            let plan = plan(&controller, mpc.as_mut(), &est, &rf, u_prev, m_inputs, &mut summary.mpc_steps)?;
             belief_before = belief.clone();
             belief.receive(Some(&plan));
             let mut packet = plan.clone();
@@ -535,6 +546,7 @@ pub fn run_control_recorded(
     summary.score /= n;
     summary.reference_score /= n;
     summary.solver_failures = mpc.as_ref().map_or(0, Mpc::failures);
+    summary.mpc_fast_steps = mpc.as_ref().map_or(0, Mpc::fast_steps);
     let range = state_range_of(&ideal_states);
     for (slot, depth) in summary.loop_prediction_error.iter_mut().zip(LOOP_DEPTHS) {
         let (mut sq, mut count) = (0.0, 0usize);

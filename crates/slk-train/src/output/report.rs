@@ -609,7 +609,13 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
     let mut out = Vec::new();
     for c in cells {
         let tag = format!("d = {}, {} dB, L5 = {}", c.latent_dim, c.snr_db, c.goal);
-        for m in [Method::Proposed, Method::ProposedPerSystem, Method::ProposedReference, Method::Individual, Method::Shared] {
+        for m in [
+            Method::Proposed,
+            Method::ProposedPerSystem,
+            Method::ProposedReference,
+            Method::Individual,
+            Method::Shared,
+        ] {
             for floor in [Method::Persistence, Method::Dmdc] {
                 let mut parts = Vec::new();
                 for (di, depth) in depths.iter().enumerate() {
@@ -643,7 +649,13 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
                 }
             }
         }
-        for m in [Method::Proposed, Method::ProposedPerSystem, Method::ProposedReference, Method::Individual, Method::Shared] {
+        for m in [
+            Method::Proposed,
+            Method::ProposedPerSystem,
+            Method::ProposedReference,
+            Method::Individual,
+            Method::Shared,
+        ] {
             for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
                 let losing: Vec<String> = c
                     .systems
