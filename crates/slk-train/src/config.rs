@@ -263,6 +263,7 @@ mod tests {
         }
         assert_eq!(p.dsk.schedule, crate::optim::Schedule::Constant);
         assert_eq!(p.dsk.min_delta, 0.0);
+        assert!(!p.dsk.koopman_refit && !p.lsk.koopman_refit);
         let q = Config::from_toml("preset = \"paper\"\n[dsk]\nmax_epochs = 7", "p").unwrap();
         assert_eq!((q.dsk.max_epochs, q.dsk.patience, q.lsk.max_epochs), (7, 10, 50));
         let c = Config::default();

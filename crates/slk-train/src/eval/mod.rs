@@ -3,9 +3,11 @@
 
 mod control;
 mod nrmse;
+mod physics;
 
 pub use control::{
     Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, LOOP_DEPTHS, OnLoss,
     TerminalCost, episode_start, loop_prediction_error, run_control, run_control_recorded,
 };
 pub use nrmse::{Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, nrmse, state_range};
+pub use physics::{LinearCheck, least_squares_koopman, linear_check};

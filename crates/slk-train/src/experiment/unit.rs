@@ -15,7 +15,7 @@ use slk_sim::{Dataset, DatasetConfig, Scenario, Trajectory};
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::eval::{ControlSummary, Controller, run_control_recorded};
+use crate::eval::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
 use crate::model::LossWeights;
 use crate::output::{create_dir, read_text, write_atomic};
@@ -160,6 +160,10 @@ pub struct SystemResult {
     /// Training and validation loss per epoch of every learned method's last phase.
     #[serde(default)]
     pub curves: Vec<(Method, LossCurve)>,
+    /// Every learned model's latent spectrum and input direction against the plant's
+    /// linearisation through its encoder, and its latent MPC's local closed loop.
+    #[serde(default)]
+    pub physics: Vec<(Method, LinearCheck)>,
 }
 
 /// A fit's loss per epoch (f32 is plenty for a curve and halves the unit files).
@@ -542,6 +546,10 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
             latent_rule_robustness,
             latent_rule: rule.map(|r| r.text),
             epochs: learned.iter().map(|t| (t.method, t.epochs)).collect(),
+            physics: learned
+                .iter()
+                .map(|t| Ok((t.method, linear_check(&t.model, &sd.scenario, &ccfg)?)))
+                .collect::<Result<_>>()?,
             curves: learned.into_iter().map(|t| (t.method, t.curve)).collect(),
         });
     }

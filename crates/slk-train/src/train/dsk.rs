@@ -7,6 +7,7 @@ use crate::error::{Error, Result};
 use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore};
 use crate::optim::{Adam, AdamConfig, Schedule};
 use crate::train::fit::{EpochLog, EpochScratch, FitSettings, Fitted, Net, epoch, fit};
+use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{LatentRule, LinkedData, LogicData, LogicLoss, LskConfig, Windows, complete};
 
 /// Phase-1 settings; the defaults train to convergence, [`DskConfig::paper`] is the paper's.
@@ -35,6 +36,9 @@ pub struct DskConfig {
     /// Learning-rate schedule (default halve after 5 flat epochs down to 1e-5; paper
     /// constant).
     pub schedule: Schedule,
+    /// After the fit, replace the latent pair by the least-squares pair over the trained
+    /// encoder's coordinates of the training data (default true; paper false).
+    pub koopman_refit: bool,
     /// Seed of initialisation and shuffling (default 0).
     pub seed: u64,
 }
@@ -52,6 +56,7 @@ impl Default for DskConfig {
             patience: 20,
             min_delta: 1e-3,
             schedule: Schedule::PLATEAU,
+            koopman_refit: true,
             seed: 0,
         }
     }
@@ -65,6 +70,7 @@ impl DskConfig {
             patience: 10,
             min_delta: 0.0,
             schedule: Schedule::Constant,
+            koopman_refit: false,
             ..Self::default()
         }
     }
@@ -209,6 +215,9 @@ fn train(
     let net = Net { ids: &ids, lsk: None, dims, norm: &norm, goal };
     let mut logic = logic.and_then(|(l, d)| LogicLoss::new(l, d, &norm));
     let fitted = fit(&cfg.fit_settings(), &net, &mut store, (&train, &val), &mut logic, &mut shuffle_rng)?;
+    if cfg.koopman_refit {
+        refit_koopman(&mut store, &ids, None, dims, &norm, &data.train, REFIT_RIDGE)?;
+    }
     let model = net.export(&store)?;
     let rule = logic.and_then(LogicLoss::into_rule);
     let Fitted { history, best_epoch } = fitted;

@@ -18,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::model::{LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, encode, koopman_step};
 use crate::optim::{AdamConfig, Schedule};
 use crate::train::fit::{EpochLog, FitSettings, Fitted, Net, fit};
+use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{DskOutcome, LinkedData, Received, Windows};
 
 /// How the logic loss is differentiated.
@@ -62,6 +63,8 @@ pub struct LskConfig {
     pub mine_after: usize,
     /// Optimiser (default SPEC §4's).
     pub adam: AdamConfig,
+    /// Prediction depth H of the losses (default 1, up to 50).
+    pub horizon: usize,
     /// Batch size of the windows (default 256).
     pub batch_size: usize,
     /// Epoch cap (default 400; the paper's preset 50).
@@ -74,6 +77,9 @@ pub struct LskConfig {
     /// Learning-rate schedule (default halve after 5 flat epochs down to 1e-5; paper
     /// constant).
     pub schedule: Schedule,
+    /// After the fit, replace the latent pair by the least-squares pair over the trained
+    /// encoder's coordinates of the training data (default true; paper false).
+    pub koopman_refit: bool,
     /// Seed of the shuffling (default 0).
     pub seed: u64,
     /// Normalisation statistics (default the reference system's).
@@ -90,11 +96,13 @@ impl Default for LskConfig {
             quantile: 0.95,
             mine_after: 3,
             adam: AdamConfig::default(),
+            horizon: 1,
             batch_size: 256,
             max_epochs: 400,
             patience: 20,
             min_delta: 1e-3,
             schedule: Schedule::PLATEAU,
+            koopman_refit: true,
             seed: 0,
             normalisation: Normalisation::Reference,
         }
@@ -109,6 +117,7 @@ impl LskConfig {
             patience: 10,
             min_delta: 0.0,
             schedule: Schedule::Constant,
+            koopman_refit: false,
             ..Self::default()
         }
     }
@@ -147,6 +156,9 @@ impl LskConfig {
         }
         if self.batch_size == 0 || self.max_epochs == 0 || self.patience == 0 {
             return bad("batch_size/max_epochs/patience", "must be >= 1");
+        }
+        if !(1..=50).contains(&self.horizon) {
+            return bad("horizon", "must be in 1..=50");
         }
         if !(0.0..1.0).contains(&self.min_delta) {
             return bad("min_delta", "must be in [0, 1)");
@@ -425,8 +437,8 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
         store.get_mut(id).trainable = false;
     }
     let lsk = LskIds::add_identity(&mut store, dims.d);
-    let train = Windows::new(&data.train, &norm, 1);
-    let val = Windows::new(&data.validation, &norm, 1);
+    let train = Windows::new(&data.train, &norm, cfg.horizon);
+    let val = Windows::new(&data.validation, &norm, cfg.horizon);
     if train.is_empty() || val.is_empty() {
         return Err(Error::Data("phase 2 needs training and validation windows".into()));
     }
@@ -437,6 +449,9 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
     let mut logic = LogicLoss::new(cfg, logic_data, &norm);
     let Fitted { history, best_epoch } =
         fit(&cfg.fit_settings(), &net, &mut store, (&train, &val), &mut logic, &mut rng)?;
+    if cfg.koopman_refit {
+        refit_koopman(&mut store, &ids, Some(&lsk), dims, &norm, &data.train, REFIT_RIDGE)?;
+    }
     let model = net.export(&store)?;
     Ok(LskOutcome { model, store, ids, lsk, rule: logic.and_then(LogicLoss::into_rule), history, best_epoch })
 }

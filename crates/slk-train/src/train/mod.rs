@@ -6,6 +6,7 @@ mod dsk;
 mod fit;
 mod link_data;
 mod lsk;
+mod refit;
 mod windows;
 
 pub use dsk::{
