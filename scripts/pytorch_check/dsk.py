@@ -1,4 +1,4 @@
-"""Phase 1 of SPEC §4 written independently in PyTorch, on a data set that slk wrote.
+"""Phase 1 of docs/method.md written independently in PyTorch, on a data set that slk wrote.
 
 Not part of the test suite (PyTorch is large); it backs the side-by-side in README.md here:
 
@@ -12,7 +12,7 @@ betas (0.9, 0.999), eps 1e-8; batch 256; at most 50 epochs; patience 10 on the v
 loss, best weights kept. States are z-scored and inputs divided by their standard deviation,
 both fitted on the training split, as slk does. What is PyTorch's own and not slk's: layer
 initialisation (nn.Linear defaults, also for D_A and D_B), the shuffling, and float32 kernels.
-`--reduction sum` takes each loss term as SPEC §4 writes it (squared norm per sample, mean
+`--reduction sum` takes each loss term as docs/method.md writes it (squared norm per sample, mean
 over samples, as slk); `mean` is F.mse_loss's mean over every entry.
 """
 

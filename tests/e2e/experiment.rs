@@ -11,6 +11,7 @@ use slk_train::config::Config;
 use slk_train::experiment::{Experiment, Method, Progress};
 use slk_train::output::Report;
 use slk_train::output::finish_run;
+use slk_train::train::Normalisation;
 
 fn temp_dir(tag: &str) -> PathBuf {
     let p = std::env::temp_dir().join(format!("slk-e2e-{tag}-{}", std::process::id()));
@@ -41,8 +42,19 @@ fn quick_run_report_is_complete_sane_and_resumable() {
         assert_eq!(cell.systems.len(), 5);
         for s in &cell.systems {
             // Prediction: every method (shared only without L5) at every depth, finite, floors there.
-            let want: Vec<Method> =
-                Method::ALL.iter().copied().filter(|m| *m != Method::Shared || cell.goal == 0.0).collect();
+            // The config's normalisation reading is `proposed`; the other one runs beside it.
+            let other = match cfg.lsk.normalisation {
+                Normalisation::PerSystem => Method::ProposedReference,
+                Normalisation::Reference => Method::ProposedPerSystem,
+            };
+            let want: Vec<Method> = Method::ALL
+                .iter()
+                .copied()
+                .filter(|m| *m != Method::Shared || cell.goal == 0.0)
+                .filter(|m| {
+                    !matches!(m, Method::ProposedPerSystem | Method::ProposedReference) || *m == other
+                })
+                .collect();
             let got: Vec<Method> = s.nrmse.iter().map(|n| n.method).collect();
             assert_eq!(got, want, "system {}", s.system);
             for n in &s.nrmse {
@@ -68,17 +80,24 @@ fn quick_run_report_is_complete_sane_and_resumable() {
                 assert!(x.delivered.mean <= x.attempted.mean && x.delivered.mean > 0.8 * x.attempted.mean);
                 assert_eq!(x.bits.mean, x.attempted.mean * 128.0);
             }
-            // Control: every learned method with both controllers, plus the floor.
+            // Control: every learned method with both controllers, plus the floor, with the
+            // packetised loop of the config and again without it.
             let learned = if cell.goal == 0.0 { 4 } else { 3 };
-            assert_eq!(s.control.len(), 2 * learned + 1);
+            assert_eq!(s.control.len(), 2 * (2 * learned + 1));
+            assert!(s.control.iter().any(|c| c.packet_inputs == cfg.control.packet_inputs && c.ack));
+            assert!(s.control.iter().any(|c| c.packet_inputs == 1 && !c.ack));
             for c in &s.control {
                 for v in [c.score.mean, c.reference.mean] {
                     assert!((0.0..=1.0).contains(&v), "{:?} {:?}: {v}", c.method, c.controller);
                 }
                 assert!(c.reference.mean > 0.9, "the true-model LQR scores near 1: {}", c.reference.mean);
-                // One uplink packet per step (251 per episode) of d values (latent) or 4 (floor), 32 bits each.
+                // One uplink packet per step (251 per episode) of d values (latent) or 4 (floor),
+                // 32 bits each, and the ack bit when on; downlink M values of 32 bits at most.
                 let values = if c.method == Method::Dmdc { 4.0 } else { cell.latent_dim as f64 };
-                assert_eq!(c.uplink_bits_per_episode.mean, 251.0 * values * 32.0);
+                let ack = if c.ack { 251.0 } else { 0.0 };
+                assert_eq!(c.uplink_bits_per_episode.mean, 251.0 * values * 32.0 + ack);
+                assert!(c.downlink_bits_per_episode.mean <= 251.0 * c.packet_inputs as f64 * 32.0);
+                assert!(c.downlink_bits_per_episode.mean >= 251.0 * 32.0);
             }
         }
     }

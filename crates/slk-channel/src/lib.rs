@@ -1,4 +1,4 @@
-//! The wireless link of slk (SPEC §2): path loss, Rayleigh block fading (i.i.d. or Gauss–Markov
+//! The wireless link of slk (docs/link.md): path loss, Rayleigh block fading (i.i.d. or Gauss–Markov
 //! correlated), SNR and capacity, outage, packet erasures in TDD slots, payload quantisation
 //! and communication accounting.
 //!

@@ -1,4 +1,4 @@
-//! Link parameters with the paper's defaults (SPEC §2), and the quantities derived from them.
+//! Link parameters with the paper's defaults (docs/link.md), and the quantities derived from them.
 
 use serde::{Deserialize, Serialize};
 

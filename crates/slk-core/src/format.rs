@@ -1,4 +1,4 @@
-//! The `.slk` model file (SPEC §4): little-endian header, f32 sections, CRC-32.
+//! The `.slk` model file (docs/method.md): little-endian header, f32 sections, CRC-32.
 //!
 //! | bytes | content |
 //! |---|---|

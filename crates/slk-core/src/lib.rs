@@ -1,4 +1,4 @@
-//! The deployable slk model (SPEC §4–§5): the `.slk` file format, the encoder Ψ, decoder Ψ⁻¹ and
+//! The deployable slk model (docs/method.md–§5): the `.slk` file format, the encoder Ψ, decoder Ψ⁻¹ and
 //! latent Koopman prediction with no allocation after loading, latent packet framing, and (feature
 //! `mpc`) latent model-predictive control on Clarabel.
 //!

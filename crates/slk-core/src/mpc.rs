@@ -1,4 +1,4 @@
-//! Latent model-predictive control on Clarabel (SPEC §5), as a sparse QP over latent states
+//! Latent model-predictive control on Clarabel (docs/control.md), as a sparse QP over latent states
 //! and inputs whose structure is built once; each step only rewrites the initial-state rows,
 //! and the linear cost when the target or the rate penalty's previous input changes.
 //!

@@ -4,7 +4,7 @@ use crate::error::{ModelError, check_len};
 use crate::layout::MAX_D;
 use crate::model::Model;
 
-/// A latent state estimate that bridges lost packets with the model (SPEC §5 step 2).
+/// A latent state estimate that bridges lost packets with the model (docs/control.md step 2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Predictor {
     z: [f32; MAX_D],

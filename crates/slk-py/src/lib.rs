@@ -1,4 +1,4 @@
-//! Python bindings of slk (SPEC §7): the extension module `slk._slk`, re-exported by the
+//! Python bindings of slk (README.md): the extension module `slk._slk`, re-exported by the
 //! Python package `slk`. Arrays are float64 numpy arrays in and out; Rust errors become the
 //! package's exceptions (`slk.SlkError` and its `ValueError`/`OSError` subclasses); no panic
 //! crosses the boundary; long work releases the GIL.

@@ -19,7 +19,7 @@ fn direction(d: &str) -> PyResult<Direction> {
 }
 
 /// A TDD wireless link: every sampling period has an uplink and a downlink slot; a packet is
-/// delivered when the slot's capacity reaches the target rate. Parameters are SPEC §2's
+/// delivered when the slot's capacity reaches the target rate. Parameters are docs/link.md's
 /// (`slk.Link(snr_db=15.0, seed=0, distance_m=50.0, fading={"kind": "gauss-markov", "rho": 0.9})`).
 #[pyclass(module = "slk._slk")]
 pub struct Link {

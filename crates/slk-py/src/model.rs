@@ -223,7 +223,7 @@ fn status_name(s: MpcStatus) -> &'static str {
     }
 }
 
-/// Latent MPC (SPEC §5): min Σ (ẑ − z*)ᵀ Q_z (ẑ − z*) + r u² over the model's latent dynamics
+/// Latent MPC (docs/control.md): min Σ (ẑ − z*)ᵀ Q_z (ẑ − z*) + r u² over the model's latent dynamics
 /// with |u| ≤ u_max, Q_z = Jᵀ Q_x J from the decoder's Jacobian at the target.
 #[pyclass(module = "slk._slk")]
 pub struct Mpc {

@@ -5,7 +5,7 @@
 //! The sensor sends the state uplink every period; when a packet is lost the controller predicts
 //! the state with the linearised model and the input it commanded. The command goes downlink;
 //! when it is lost the actuator holds its last input. Printed per system: loss rates, the mean
-//! final position error, the score of SPEC §5 and the reference score (exact state, perfect link).
+//! final position error, the score of docs/control.md and the reference score (exact state, perfect link).
 
 use nalgebra::{Matrix4, Vector4};
 use slk_channel::{Direction, Link, LinkParams, Outage};

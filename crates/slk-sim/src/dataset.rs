@@ -44,7 +44,7 @@ impl Trajectory {
     }
 }
 
-/// How many trajectories and how they are split (SPEC §1 defaults: 100, 70 / 15 / 15).
+/// How many trajectories and how they are split (docs/plant.md defaults: 100, 70 / 15 / 15).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DatasetConfig {

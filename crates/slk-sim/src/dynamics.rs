@@ -1,4 +1,4 @@
-//! The cart-pole's continuous-time equations of motion and conserved quantities (SPEC §1).
+//! The cart-pole's continuous-time equations of motion and conserved quantities (docs/plant.md).
 
 use crate::params::CartPoleParams;
 use crate::rk4::VectorField;
@@ -43,7 +43,7 @@ impl Coefficients {
         }
     }
 
-    /// Time derivative of the state under horizontal force `u` (N), SPEC §1 with friction:
+    /// Time derivative of the state under horizontal force `u` (N), docs/plant.md with friction:
     /// `a = (u − b_c v + m l ω² sin θ − m g sin θ cos θ + b_p ω cos θ / l) / (M + m sin² θ)`,
     /// `α = (g sin θ − a cos θ) / l − b_p ω / (m l²)`.
     #[inline(always)]

@@ -1,5 +1,5 @@
 //! Cart-pole plants for slk: exact dynamics, RK4 sampling, the paper's five distinct systems,
-//! the rule-following LQR data controller and seeded, split data sets (SPEC §1).
+//! the rule-following LQR data controller and seeded, split data sets (docs/plant.md).
 //!
 //! ```
 //! use slk_sim::{Dataset, DatasetConfig, Scenario};

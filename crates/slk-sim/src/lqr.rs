@@ -7,7 +7,7 @@ use crate::dynamics::State;
 use crate::error::{Error, Result, non_negative, positive};
 use crate::plant::CartPole;
 
-/// LQR weights and solver settings (SPEC §1 defaults).
+/// LQR weights and solver settings (docs/plant.md defaults).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LqrConfig {

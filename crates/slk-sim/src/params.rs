@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, non_negative, positive};
 
-/// Standard gravity (m/s²), SPEC §1.
+/// Standard gravity (m/s²), docs/plant.md.
 pub const GRAVITY: f64 = 9.81;
 
 /// Physical parameters of a cart-pole with a point-mass pole; always valid once built.

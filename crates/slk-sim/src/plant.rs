@@ -10,7 +10,7 @@ use crate::error::{Error, Result, non_negative, positive};
 use crate::params::CartPoleParams;
 use crate::rk4::rk4_step;
 
-/// How the plant is sampled and disturbed (SPEC §1); every field has the paper's default.
+/// How the plant is sampled and disturbed (docs/plant.md); every field has the paper's default.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
@@ -43,7 +43,7 @@ impl SimConfig {
     }
 }
 
-/// A cart-pole plant sampled with period τ: the true simulator of SPEC §1.
+/// A cart-pole plant sampled with period τ: the true simulator of docs/plant.md.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CartPole {
     params: CartPoleParams,

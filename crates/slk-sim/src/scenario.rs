@@ -1,4 +1,4 @@
-//! A scenario: one system with its rule, its data controller and the data recipe (SPEC §1).
+//! A scenario: one system with its rule, its data controller and the data recipe (docs/plant.md).
 
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -23,7 +23,7 @@ pub struct InitialStateBox {
 }
 
 impl Default for InitialStateBox {
-    /// p ~ U(−1, 1), v, θ, ω ~ U(−0.1, 0.1) (SPEC §1).
+    /// p ~ U(−1, 1), v, θ, ω ~ U(−0.1, 0.1) (docs/plant.md).
     fn default() -> Self {
         InitialStateBox { lo: [-1.0, -0.1, -0.1, -0.1], hi: [1.0, 0.1, 0.1, 0.1] }
     }
@@ -90,7 +90,7 @@ fn default_steps() -> usize {
 }
 
 impl Scenario {
-    /// The scenario of a system with every default of SPEC §1.
+    /// The scenario of a system with every default of docs/plant.md.
     pub fn new(system: System) -> Self {
         Scenario {
             system,
@@ -128,7 +128,7 @@ impl Scenario {
         [self.system.beta, 0.0, 0.0, 0.0]
     }
 
-    /// The system's rule φ_i as STL text (SPEC §1), over the score window.
+    /// The system's rule φ_i as STL text (docs/plant.md), over the score window.
     pub fn rule_text(&self) -> String {
         let b = self.system.beta;
         format!(

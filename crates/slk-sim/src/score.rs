@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::dynamics::State;
 use crate::error::{Error, Result, positive};
 
-/// Window and tolerances of the score (SPEC §5).
+/// Window and tolerances of the score (docs/control.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ScoreConfig {

@@ -1,4 +1,4 @@
-//! The paper's five distinct cart-pole systems (SPEC §1).
+//! The paper's five distinct cart-pole systems (docs/plant.md).
 
 use serde::{Deserialize, Serialize};
 
@@ -17,7 +17,7 @@ pub struct System {
     pub beta: f64,
 }
 
-/// Table of SPEC §1: (pole mass, cart mass, length, β).
+/// Table of docs/plant.md: (pole mass, cart mass, length, β).
 const PAPER: [(f64, f64, f64, f64); 5] = [
     (1.0, 5.0, 0.2, 0.0),
     (3.0, 15.0, 0.6, 2.0),

@@ -78,7 +78,7 @@ pub(crate) fn columns(trace: &Trace) -> Vec<&[f64]> {
     (0..trace.names().len()).filter_map(|i| trace.column_at(i)).collect()
 }
 
-/// The robustness signal of `f` over `trace`: one value per time index (SPEC §3 semantics,
+/// The robustness signal of `f` over `trace`: one value per time index (docs/stl.md semantics,
 /// windows cut at the trace's end; an empty window gives +∞ for always, −∞ for eventually and
 /// until).
 pub fn robustness(f: &Formula, trace: &Trace, params: &Params) -> Result<Vec<f64>> {

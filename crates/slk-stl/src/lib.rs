@@ -1,4 +1,4 @@
-//! Signal temporal logic for slk (SPEC §3): a parser with byte-offset errors and a printer that
+//! Signal temporal logic for slk (docs/stl.md): a parser with byte-offset errors and a printer that
 //! round-trips, exact robustness at every time index in O(n) per operator whatever the window
 //! (monotonic-deque sliding min/max, a two-stack queue for bounded until), smooth robustness
 //! with a temperature, gradients of both with respect to every trace sample, and an online

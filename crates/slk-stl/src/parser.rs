@@ -1,4 +1,4 @@
-//! Recursive-descent parser for the STL grammar of SPEC §3.
+//! Recursive-descent parser for the STL grammar of docs/stl.md.
 //!
 //! ```text
 //! formula := or ('->' formula)?                    (implication, right-associative)

@@ -1,5 +1,5 @@
 //! Property tests of slk-stl against an independent, naive O(n·w) oracle written from the
-//! definitions (SPEC §3), on random formulas (depth ≤ 4, every operator) and random traces.
+//! definitions (docs/stl.md), on random formulas (depth ≤ 4, every operator) and random traces.
 //! The seed is fixed, so a run is reproducible; failures are saved in `proptest-regressions/`.
 
 use proptest::prelude::*;

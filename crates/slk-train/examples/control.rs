@@ -1,4 +1,4 @@
-//! System 1 in closed loop (SPEC §5): the three controllers with DSK models of d = 2 and 4,
+//! System 1 in closed loop (docs/control.md): the three controllers with DSK models of d = 2 and 4,
 //! the paper's losses (L5 weight 0) and the goal-oriented weight 10, over a perfect link and
 //! a 15 dB link, 10 episodes each.
 //!

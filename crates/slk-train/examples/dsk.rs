@@ -1,5 +1,5 @@
 //! Phase 1 on the reference plant (system 1): train the DSK model for d = 2 and d = 4 and print
-//! the NRMSE table of SPEC §6 beside the persistence and DMDc floors.
+//! the NRMSE table of docs/protocol.md beside the persistence and DMDc floors.
 //!
 //! `cargo run --release -p slk-train --example dsk [-- --seed 0 --trajectories 100 --out DIR]`
 //! (`--out` writes the models and the data set, `DIR/data_seed<seed>.json`, which

@@ -1,4 +1,4 @@
-//! The experiment's configuration (SPEC §2, §4–§6): the grid of latent dimensions, SNRs, seeds
+//! The experiment's configuration (docs/link.md, §4–§6): the grid of latent dimensions, SNRs, seeds
 //! and L5 weights, the data amounts, and the settings of every stage. Read from TOML; every
 //! field defaults to the value in `config/default.toml` (a test keeps the two equal).
 

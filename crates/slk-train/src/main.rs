@@ -1,4 +1,4 @@
-//! `slk-train`: the paper's experiment end to end (SPEC §2, §4–§6).
+//! `slk-train`: the paper's experiment end to end (docs/link.md, §4–§6).
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;

@@ -6,6 +6,11 @@ use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::eval::{ControlConfig, Controller, Dmdc, episode_start, run_control, run_control_recorded};
 use slk_train::train::{DskConfig, train_dsk};
 
+/// The loop without packetised control: one input per packet, no ack bit.
+fn plain() -> ControlConfig {
+    ControlConfig { packet_inputs: 1, ack: false, ..Default::default() }
+}
+
 fn perfect() -> LinkParams {
     LinkParams::with_snr_db(150.0)
 }
@@ -20,7 +25,7 @@ fn dmdc_of(system: u8) -> (Scenario, Dmdc) {
 #[test]
 fn dmdc_mpc_on_a_perfect_link_holds_system_1_and_counts_every_packet() {
     let (s, dmdc) = dmdc_of(1);
-    let cfg = ControlConfig { episodes: 4, ..Default::default() };
+    let cfg = ControlConfig { episodes: 4, ..plain() };
     let out = run_control(&s, Controller::DmdcMpc(&dmdc), &perfect(), &cfg).unwrap();
     assert!(out.score >= 0.9, "{out:?}");
     assert!(out.reference_score >= 0.95);
@@ -42,7 +47,7 @@ fn latent_controllers_run_and_send_d_values_a_packet() {
     let s = Scenario::paper(1).unwrap();
     let data = Dataset::generate(&s, &DatasetConfig { trajectories: 20, ..Default::default() }, 1).unwrap();
     let dsk = train_dsk(&DskConfig { latent_dim: 2, max_epochs: 5, ..Default::default() }, &data).unwrap();
-    let cfg = ControlConfig { episodes: 2, ..Default::default() };
+    let cfg = ControlConfig { episodes: 2, ..plain() };
     for controller in [Controller::LatentMpc(&dsk.model), Controller::DecodedLqr(&dsk.model)] {
         let out = run_control(&s, controller, &LinkParams::with_snr_db(15.0), &cfg).unwrap();
         assert!((0.0..=1.0).contains(&out.score), "{out:?}");
@@ -54,7 +59,7 @@ fn latent_controllers_run_and_send_d_values_a_packet() {
 #[test]
 fn without_losses_the_plan_length_and_the_ack_bit_change_nothing_but_the_bits() {
     let (s, dmdc) = dmdc_of(2);
-    let base = ControlConfig { episodes: 2, ..Default::default() };
+    let base = ControlConfig { episodes: 2, ..plain() };
     let one = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &base, true).unwrap();
     for (m, ack) in [(1, true), (5, false), (5, true)] {
         let cfg = ControlConfig { packet_inputs: m, ack, ..base };
@@ -74,7 +79,7 @@ fn without_losses_the_plan_length_and_the_ack_bit_change_nothing_but_the_bits() 
 fn through_downlink_losses_the_actuator_plays_the_buffered_plan_value_by_value() {
     let (s, dmdc) = dmdc_of(3);
     let m = 4;
-    let cfg = ControlConfig { episodes: 1, packet_inputs: m, ..Default::default() };
+    let cfg = ControlConfig { episodes: 1, packet_inputs: m, ..plain() };
     let out = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &LinkParams::with_snr_db(5.0), &cfg, true)
         .unwrap();
     let log = out.episode.as_ref().unwrap();
@@ -126,7 +131,7 @@ fn no_evaluation_episode_starts_where_a_data_trajectory_starts() {
     }
     // The loop itself starts where `episode_start` says.
     let (s, dmdc) = dmdc_of(1);
-    let cfg = ControlConfig { episodes: 1, seed: 3, ..Default::default() };
+    let cfg = ControlConfig { episodes: 1, seed: 3, ..plain() };
     let out = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &cfg, true).unwrap();
     assert_eq!(out.episode.unwrap().states[0], episode_start(&s, 3, 0).0);
 }

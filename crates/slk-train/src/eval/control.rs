@@ -45,7 +45,7 @@ pub enum OnLoss {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum TerminalCost {
-    /// The stage weight, as SPEC §5 writes the objective.
+    /// The stage weight, as docs/control.md writes the objective.
     Stage,
     /// The Riccati cost-to-go of the (latent or DMDc) model (default): the unconstrained MPC
     /// is then the infinite-horizon LQR at any horizon.
@@ -53,7 +53,22 @@ pub enum TerminalCost {
     Riccati,
 }
 
-/// Control-loop settings (SPEC §5 defaults).
+/// Where the latent MPC steers each step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatentTarget {
+    /// z* = Ψ(x*), fixed (default).
+    #[default]
+    Fixed,
+    /// The Gauss–Newton latent target of the decoded error at the estimate,
+    /// `ẑ − (JᵀQ_xJ)⁻¹JᵀQ_x (Ψ⁻¹(ẑ) − x*)` with J the decoder's Jacobian at ẑ (default): the
+    /// latent the decoded-state cost linearised at the estimate asks for, so that a far target,
+    /// where the encoder's sigmoid flattens, still pulls. Measured (15 dB, seed 0): it does not
+    /// help (d = 4, L5 = 0: 0.00 on systems 2–5 either way; L5 = 10: a little worse).
+    GaussNewton,
+}
+
+/// Control-loop settings (docs/control.md defaults).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControlConfig {
@@ -74,12 +89,16 @@ pub struct ControlConfig {
     pub mpc_tol_gap: f64,
     /// Weight on the last predicted state of both MPCs (default the Riccati cost-to-go;
     /// measured, d = 4, 15 dB, seeds 0–1: latent MPC on system 1 scores 1.0 with it at N = 5
-    /// and 20, against 0.0 and 0.5 with the stage weight of SPEC §5, which needs N ≥ 30).
+    /// and 20, against 0.0 and 0.5 with the stage weight of docs/control.md, which needs N ≥ 30).
     pub terminal: TerminalCost,
-    /// Planned inputs per downlink packet, M (default 1: the command of this period only).
+    /// Where the latent MPC steers (default z*, fixed).
+    pub latent_target: LatentTarget,
+    /// Planned inputs per downlink packet, M (default 10; 1 is the loop without a buffer).
+    /// Measured at 5 dB (seed 0, d = 2 and 4): the DMDc floor's score on system 1 goes from
+    /// 0.00 to 0.83 of the reference with M = 10 and the ack bit.
     pub packet_inputs: usize,
     /// Whether each uplink packet carries one acknowledgement bit of the last downlink packet
-    /// (default false).
+    /// (default true).
     pub ack: bool,
     /// Seed of initial states, noise and the link (default 0).
     pub seed: u64,
@@ -96,8 +115,9 @@ impl Default for ControlConfig {
             on_loss: OnLoss::Hold,
             mpc_tol_gap: 1e-6,
             terminal: TerminalCost::Riccati,
-            packet_inputs: 1,
-            ack: false,
+            latent_target: LatentTarget::Fixed,
+            packet_inputs: 10,
+            ack: true,
             seed: 0,
         }
     }
@@ -181,6 +201,9 @@ pub struct ControlSummary {
     /// Planned inputs per downlink packet.
     #[serde(default = "one")]
     pub packet_inputs: usize,
+    /// Whether uplink packets carried the acknowledgement bit.
+    #[serde(default)]
+    pub ack: bool,
     /// Periods in which the actuator played a buffered input because the packet was lost.
     #[serde(default)]
     pub buffered_steps: u64,
@@ -299,6 +322,7 @@ fn plan(
     u_prev: f64,
     m: usize,
     steps: &mut u64,
+    target: Option<(&[f64; 4], &State)>,
 ) -> Result<Vec<f64>> {
     let u_max = rf.plant.u_max();
     let mut from_mpc = |mpc: &mut Mpc, z: &[f64]| -> Result<Vec<f64>> {
@@ -314,8 +338,11 @@ fn plan(
         Ok(out)
     };
     match (controller, est, mpc) {
-        (Controller::LatentMpc(_), Estimate::Latent { pred, .. }, Some(mpc)) => {
+        (Controller::LatentMpc(model), Estimate::Latent { pred, .. }, Some(mpc)) => {
             let z: Vec<f64> = pred.estimate().iter().map(|&v| f64::from(v)).collect();
+            if let Some((q_x, x_star)) = target {
+                mpc.set_target(&gauss_newton_target(model, pred.estimate(), q_x, x_star)?)?;
+            }
             from_mpc(mpc, &z)
         }
         (Controller::DmdcMpc(_), Estimate::State { x, .. }, Some(mpc)) => match x {
@@ -339,6 +366,25 @@ fn plan(
         }
         _ => Err(Error::Controller { controller: controller_label(controller), reason: "no planner".into() }),
     }
+}
+
+/// `ẑ − (JᵀQJ)⁻¹JᵀQ (Ψ⁻¹(ẑ) − x*)`, J the decoder's Jacobian at ẑ; ẑ itself when JᵀQJ is
+/// singular.
+pub fn gauss_newton_target(model: &Model, z: &[f32], q_x: &[f64; 4], x_star: &State) -> Result<Vec<f64>> {
+    let d = model.dims().d;
+    let mut x = [0f32; 4];
+    model.decode(z, &mut x)?;
+    let mut jac = vec![0f32; 4 * d];
+    model.decoder_jacobian(z, &mut jac)?;
+    let j = nalgebra::DMatrix::from_fn(4, d, |i, c| f64::from(jac[i * d + c]));
+    let q = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(q_x));
+    let err = nalgebra::DVector::from_fn(4, |i, _| f64::from(x[i]) - x_star[i]);
+    let jtq = j.transpose() * q;
+    let z0 = nalgebra::DVector::from_fn(d, |i, _| f64::from(z[i]));
+    Ok(match (&jtq * &j).cholesky() {
+        Some(c) => (z0 - c.solve(&(jtq * err))).iter().copied().collect(),
+        None => z0.iter().copied().collect(),
+    })
 }
 
 fn controller_label(c: &Controller<'_>) -> &'static str {
@@ -434,6 +480,7 @@ pub fn run_control_recorded(
         downlink_delivered: 0,
         downlink_bits: 0,
         packet_inputs: m_inputs,
+        ack: cfg.ack,
         buffered_steps: 0,
         loop_prediction_error: [None, None],
         solver_failures: 0,
@@ -501,7 +548,9 @@ pub fn run_control_recorded(
             }
             estimates.push(est.values());
             // Controller → actuator.
-            let plan = plan(&controller, mpc.as_mut(), &est, &rf, u_prev, m_inputs, &mut summary.mpc_steps)?;
+            let target = (cfg.latent_target == LatentTarget::GaussNewton).then_some((&cfg.q_x, &xs));
+            let plan =
+                plan(&controller, mpc.as_mut(), &est, &rf, u_prev, m_inputs, &mut summary.mpc_steps, target)?;
             belief_before = belief.clone();
             belief.receive(Some(&plan));
             let mut packet = plan.clone();

@@ -6,8 +6,9 @@ mod nrmse;
 mod physics;
 
 pub use control::{
-    Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, LOOP_DEPTHS, OnLoss,
-    TerminalCost, episode_start, loop_prediction_error, run_control, run_control_recorded,
+    Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, LOOP_DEPTHS,
+    LatentTarget, OnLoss, TerminalCost, episode_start, gauss_newton_target, loop_prediction_error,
+    run_control, run_control_recorded,
 };
 pub use nrmse::{Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, nrmse, state_range};
 pub use physics::{LinearCheck, least_squares_koopman, linear_check};

@@ -1,4 +1,4 @@
-//! The evaluation of SPEC §6: NRMSE at prediction depths on test trajectories, for the latent
+//! The evaluation of docs/protocol.md: NRMSE at prediction depths on test trajectories, for the latent
 //! model and for the honest floors (persistence and DMDc on raw states).
 
 use nalgebra::{DMatrix, Matrix4, Vector4};

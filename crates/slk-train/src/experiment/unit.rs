@@ -1,4 +1,4 @@
-//! The paper's experiment (SPEC §2, §4–§6) as units of work: one unit per (d, SNR, seed, L5
+//! The paper's experiment (docs/link.md, §4–§6) as units of work: one unit per (d, SNR, seed, L5
 //! weight) trains every method on data received over the link, evaluates the NRMSE against
 //! the floors, counts the uplink samples, and closes the loop with every controller. Units
 //! are independent and seeded, so they run on any number of threads with the same bits, and a
@@ -506,28 +506,41 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         let mut samples: Vec<(Method, Samples)> = learned.iter().map(|t| (t.method, t.samples)).collect();
         samples.push((Method::Dmdc, ledger_of(&sd.full)));
         stages.lap("evaluation");
-        // Closed loop: both latent controllers on every learned model, then the floor.
+        // Closed loop: both latent controllers on every learned model, then the floor; with
+        // packetised control (M > 1 or the ack bit) every controller again without it, after.
         let ccfg = crate::eval::ControlConfig { seed: unit.seed, ..cfg.control };
-        let mut control: Vec<ControlCell> = Vec::new();
-        for t in &learned {
-            for controller in [Controller::LatentMpc(&t.model), Controller::DecodedLqr(&t.model)] {
-                // On the reference system both readings are one model: run it once.
-                let same = (sd.small.is_none() && t.method == other_method)
-                    .then(|| {
-                        control.iter().find(|c| {
-                            c.method == Method::Proposed && c.summary.controller == controller.kind()
-                        })
-                    })
-                    .flatten();
-                let summary = match same {
-                    Some(c) => c.summary.clone(),
-                    None => run_control_recorded(&sd.scenario, controller, &link, &ccfg, record)?,
-                };
-                control.push(ControlCell { method: t.method, summary });
-            }
+        let plain = crate::eval::ControlConfig { packet_inputs: 1, ack: false, ..ccfg };
+        let mut variants = vec![ccfg];
+        if plain != ccfg {
+            variants.push(plain);
         }
-        let summary = run_control_recorded(&sd.scenario, Controller::DmdcMpc(&dmdc), &link, &ccfg, record)?;
-        control.push(ControlCell { method: Method::Dmdc, summary });
+        let mut control: Vec<ControlCell> = Vec::new();
+        for ccfg in &variants {
+            let record = record && ccfg == &variants[0];
+            for t in &learned {
+                for controller in [Controller::LatentMpc(&t.model), Controller::DecodedLqr(&t.model)] {
+                    // On the reference system both readings are one model: run it once.
+                    let same = (sd.small.is_none() && t.method == other_method)
+                        .then(|| {
+                            control.iter().find(|c| {
+                                c.method == Method::Proposed
+                                    && c.summary.controller == controller.kind()
+                                    && c.summary.packet_inputs == ccfg.packet_inputs
+                                    && c.summary.ack == ccfg.ack
+                            })
+                        })
+                        .flatten();
+                    let summary = match same {
+                        Some(c) => c.summary.clone(),
+                        None => run_control_recorded(&sd.scenario, controller, &link, ccfg, record)?,
+                    };
+                    control.push(ControlCell { method: t.method, summary });
+                }
+            }
+            let summary =
+                run_control_recorded(&sd.scenario, Controller::DmdcMpc(&dmdc), &link, ccfg, record)?;
+            control.push(ControlCell { method: Method::Dmdc, summary });
+        }
         stages.lap("control");
         let proposed = &learned[0].model;
         let latent_rule_robustness = match &rule {
@@ -548,7 +561,7 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
             epochs: learned.iter().map(|t| (t.method, t.epochs)).collect(),
             physics: learned
                 .iter()
-                .map(|t| Ok((t.method, linear_check(&t.model, &sd.scenario, &ccfg)?)))
+                .map(|t| Ok((t.method, linear_check(&t.model, &sd.scenario, &variants[0])?)))
                 .collect::<Result<_>>()?,
             curves: learned.into_iter().map(|t| (t.method, t.curve)).collect(),
         });

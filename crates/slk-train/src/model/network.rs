@@ -1,4 +1,4 @@
-//! The encoder Ψ, decoder Ψ⁻¹ and latent Koopman pair of SPEC §4 on the tape, their phase-1
+//! The encoder Ψ, decoder Ψ⁻¹ and latent Koopman pair of docs/method.md on the tape, their phase-1
 //! losses, and the export to a deployable `slk_core::Model`.
 //!
 //! Layer weights are stored input-major (in × out), so a batch (rows = samples) multiplies as
@@ -12,7 +12,7 @@ use crate::autodiff::Real;
 use crate::autodiff::{Act, Tape, Var};
 use crate::model::{ParamId, ParamStore, uniform_fan_in};
 
-/// Network dimensions (SPEC §4: p = 4, q = 1, h1 = 32, d ∈ {2, 4}).
+/// Network dimensions (docs/method.md: p = 4, q = 1, h1 = 32, d ∈ {2, 4}).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NetDims {
     /// State dimension.
@@ -83,7 +83,7 @@ pub struct LskIds {
 }
 
 impl LskIds {
-    /// Adds identity adapters (SPEC §4: L_A, L_B start at the identity).
+    /// Adds identity adapters (docs/method.md: L_A, L_B start at the identity).
     pub fn add_identity(store: &mut ParamStore, d: usize) -> LskIds {
         let eye: Vec<f32> = (0..d * d).map(|i| if i / d == i % d { 1.0 } else { 0.0 }).collect();
         LskIds { qa: store.add("lsk.a", d, d, eye.clone(), true), qb: store.add("lsk.b", d, d, eye, true) }
@@ -223,7 +223,7 @@ pub fn koopman_step<T: Real>(t: &mut Tape<T>, v: &NetVars, z: Var, u: Var) -> Va
     t.add(za, ub)
 }
 
-/// Weights of the loss terms (SPEC §4 defaults 0.1, 0.75, 0.75, and 0 for L5: the paper).
+/// Weights of the loss terms (docs/method.md defaults 0.1, 0.75, 0.75, and 0 for L5: the paper).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LossWeights {
@@ -243,7 +243,7 @@ impl Default for LossWeights {
     }
 }
 
-/// The LQR gain of SPEC §1 in normalised units, `K_n[i] = K[i] · x_std[i] / u_scale`, so that
+/// The LQR gain of docs/plant.md in normalised units, `K_n[i] = K[i] · x_std[i] / u_scale`, so that
 /// `K_n · e_n` is the input error (normalised) that a state error `e_n` (normalised) causes.
 pub fn goal_gain(scenario: &slk_sim::Scenario, norm: &Normaliser) -> Result<[f64; 4], slk_sim::Error> {
     let k = scenario.rule_follower()?.lqr.gain();
@@ -264,7 +264,7 @@ pub struct LossVars {
 }
 
 /// `w1 L1 + w2 L2 + w3 L3` for states `xs[0..=H]` and inputs `us[0..H]` (normalised, batch
-/// rows). As SPEC §4 writes them, each term is a squared norm ‖·‖² (summed over components)
+/// rows). As docs/method.md writes them, each term is a squared norm ‖·‖² (summed over components)
 /// averaged over samples; L2 and L3 also average the H steps of the true rollout
 /// `z̃_{t+1} = z̃_t P_A + u_t P_B` from `z̃_0 = Ψ(x_0)`.
 pub fn phase1_loss<T: Real>(

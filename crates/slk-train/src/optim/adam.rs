@@ -1,10 +1,10 @@
-//! Adam (Kingma & Ba) with the L2 penalty λ‖W‖² of SPEC §4 added to the gradient as 2λW.
+//! Adam (Kingma & Ba) with the L2 penalty λ‖W‖² of docs/method.md added to the gradient as 2λW.
 
 use serde::{Deserialize, Serialize};
 
 use crate::model::ParamStore;
 
-/// Adam settings; defaults are SPEC §4's.
+/// Adam settings; defaults are docs/method.md's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AdamConfig {

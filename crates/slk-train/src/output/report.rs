@@ -1,4 +1,4 @@
-//! The report of SPEC §6: the units' results aggregated over seeds (mean ± std) per
+//! The report of docs/protocol.md: the units' results aggregated over seeds (mean ± std) per
 //! (d, SNR, L5 weight), the paper's headline ratios as measured, where a method loses to the
 //! floors, and every interpretation of the spec; as JSON and as Markdown.
 
@@ -11,7 +11,7 @@ use crate::eval::ControllerKind;
 use crate::experiment::{Method, UnitResult};
 
 /// Mean, sample standard deviation and count of one quantity over seeds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Stat {
     /// Mean (non-finite if any value is).
     pub mean: f64,
@@ -91,6 +91,22 @@ pub struct ControlStat {
     pub score_per_kbit: Stat,
     /// Solver fallbacks summed over seeds.
     pub solver_failures: u64,
+    /// Planned inputs per downlink packet (1: no buffer).
+    #[serde(default = "one")]
+    pub packet_inputs: usize,
+    /// Whether uplink packets carried the acknowledgement bit.
+    #[serde(default)]
+    pub ack: bool,
+    /// Downlink bits per episode.
+    #[serde(default)]
+    pub downlink_bits_per_episode: Stat,
+    /// Closed-loop prediction error at 10 and 20 steps (percent; mean over seeds).
+    #[serde(default)]
+    pub loop_prediction_error: [Option<Stat>; 2],
+}
+
+fn one() -> usize {
+    1
 }
 
 /// One system in one cell.
@@ -149,24 +165,24 @@ pub struct Report {
     pub headline: Vec<Headline>,
     /// Where a method loses to a floor, in words.
     pub findings: Vec<String>,
-    /// How we read the paper's open points (SPEC).
+    /// How we read the paper's open points (docs/protocol.md).
     pub interpretations: Vec<String>,
     /// Sum of the units' wall-clock seconds.
     pub unit_seconds: f64,
 }
 
-/// The interpretations of SPEC that this experiment implements.
+/// The readings of the paper's open points that this experiment implements.
 pub const INTERPRETATIONS: &[&str] = &[
     "Multi-step prediction is the true rollout z̃_{k+t} = K_A^t z_k + Σ K_A^{t−1−s} K_B u_{k+s} (the paper's D_B^{k'}).",
     "Losses are means over samples (sums over state components); the paper's weights 0.1 / 0.75 / 0.75 / 0.1 and λ = 1e-6.",
     "The latent rule: s is the first latent component of the one-step predictions; β̃ the median of Ψ(x)[0] over the rule window of the system's training data, ε̃ its 95th-percentile absolute deviation, mined after 3 epochs; L4 = ReLU(−ρ) with the exact sub-gradient.",
     "Training data goes over the link at the run's SNR: a lost state packet is missing data; windows come from the delivered runs, the logic loss sees the original time axis with lost samples held.",
-    "Normalisation in phase 2: `proposed` uses the config's reading (default the reference system's statistics); `proposed-per-system` refits them on the target system's 10 % (SPEC §4 asks to compare both).",
+    "Normalisation in phase 2: `proposed` uses the config's reading (default the reference system's statistics); `proposed-per-system` refits them on the target system's 10 % (docs/method.md asks to compare both).",
     "Phase 2 gets `adapt_fraction` of the trajectories (train and validation split sent; the test split is the clean common one).",
     "Sample complexity counts the state packets each method's training data needed on the uplink; the proposed method's reference-system cost is counted for the reference system only.",
     "The shared baseline pools the received data of every system (normalisation fitted on the pool); it has no L5 (no single LQR gain), so it appears only where the L5 weight is 0.",
     "DMDc is fitted on the same received data as the individual baseline; persistence needs none.",
-    "Latent MPC (beyond SPEC §5): the last predicted state is weighted by the model's Riccati cost-to-go instead of Q_z (config `control.terminal`); with the stage weight the latent MPC lost the unstable plant at N ≤ 20.",
+    "Latent MPC (beyond docs/control.md): the last predicted state is weighted by the model's Riccati cost-to-go instead of Q_z (config `control.terminal`); with the stage weight the latent MPC lost the unstable plant at N ≤ 20.",
     "Closed loop: the sensor encodes and sends z_k, lost uplink packets are bridged by the model's prediction, a lost command is held; scores use the paper's window and tolerances.",
     "Headline ratios: prediction improvement 1 − mean NRMSE(proposed)/mean NRMSE(baseline) at depth 1 over all systems; sample reduction 1 − Σ proposed/Σ baseline packets over the target systems (and over all); control improvement (score(proposed) − score(baseline))/score(baseline) per controller.",
 ];
@@ -317,25 +333,35 @@ impl Report {
                 writeln!(s, "\n### Closed-loop score (Fig. 4), reference score and score per uplink kbit\n");
             let _ = writeln!(
                 s,
-                "| system | method | controller | score | reference | uplink kbit / episode | score per kbit | solver fallbacks |\n|---|---|---|---|---|---|---|---|"
+                "M is the planned inputs per downlink packet (1: the actuator holds on a loss), ack the uplink acknowledgement bit; the loop error is the controller's own prediction 10 / 20 steps ahead along the episodes (% of the state range).\n"
+            );
+            let _ = writeln!(
+                s,
+                "| system | method | controller | M, ack | score | reference | uplink kbit / episode | downlink kbit / episode | score per uplink kbit | loop error 10 / 20 | solver fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|"
             );
             for sys in &cell.systems {
                 for cs in &sys.control {
+                    let kbit = |x: &Stat| Stat { mean: x.mean / 1e3, std: x.std / 1e3, ..*x }.md(2);
+                    let loop_err = cs
+                        .loop_prediction_error
+                        .iter()
+                        .map(|e| e.map_or("—".to_string(), |e| format!("{:.2}", e.mean)))
+                        .collect::<Vec<_>>()
+                        .join(" / ");
                     let _ = writeln!(
                         s,
-                        "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                        "| {} | {} | {} | {}{} | {} | {} | {} | {} | {} | {} | {} |",
                         sys.system,
                         cs.method.name(),
                         controller_name(cs.controller),
+                        cs.packet_inputs,
+                        if cs.ack { ", ack" } else { "" },
                         cs.score.md(3),
                         cs.reference.md(3),
-                        Stat {
-                            mean: cs.uplink_bits_per_episode.mean / 1e3,
-                            std: cs.uplink_bits_per_episode.std / 1e3,
-                            ..cs.uplink_bits_per_episode
-                        }
-                        .md(2),
+                        kbit(&cs.uplink_bits_per_episode),
+                        kbit(&cs.downlink_bits_per_episode),
                         cs.score_per_kbit.md(4),
+                        loop_err,
                         cs.solver_failures
                     );
                 }
@@ -356,7 +382,7 @@ impl Report {
             }
         }
         s += &self.goal_side_by_side();
-        let _ = writeln!(s, "\n## Interpretations of the paper (SPEC)\n");
+        let _ = writeln!(s, "\n## Interpretations of the paper (docs/protocol.md)\n");
         for i in &self.interpretations {
             let _ = writeln!(s, "- {i}");
         }
@@ -365,7 +391,7 @@ impl Report {
 }
 
 impl Report {
-    /// The L5 weights side by side (SPEC §4): one-step NRMSE and scores per system, for every
+    /// The L5 weights side by side (docs/method.md): one-step NRMSE and scores per system, for every
     /// (d, SNR) run with more than one weight.
     fn goal_side_by_side(&self) -> String {
         let mut s = String::new();
@@ -484,7 +510,12 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
                 let find = |p: &&crate::experiment::SystemResult| {
                     p.control
                         .iter()
-                        .find(|c| c.method == c0.method && c.summary.controller == c0.summary.controller)
+                        .find(|c| {
+                            c.method == c0.method
+                                && c.summary.controller == c0.summary.controller
+                                && c.summary.packet_inputs == c0.summary.packet_inputs
+                                && c.summary.ack == c0.summary.ack
+                        })
                         .cloned()
                 };
                 let eps = config.control.episodes as f64;
@@ -499,6 +530,16 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
                         Some(c.summary.score / (c.summary.uplink_bits as f64 / eps / 1e3))
                     }),
                     solver_failures: cells.iter().map(|c| c.summary.solver_failures).sum(),
+                    packet_inputs: c0.summary.packet_inputs,
+                    ack: c0.summary.ack,
+                    downlink_bits_per_episode: stat_of(&cells, |c| {
+                        Some(c.summary.downlink_bits as f64 / eps)
+                    }),
+                    loop_prediction_error: [0, 1].map(|i| {
+                        let v: Vec<f64> =
+                            cells.iter().filter_map(|c| c.summary.loop_prediction_error[i]).collect();
+                        (!v.is_empty()).then(|| Stat::of(&v))
+                    }),
                 }
             })
             .collect();

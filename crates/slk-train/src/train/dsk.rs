@@ -1,4 +1,4 @@
-//! Phase 1 (SPEC §4): train Ψ, Ψ⁻¹, D_A and D_B on the reference plant's data.
+//! Phase 1 (docs/method.md): train Ψ, Ψ⁻¹, D_A and D_B on the reference plant's data.
 
 use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Stream};
@@ -166,7 +166,7 @@ pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
     Ok(train(cfg, data, None)?.0)
 }
 
-/// Baseline 1 of SPEC §4 (individual): the phase-1 procedure on one system's data plus the
+/// Baseline 1 of docs/method.md (individual): the phase-1 procedure on one system's data plus the
 /// logic loss L4 of its mined latent rule, set up as in phase 2 (`logic`: weight, gradient,
 /// window, quantile, mining epoch). Returns the model and the rule.
 pub fn train_individual(
@@ -241,7 +241,7 @@ pub fn train_epoch(
     epoch(scratch, &net, store, adam, windows, &order, &cfg.fit_settings(), &mut None, 0)
 }
 
-/// Baseline 2 of SPEC §4: one model on the pooled data of several systems (train, validation
+/// Baseline 2 of docs/method.md: one model on the pooled data of several systems (train, validation
 /// and test splits concatenated; the normalisation is fitted on the pooled training split).
 /// L5 needs one system's LQR gain, so it must be off here.
 pub fn train_shared(cfg: &DskConfig, datasets: &[Dataset]) -> Result<DskOutcome> {

@@ -1,4 +1,4 @@
-//! Training data collected through the wireless link (SPEC §2): every state goes uplink in
+//! Training data collected through the wireless link (docs/link.md): every state goes uplink in
 //! its own sampling period; a lost packet is not resent, so that sample is missing, and a
 //! transition needs both its states. Trajectories are cut at every loss into the runs of
 //! delivered samples (runs of one state carry no transition and are dropped).

@@ -1,8 +1,8 @@
-//! Phase 2 (SPEC §4): per target system, adapt the reference model with identity-initialised
+//! Phase 2 (docs/method.md): per target system, adapt the reference model with identity-initialised
 //! LSK adapters L_A, L_B while D_A, D_B stay frozen, fine-tuning Ψ and Ψ⁻¹ on a tenth of the
 //! data, with the logic loss L4 = ReLU(−ρ(s, φ̃)) of the mined latent rule.
 //!
-//! The latent rule (interpretation, SPEC §4): s is the first latent component of the one-step
+//! The latent rule (interpretation, docs/method.md): s is the first latent component of the one-step
 //! predictions along a trajectory; `φ̃ = always[a,b]((s >= β̃ − ε̃) && (s <= β̃ + ε̃))` with β̃ the
 //! median of the encoded first component over the rule window of system j's training data and
 //! ε̃ its `quantile`-th absolute deviation, mined after `mine_after` epochs. The loss gradient
@@ -34,18 +34,20 @@ pub enum LogicGradient {
     },
 }
 
-/// Which normalisation statistics phase 2 uses (SPEC §4, an interpretation).
+/// Which normalisation statistics phase 2 uses (docs/method.md, an interpretation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Normalisation {
-    /// The reference system's, as phase 1 fitted them (default).
-    #[default]
+    /// The reference system's, as phase 1 fitted them.
     Reference,
-    /// Refitted on the target system's training data and stored in its model.
+    /// Refitted on the target system's training data and stored in its model (default;
+    /// measured at d = 4, 15 dB: one-step NRMSE 0.37–0.40 % on systems 2–5 against 1.0–2.2 %
+    /// with the reference's; at d = 2 the reference's predicts better, 1.4–2.4 % against 6 %).
+    #[default]
     PerSystem,
 }
 
-/// Phase-2 settings; defaults follow SPEC §4.
+/// Phase-2 settings; defaults follow docs/method.md.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LskConfig {
@@ -61,7 +63,7 @@ pub struct LskConfig {
     pub quantile: f64,
     /// Epochs before the rule is mined and L4 switched on (default 3).
     pub mine_after: usize,
-    /// Optimiser (default SPEC §4's).
+    /// Optimiser (default docs/method.md's).
     pub adam: AdamConfig,
     /// Prediction depth H of the losses (default 1, up to 50).
     pub horizon: usize,
@@ -82,7 +84,7 @@ pub struct LskConfig {
     pub koopman_refit: bool,
     /// Seed of the shuffling (default 0).
     pub seed: u64,
-    /// Normalisation statistics (default the reference system's).
+    /// Normalisation statistics (default refitted per system).
     pub normalisation: Normalisation,
 }
 
@@ -104,7 +106,7 @@ impl Default for LskConfig {
             schedule: Schedule::PLATEAU,
             koopman_refit: true,
             seed: 0,
-            normalisation: Normalisation::Reference,
+            normalisation: Normalisation::PerSystem,
         }
     }
 }
