@@ -98,6 +98,29 @@ pub enum Formula {
 }
 
 impl Formula {
+    /// Height of the tree (1 for a leaf), computed without recursion.
+    pub fn depth(&self) -> usize {
+        let mut stack = vec![(self, 1usize)];
+        let mut max = 0;
+        while let Some((f, d)) = stack.pop() {
+            max = max.max(d);
+            match f {
+                Formula::True | Formula::False | Formula::Pred { .. } => {}
+                Formula::Not(g) | Formula::Always(_, _, g) | Formula::Eventually(_, _, g) => {
+                    stack.push((g, d + 1))
+                }
+                Formula::And(g, h)
+                | Formula::Or(g, h)
+                | Formula::Implies(g, h)
+                | Formula::Until(_, _, g, h) => {
+                    stack.push((g, d + 1));
+                    stack.push((h, d + 1));
+                }
+            }
+        }
+        max
+    }
+
     /// Samples after k that the value at k depends on.
     pub fn horizon(&self) -> u64 {
         match self {
@@ -106,17 +129,6 @@ impl Formula {
             Formula::And(a, b) | Formula::Or(a, b) | Formula::Implies(a, b) => a.horizon().max(b.horizon()),
             Formula::Always(_, b, f) | Formula::Eventually(_, b, f) => b.saturating_add(f.horizon()),
             Formula::Until(_, b, f, g) => b.saturating_add(f.horizon().max(g.horizon())),
-        }
-    }
-
-    /// Nesting depth (a predicate has depth 1).
-    pub fn depth(&self) -> usize {
-        match self {
-            Formula::True | Formula::False | Formula::Pred { .. } => 1,
-            Formula::Not(f) | Formula::Always(_, _, f) | Formula::Eventually(_, _, f) => 1 + f.depth(),
-            Formula::And(a, b) | Formula::Or(a, b) | Formula::Implies(a, b) | Formula::Until(_, _, a, b) => {
-                1 + a.depth().max(b.depth())
-            }
         }
     }
 }

@@ -137,6 +137,11 @@ fn bound(b: u64) -> usize {
 
 /// Binds `f`: names resolve to a trace column (position in `columns`) or a parameter.
 pub(crate) fn compile(f: &Formula, columns: &[String], params: &Params) -> Result<Program> {
+    // Compiling recurses over the tree: a tree deeper than the parser accepts (built in code)
+    // is refused rather than allowed to exhaust the stack.
+    if f.depth() > crate::parser::MAX_DEPTH {
+        return Err(crate::Error::TooDeep { offset: 0, max: crate::parser::MAX_DEPTH });
+    }
     let mut ops = Vec::new();
     emit(f, columns, params, &mut ops)?;
     Ok(Program { ops, columns: columns.len() })

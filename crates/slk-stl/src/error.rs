@@ -2,6 +2,7 @@
 
 /// Everything that can go wrong parsing or evaluating a formula, naming what and where.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// The text is not a formula: the byte offset, what was expected there and what was found.
     #[error("parse error at byte {offset}: expected {expected}, found {found}")]
@@ -12,6 +13,14 @@ pub enum Error {
         expected: &'static str,
         /// What the text has there.
         found: String,
+    },
+    /// The formula nests deeper than the parser accepts.
+    #[error("formula too deep at byte {offset}: more than {max} levels of nesting and chained operators")]
+    TooDeep {
+        /// Byte offset where the limit was passed.
+        offset: usize,
+        /// The limit.
+        max: usize,
     },
     /// Temporal bounds with a > b.
     #[error("bad bounds [{a},{b}] at byte {offset}: need a <= b")]

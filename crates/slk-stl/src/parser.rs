@@ -166,6 +166,7 @@ fn lex(text: &str) -> Result<Vec<(usize, Tok)>> {
 struct Parser {
     toks: Vec<(usize, Tok)>,
     pos: usize,
+    depth: usize,
 }
 
 fn is_kw(t: &Tok, words: &[&str]) -> bool {
@@ -210,45 +211,79 @@ impl Parser {
         }
     }
 
+    /// One level deeper in the parser's recursion (and in the tree); an error well before the
+    /// stack could run out. The tree's own height is checked against [`MAX_DEPTH`] at the end.
+    fn enter(&mut self) -> Result<()> {
+        self.depth += 1;
+        if self.depth > 2 * MAX_DEPTH + 4 {
+            return Err(Error::TooDeep { offset: self.offset(), max: MAX_DEPTH });
+        }
+        Ok(())
+    }
+
     fn formula(&mut self) -> Result<Formula> {
+        self.enter()?;
         let lhs = self.or()?;
-        if *self.peek() == Tok::Arrow {
+        let f = if *self.peek() == Tok::Arrow {
             self.bump();
             let rhs = self.formula()?;
-            return Ok(Formula::Implies(Box::new(lhs), Box::new(rhs)));
+            Formula::Implies(Box::new(lhs), Box::new(rhs))
+        } else {
+            lhs
+        };
+        self.depth -= 1;
+        Ok(f)
+    }
+
+    /// A left-associated chain of binary operators: each link is one level deeper.
+    fn chain(
+        &mut self,
+        at_op: fn(&Parser) -> bool,
+        operand: fn(&mut Parser) -> Result<Formula>,
+        join: fn(&mut Parser, Formula) -> Result<Formula>,
+    ) -> Result<Formula> {
+        let base = self.depth;
+        let mut f = operand(self)?;
+        while at_op(self) {
+            self.enter()?;
+            f = join(self, f)?;
         }
-        Ok(lhs)
+        self.depth = base;
+        Ok(f)
     }
 
     fn or(&mut self) -> Result<Formula> {
-        let mut f = self.and()?;
-        while *self.peek() == Tok::OrOr || is_kw(self.peek(), &["or"]) {
-            self.bump();
-            let g = self.and()?;
-            f = Formula::Or(Box::new(f), Box::new(g));
-        }
-        Ok(f)
+        self.chain(
+            |p| *p.peek() == Tok::OrOr || is_kw(p.peek(), &["or"]),
+            Parser::and,
+            |p, f| {
+                p.bump();
+                Ok(Formula::Or(Box::new(f), Box::new(p.and()?)))
+            },
+        )
     }
 
     fn and(&mut self) -> Result<Formula> {
-        let mut f = self.until()?;
-        while *self.peek() == Tok::AndAnd || is_kw(self.peek(), &["and"]) {
-            self.bump();
-            let g = self.until()?;
-            f = Formula::And(Box::new(f), Box::new(g));
-        }
-        Ok(f)
+        self.chain(
+            |p| *p.peek() == Tok::AndAnd || is_kw(p.peek(), &["and"]),
+            Parser::until,
+            |p, f| {
+                p.bump();
+                Ok(Formula::And(Box::new(f), Box::new(p.until()?)))
+            },
+        )
     }
 
     fn until(&mut self) -> Result<Formula> {
-        let mut f = self.unary()?;
-        while self.at_temporal("until", "U") {
-            self.bump();
-            let (a, b) = self.bounds()?;
-            let g = self.unary()?;
-            f = Formula::Until(a, b, Box::new(f), Box::new(g));
-        }
-        Ok(f)
+        self.chain(
+            |p| p.at_temporal("until", "U"),
+            Parser::unary,
+            |p, f| {
+                p.bump();
+                let (a, b) = p.bounds()?;
+                Ok(Formula::Until(a, b, Box::new(f), Box::new(p.unary()?)))
+            },
+        )
     }
 
     fn bounds(&mut self) -> Result<(u64, u64)> {
@@ -275,6 +310,13 @@ impl Parser {
     }
 
     fn unary(&mut self) -> Result<Formula> {
+        self.enter()?;
+        let f = self.unary_inner();
+        self.depth -= 1;
+        f
+    }
+
+    fn unary_inner(&mut self) -> Result<Formula> {
         let t = self.peek().clone();
         if t == Tok::Bang || is_kw(&t, &["not"]) {
             self.bump();
@@ -379,12 +421,20 @@ impl Parser {
     }
 }
 
-/// Parses a formula from its text form.
+/// The deepest formula tree [`parse`] accepts (nesting of parentheses and unary operators
+/// plus the links of each operator chain).
+pub const MAX_DEPTH: usize = 500;
+
+/// Parses a formula from its text form; deeper than [`MAX_DEPTH`] is an error.
 pub fn parse(text: &str) -> Result<Formula> {
-    let mut p = Parser { toks: lex(text)?, pos: 0 };
+    let mut p = Parser { toks: lex(text)?, pos: 0, depth: 0 };
     let f = p.formula()?;
     if *p.peek() != Tok::End {
         return p.err("end of input (an operator or `)` is missing or extra)");
+    }
+    // A chain's first operand is parsed before its links are counted: check the tree itself.
+    if f.depth() > MAX_DEPTH {
+        return Err(Error::TooDeep { offset: 0, max: MAX_DEPTH });
     }
     Ok(f)
 }
@@ -419,6 +469,30 @@ mod tests {
         let text = f.to_string();
         assert_eq!(text, "-2 * p + beta * v - 0.5 >= x[1] - beta");
         assert_eq!(parse(&text).unwrap(), f);
+    }
+
+    #[test]
+    fn hostile_nesting_and_chains_are_errors_not_stack_overflows() {
+        for text in [
+            format!("{}x > 0{}", "(".repeat(5_400), ")".repeat(5_400)),
+            format!("{}x > 0", "!".repeat(20_000)),
+            format!("{}x > 0", "always[0,1] ".repeat(20_000)),
+            vec!["x > 0"; 19_500].join(" && "),
+            vec!["x > 0"; 19_500].join(" || "),
+            vec!["x > 0"; 19_500].join(" until[0,1] "),
+            format!("{}x > 0{}", "(x > 0 -> ".repeat(3_000), ")".repeat(3_000)),
+            // The chain's first operand is deep, the links make the tree deeper than either.
+            format!("{}x > 0 && {}", "!".repeat(300), vec!["x > 0"; 300].join(" && ")),
+        ] {
+            match parse(&text) {
+                Err(Error::TooDeep { max, .. }) => assert_eq!(max, MAX_DEPTH),
+                other => panic!("{}: {:?}", &text[..40], other.map(|f| f.depth())),
+            }
+        }
+        // The limit is generous for real rules, and exact at the boundary for a chain.
+        let ok = vec!["x > 0"; MAX_DEPTH].join(" && ");
+        assert_eq!(parse(&ok).unwrap().depth(), MAX_DEPTH);
+        assert!(parse(&vec!["x > 0"; MAX_DEPTH + 1].join(" && ")).is_err());
     }
 
     #[test]
