@@ -2,6 +2,7 @@
 
 /// Everything that can go wrong in slk-channel, naming the bad field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A parameter is out of its valid range or not finite.
     #[error("invalid link parameter `{field}` = {value}: {reason}")]

@@ -40,6 +40,13 @@ impl Quantization {
             }
             check("quantization.lo", lo, true, "must be finite")?;
             check("quantization.hi", hi, hi > lo, "must be finite and > lo")?;
+            // The step (hi − lo) / levels must be a finite, positive number.
+            check(
+                "quantization.hi",
+                hi,
+                (hi - lo).is_finite(),
+                "hi − lo must be finite (|hi|, |lo| ≲ 8.9e307)",
+            )?;
         }
         Ok(())
     }
@@ -123,5 +130,11 @@ mod tests {
         assert_eq!(Quantization::F32.apply(0.1), f64::from(0.1f32));
         assert!(Quantization::Uniform { bits: 0, lo: 0.0, hi: 1.0 }.validate().is_err());
         assert!(Quantization::Uniform { bits: 8, lo: 1.0, hi: 1.0 }.validate().is_err());
+        // A range too wide for a finite step is refused (it used to decode to NaN).
+        let wide = Quantization::Uniform { bits: 8, lo: -1e308, hi: 1e308 };
+        assert!(wide.validate().unwrap_err().to_string().contains("quantization.hi"));
+        let ok = Quantization::Uniform { bits: 8, lo: -1e307, hi: 1e307 };
+        ok.validate().unwrap();
+        assert!(ok.apply(3.0e306).is_finite());
     }
 }

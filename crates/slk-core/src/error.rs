@@ -4,6 +4,7 @@ use core::fmt;
 
 /// Everything that can go wrong loading a model or calling it, naming what and where.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ModelError {
     /// The bytes end before the header, or before the length the header states.
     Truncated {

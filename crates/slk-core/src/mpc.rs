@@ -117,6 +117,7 @@ impl MpcStatus {
 
 /// Set-up errors: bad dimensions or values, or a solver that refused the problem.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum MpcError {
     /// A matrix or vector has the wrong length.
     Length {

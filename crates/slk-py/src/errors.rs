@@ -1,41 +1,70 @@
-//! Rust errors as the exceptions of `slk.errors`: `InvalidValue` (a `ValueError`) for bad
-//! values, `FileError` (an `OSError`) for files, both subclasses of `slk.SlkError`.
+//! Rust errors as the exceptions of `slk`: `InvalidValue` (a `ValueError`) for bad values,
+//! `FileError` (an `OSError`) for files, both subclasses of `slk.SlkError`. The classes are
+//! made when the extension module initialises, so raising one can never fail to import.
 
+use pyo3::exceptions::{PyException, PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::PyType;
+use pyo3::types::{PyDict, PyTuple, PyType};
 
+static SLK: PyOnceLock<Py<PyType>> = PyOnceLock::new();
 static INVALID: PyOnceLock<Py<PyType>> = PyOnceLock::new();
 static FILE: PyOnceLock<Py<PyType>> = PyOnceLock::new();
 
-fn class<'py>(
-    py: Python<'py>,
-    cell: &'static PyOnceLock<Py<PyType>>,
-    name: &str,
-) -> PyResult<Bound<'py, PyType>> {
-    let t = cell.get_or_try_init(py, || -> PyResult<Py<PyType>> {
-        let m = py.import("slk.errors")?;
-        Ok(m.getattr(name)?.cast_into::<PyType>()?.unbind())
+fn make<'py>(py: Python<'py>, name: &str, bases: Bound<'py, PyTuple>, doc: &str) -> PyResult<Py<PyType>> {
+    let ns = PyDict::new(py);
+    ns.set_item("__doc__", doc)?;
+    ns.set_item("__module__", "slk.errors")?;
+    let t = py.get_type::<PyType>().call1((name, bases, ns))?;
+    Ok(t.cast_into::<PyType>()?.unbind())
+}
+
+/// Creates the three classes and adds them to the module `m`.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    let slk = SLK.get_or_try_init(py, || {
+        make(
+            py,
+            "SlkError",
+            PyTuple::new(py, [py.get_type::<PyException>()])?,
+            "Base class of every error slk raises.",
+        )
     })?;
-    Ok(t.bind(py).clone())
+    let invalid = INVALID.get_or_try_init(py, || {
+        let bases = PyTuple::new(py, [slk.bind(py).clone(), py.get_type::<PyValueError>()])?;
+        make(
+            py,
+            "InvalidValue",
+            bases,
+            "A bad value: wrong shape or dtype, a NaN, a bad formula, a damaged model file, a bad config.",
+        )
+    })?;
+    let file = FILE.get_or_try_init(py, || {
+        let bases = PyTuple::new(py, [slk.bind(py).clone(), py.get_type::<PyOSError>()])?;
+        make(py, "FileError", bases, "A file could not be read or written.")
+    })?;
+    m.add("SlkError", slk.bind(py))?;
+    m.add("InvalidValue", invalid.bind(py))?;
+    m.add("FileError", file.bind(py))?;
+    Ok(())
 }
 
-/// A `slk.errors.InvalidValue` (subclass of `ValueError` and `slk.SlkError`) with `msg`.
+fn raise(cell: &'static PyOnceLock<Py<PyType>>, msg: String) -> PyErr {
+    Python::attach(|py| match cell.get(py) {
+        Some(t) => PyErr::from_type(t.bind(py).clone(), msg),
+        // Unreachable once the module is initialised; a plain ValueError rather than a panic.
+        None => PyValueError::new_err(msg),
+    })
+}
+
+/// A `slk.InvalidValue` (subclass of `ValueError` and `slk.SlkError`) with `msg`.
 pub fn invalid(msg: impl Into<String>) -> PyErr {
-    let msg = msg.into();
-    Python::attach(|py| match class(py, &INVALID, "InvalidValue") {
-        Ok(t) => PyErr::from_type(t, msg),
-        Err(e) => e,
-    })
+    raise(&INVALID, msg.into())
 }
 
-/// A `slk.errors.FileError` (subclass of `OSError` and `slk.SlkError`) with `msg`.
+/// A `slk.FileError` (subclass of `OSError` and `slk.SlkError`) with `msg`.
 pub fn file(msg: impl Into<String>) -> PyErr {
-    let msg = msg.into();
-    Python::attach(|py| match class(py, &FILE, "FileError") {
-        Ok(t) => PyErr::from_type(t, msg),
-        Err(e) => e,
-    })
+    raise(&FILE, msg.into())
 }
 
 /// Maps any displayable error to `InvalidValue`, prefixed with where it happened.

@@ -16,6 +16,7 @@ mod train;
 /// The extension module.
 #[pymodule]
 fn _slk(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::register(m)?;
     m.add_class::<sim::CartPole>()?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_class::<link::Link>()?;

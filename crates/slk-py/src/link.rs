@@ -34,6 +34,14 @@ impl Link {
     fn new(py: Python<'_>, snr_db: f64, seed: u64, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let mut p = match params {
             Some(d) => {
+                // JSON has no NaN or infinity: name a non-finite number's field here.
+                for (k, v) in d.iter() {
+                    if let Ok(x) = v.extract::<f64>()
+                        && !x.is_finite()
+                    {
+                        return Err(invalid(format!("link parameter `{k}` must be finite, got {x}")));
+                    }
+                }
                 let json = py.import("json")?.call_method1("dumps", (d,))?.extract::<String>()?;
                 serde_json::from_str::<LinkParams>(&json).map_err(value("link parameters"))?
             }

@@ -72,7 +72,7 @@ impl CartPole {
             return Err(invalid(format!("`u` must be finite, got {u}")));
         }
         let x = vector(x, "x", 4)?;
-        let next = self.rf.plant.step(&[x[0], x[1], x[2], x[3]], u);
+        let next = self.rf.plant.try_step(&[x[0], x[1], x[2], x[3]], u).map_err(value("CartPole.step"))?;
         Ok(Array1::from(next.to_vec()).into_pyarray(py))
     }
 
@@ -105,8 +105,14 @@ pub fn simulate<'py>(
     seed: u64,
     explore: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    if trajectories == 0 || trajectories > 1_000_000 {
-        return Err(invalid(format!("`trajectories` must be in 1..=1000000, got {trajectories}")));
+    // 252 states × 4 values and 251 inputs of 8 bytes, held twice (data set and arrays).
+    const MAX_TRAJECTORIES: usize = 20_000;
+    if trajectories == 0 || trajectories > MAX_TRAJECTORIES {
+        let gb = trajectories as f64 * (252.0 * 4.0 + 251.0) * 8.0 * 2.0 / 1e9;
+        return Err(invalid(format!(
+            "`trajectories` must be in 1..={MAX_TRAJECTORIES} (about 0.4 GB), got {trajectories} \
+             (about {gb:.1} GB); simulate in chunks with distinct seeds for more"
+        )));
     }
     let s = scenario(system)?;
     let cfg = DatasetConfig { trajectories, train_frac: 1.0, validation_frac: 0.0, explore };

@@ -2,6 +2,7 @@
 
 /// Everything that can go wrong in slk-sim, naming the bad field or position.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A parameter is out of its valid range or not finite.
     #[error("invalid parameter `{field}` = {value}: {reason}")]

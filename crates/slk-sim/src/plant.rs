@@ -53,6 +53,10 @@ pub struct CartPole {
     u_max: f64,
 }
 
+/// Names of the state's components in errors.
+const STATE_FIELDS: [&str; 4] =
+    ["x[0] (cart position)", "x[1] (cart velocity)", "x[2] (pole angle)", "x[3] (angular velocity)"];
+
 impl CartPole {
     /// Builds the plant; errors if the sampling configuration is invalid.
     pub fn new(params: CartPoleParams, config: SimConfig) -> Result<Self> {
@@ -94,6 +98,23 @@ impl CartPole {
             y = rk4_step(&f, &y, self.h);
         }
         y
+    }
+
+    /// [`CartPole::step`] for inputs from outside: a non-finite state or input, or a finite one
+    /// whose step overflows (e.g. an angular velocity of 1e200), is an error naming which.
+    pub fn try_step(&self, x: &State, u: f64) -> Result<State> {
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(Error::InvalidParam {
+                field: STATE_FIELDS[i],
+                value: x[i],
+                reason: "must be finite",
+            });
+        }
+        if !u.is_finite() {
+            return Err(Error::InvalidParam { field: "u", value: u, reason: "must be finite" });
+        }
+        let y = self.step(x, u);
+        if y.iter().all(|v| v.is_finite()) { Ok(y) } else { Err(Error::Diverged { step: 1 }) }
     }
 
     /// One sampling period with process noise `N(0, σ_s² I)` added at its end.

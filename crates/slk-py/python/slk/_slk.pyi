@@ -25,7 +25,19 @@ __all__ = [
     "train",
     "default_config",
     "__version__",
+    "SlkError",
+    "InvalidValue",
+    "FileError",
 ]
+
+class SlkError(Exception):
+    """Base class of every error slk raises."""
+
+class InvalidValue(SlkError, ValueError):
+    """A bad value: wrong shape or dtype, a NaN, a bad formula, a damaged model file, a bad config."""
+
+class FileError(SlkError, OSError):
+    """A file could not be read or written."""
 
 @final
 class CartPole:

@@ -1,16 +1,9 @@
-"""Exceptions of slk: every error the Rust core reports is an ``SlkError``."""
+"""Exceptions of slk: every error the Rust core reports is an ``SlkError``.
 
+The classes are created by the extension module when it loads (so raising one never needs an
+import that could fail) and re-exported here.
+"""
 
-class SlkError(Exception):
-    """Base class of every error slk raises."""
-
-
-class InvalidValue(SlkError, ValueError):
-    """A bad value: wrong shape or dtype, a NaN, a bad formula, a damaged model file, a bad config."""
-
-
-class FileError(SlkError, OSError):
-    """A file could not be read or written."""
-
+from slk._slk import FileError, InvalidValue, SlkError
 
 __all__ = ["SlkError", "InvalidValue", "FileError"]

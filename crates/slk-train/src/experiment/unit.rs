@@ -195,10 +195,28 @@ pub struct UnitResult {
     pub unit: Unit,
     /// One entry per system, in config order.
     pub systems: Vec<SystemResult>,
-    /// Wall-clock seconds the unit took.
+    /// Wall-clock seconds the unit took (not in the unit's file, which must be the same bits
+    /// on every run: the run folder's `timings/` holds it).
+    #[serde(skip)]
     pub seconds: f64,
-    /// Seconds per stage (data, phase 1, shared, phase 2, individual, evaluation, control).
+    /// Seconds per stage (data, phase 1, shared, phase 2, individual, evaluation, control);
+    /// in `timings/` like [`UnitResult::seconds`].
+    #[serde(skip)]
     pub stage_seconds: Vec<(String, f64)>,
+}
+
+/// Removes the temporary files (`.NAME.tmpPID`) a killed writer left in `dir`.
+fn remove_stale_temporaries(dir: &Path) -> Result<()> {
+    let io = |e: std::io::Error| Error::Io { path: dir.display().to_string(), source: e };
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let path = entry.map_err(io)?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if name.starts_with('.') && name.contains(".tmp") && path.is_file() {
+            std::fs::remove_file(&path)
+                .map_err(|e| Error::Io { path: path.display().to_string(), source: e })?;
+        }
+    }
+    Ok(())
 }
 
 /// Where a run writes, and what it has.
@@ -242,8 +260,11 @@ impl Experiment {
             create_dir(out)?;
             write_atomic(&saved, config.to_toml().as_bytes())?;
         }
-        for sub in ["units", "models"] {
+        for sub in ["units", "models", "timings"] {
             create_dir(&out.join(sub))?;
+            if resume {
+                remove_stale_temporaries(&out.join(sub))?;
+            }
         }
         Ok(Experiment { config, out: out.to_path_buf() })
     }
@@ -252,7 +273,18 @@ impl Experiment {
         self.out.join("units").join(format!("{}.json", u.name()))
     }
 
+    /// A finished unit's file, or why it cannot be used (unreadable, damaged, another unit).
+    fn read_unit(path: &Path, u: &Unit) -> std::result::Result<UnitResult, String> {
+        let text = read_text(path).map_err(|e| e.to_string())?;
+        let r: UnitResult = serde_json::from_str(&text).map_err(|e| format!("damaged unit file ({e})"))?;
+        if r.unit != *u {
+            return Err(format!("the file holds unit {}", r.unit.name()));
+        }
+        Ok(r)
+    }
+
     /// Runs every unit not yet on disk, on the config's threads; returns all results in order.
+    /// A unit file that cannot be read back is named on stderr and its unit computed again.
     pub fn run(&self, progress: &(dyn Fn(&Progress) + Sync)) -> Result<Vec<UnitResult>> {
         let all = units(&self.config);
         let total = all.len();
@@ -261,16 +293,17 @@ impl Experiment {
         let mut todo = Vec::new();
         for (i, u) in all.iter().enumerate() {
             let path = self.unit_path(u);
-            if path.exists()
-                && let Ok(text) = read_text(&path)
-                && let Ok(r) = serde_json::from_str::<UnitResult>(&text)
-                && r.unit == *u
-            {
-                results.lock().expect("no worker panics")[i] = Some(r);
-                let n = done.fetch_add(1, Ordering::SeqCst) + 1;
-                progress(&Progress { done: n, total, unit: *u, resumed: true });
-            } else {
-                todo.push(i);
+            match path.exists().then(|| Self::read_unit(&path, u)) {
+                Some(Ok(r)) => {
+                    results.lock().expect("no worker panics")[i] = Some(r);
+                    let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+                    progress(&Progress { done: n, total, unit: *u, resumed: true });
+                }
+                Some(Err(why)) => {
+                    eprintln!("slk-train: warning: {}: {why}; computing the unit again", path.display());
+                    todo.push(i);
+                }
+                None => todo.push(i),
             }
         }
         let threads = match self.config.threads {
@@ -291,6 +324,10 @@ impl Experiment {
                         let outcome = run_unit(&self.config, &u, i == 0, Some(&self.out.join("models")))
                             .and_then(|r| {
                                 let json = serde_json::to_string(&r).expect("results serialise");
+                                let timing =
+                                    serde_json::json!({ "seconds": r.seconds, "stages": r.stage_seconds });
+                                let tpath = self.out.join("timings").join(format!("{}.json", u.name()));
+                                write_atomic(&tpath, timing.to_string().as_bytes())?;
                                 write_atomic(&self.unit_path(&u), json.as_bytes())?;
                                 Ok(r)
                             });

@@ -167,8 +167,6 @@ pub struct Report {
     pub findings: Vec<String>,
     /// How we read the paper's open points (docs/protocol.md).
     pub interpretations: Vec<String>,
-    /// Sum of the units' wall-clock seconds.
-    pub unit_seconds: f64,
 }
 
 /// The readings of the paper's open points that this experiment implements.
@@ -229,7 +227,6 @@ impl Report {
             headline: heads,
             findings,
             interpretations: INTERPRETATIONS.iter().map(|s| s.to_string()).collect(),
-            unit_seconds: units.iter().map(|u| u.seconds).sum(),
         }
     }
 
@@ -240,7 +237,7 @@ impl Report {
         let _ = writeln!(s, "# slk-train report\n");
         let _ = writeln!(
             s,
-            "Systems {:?} (reference {}), d ∈ {:?}, SNR ∈ {:?} dB, seeds {:?}, L5 weights {:?}; {} trajectories per system, phase 2 on {}; {} closed-loop episodes per controller. Units took {:.0} s of compute in all. Values are mean ± std over seeds.\n",
+            "Systems {:?} (reference {}), d ∈ {:?}, SNR ∈ {:?} dB, seeds {:?}, L5 weights {:?}; {} trajectories per system, phase 2 on {}; {} closed-loop episodes per controller. Values are mean ± std over seeds (the run's timings are in `timings/`).\n",
             c.systems,
             c.reference,
             c.latent_dims,
@@ -250,7 +247,6 @@ impl Report {
             c.trajectories,
             c.adapt_trajectories(),
             c.control.episodes,
-            self.unit_seconds
         );
         let _ = writeln!(s, "## Headline ratios (d = 2, 15 dB; L5 = 0 is the paper's set-up)\n");
         let _ = writeln!(s, "| quantity | against | ours | paper |\n|---|---|---|---|");
