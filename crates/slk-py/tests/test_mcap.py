@@ -42,9 +42,12 @@ def test_mcap_topics_schemas_and_counts(quick_run) -> None:
         channels = summary.channels.values()
         assert all(c.message_encoding == "json" for c in channels)
         topics = {c.topic for c in channels}
-        # The first unit (L5 = 0): proposed, per-system, individual and shared with both
-        # controllers, and the DMDc floor, on every system.
-        combos = [f"{m}/{k}" for m in ("proposed", "proposed-per-system", "individual", "shared") for k in ("latent-mpc", "decoded-lqr")]
+        # The first unit (L5 = 0): proposed, the other normalisation reading, individual and
+        # shared with both controllers, and the DMDc floor, on every system.
+        other = {"per-system": "proposed-reference", "reference": "proposed-per-system"}[
+            report["config"]["lsk"]["normalisation"]
+        ]
+        combos = [f"{m}/{k}" for m in ("proposed", other, "individual", "shared") for k in ("latent-mpc", "decoded-lqr")]
         combos.append("dmdc/dmdc-mpc")
         expected = {f"/system{i}/{c}/{s}" for i in range(1, 6) for c in combos for s in SUFFIXES}
         first_goal = report["config"]["goal_weights"][0]
