@@ -46,10 +46,49 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let (rho_cl, k) = (c.latent_mpc_radius, c.latent_mpc_gain);
             let lqr = s.rule_follower()?.lqr.gain();
             println!(
-                "|   | latent MPC near x*: ρ(A_d + B_d K_x) = {rho_cl:.3}, K_x = {k:.2?}, LQR −K = {:.2?} |",
+                "|   | latent MPC near x*: ρ(A_d + B_d K_x) = {rho_cl:.3} (planning with the true pair: {:.3}), K_x = {k:.2?}, LQR −K = {:.2?} |",
+                true_pair_radius(&m, &s)?,
                 lqr.map(|v| -v)
             );
         }
     }
     Ok(())
+}
+
+/// The latent MPC's local gain when it plans with the plant's true linearisation seen through
+/// the encoder (`J A_d J⁻¹`, `J B_d`) instead of the model's pair: isolates the model's
+/// dynamics from the cost and the coordinates.
+fn true_pair_radius(m: &slk_core::Model, s: &Scenario) -> Result<f64, Box<dyn std::error::Error>> {
+    use slk_core::mpc::{Mpc, MpcConfig, Terminal};
+    let rf = s.rule_follower()?;
+    let xs = s.setpoint();
+    let (ad, bd) = rf.plant.linearize_upright();
+    let j = slk_train::eval::encoder_jacobian(m, &xs)?;
+    let d = j.nrows();
+    let pinv = j.clone().pseudo_inverse(1e-12).map_err(|e| e.to_string())?;
+    let ad = nalgebra::DMatrix::from_fn(4, 4, |i, k| ad[(i, k)]);
+    let bd = nalgebra::DMatrix::from_fn(4, 1, |i, _| bd[i]);
+    let a = &j * &ad * &pinv;
+    let b = &j * &bd;
+    let q_z = slk_train::eval::encoder_weight(m, &xs, &[1.0, 0.1, 10.0, 0.1])?;
+    let cfg = MpcConfig { horizon: 20, r: 1e-3, terminal: Terminal::Riccati, ..Default::default() };
+    let av: Vec<f64> = (0..d * d).map(|k| a[(k / d, k % d)]).collect();
+    let bv: Vec<f64> = (0..d).map(|k| b[(k, 0)]).collect();
+    let mut mpc = Mpc::new(&av, &bv, &q_z, d, 1, cfg)?;
+    let mut z = vec![0f32; d];
+    m.encode(&xs.map(|v| v as f32), &mut z)?;
+    let zs: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
+    mpc.set_target(&zs)?;
+    let mut k = [0.0; 4];
+    let u0 = mpc.step(&zs, &[0.0])?.u[0];
+    for jx in 0..4 {
+        let mut x = xs;
+        x[jx] += 1e-3;
+        m.encode(&x.map(|v| v as f32), &mut z)?;
+        let zf: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
+        k[jx] = (mpc.step(&zf, &[0.0])?.u[0] - u0) / 1e-3;
+    }
+    let (ad0, bd0) = rf.plant.linearize_upright();
+    let cl = ad0 + bd0 * nalgebra::RowVector4::from_row_slice(&k);
+    Ok(cl.complex_eigenvalues().iter().map(|c| c.norm()).fold(0.0, f64::max))
 }

@@ -53,6 +53,19 @@ pub enum TerminalCost {
     Riccati,
 }
 
+/// How the latent MPC weighs the latent error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatentWeight {
+    /// `Q_z = Jᵀ Q_x J` with J the decoder's Jacobian at z* (default).
+    #[default]
+    Decoder,
+    /// `Q_z = J⁺ᵀ Q_x J⁺` with J the encoder's Jacobian at x*: the state cost as the latent the
+    /// sensor sends sees it. Measured (d = 4, 15 dB, seed 0): the latent MPC's local gain moves
+    /// by under 5 %; the failing loops stay unstable, so this is not the cause.
+    Encoder,
+}
+
 /// Where the latent MPC steers each step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -91,6 +104,8 @@ pub struct ControlConfig {
     /// measured, d = 4, 15 dB, seeds 0–1: latent MPC on system 1 scores 1.0 with it at N = 5
     /// and 20, against 0.0 and 0.5 with the stage weight of docs/control.md, which needs N ≥ 30).
     pub terminal: TerminalCost,
+    /// How the latent MPC weighs the latent error (default through the decoder's Jacobian).
+    pub latent_weight: LatentWeight,
     /// Where the latent MPC steers (default z*, fixed).
     pub latent_target: LatentTarget,
     /// Planned inputs per downlink packet, M (default 10; 1 is the loop without a buffer).
@@ -115,6 +130,7 @@ impl Default for ControlConfig {
             on_loss: OnLoss::Hold,
             mpc_tol_gap: 1e-6,
             terminal: TerminalCost::Riccati,
+            latent_weight: LatentWeight::Decoder,
             latent_target: LatentTarget::Fixed,
             packet_inputs: 10,
             ack: true,
@@ -207,9 +223,10 @@ pub struct ControlSummary {
     /// Periods in which the actuator played a buffered input because the packet was lost.
     #[serde(default)]
     pub buffered_steps: u64,
-    /// Closed-loop prediction error (percent of the reference episodes' state range) at 10
-    /// and 20 steps: from the controller's estimate at k, its model rolled forward under the
-    /// inputs the actuator then applied, against the plant's state at k + 10 and k + 20.
+    /// Closed-loop prediction error (percent of the reference episodes' state range; median
+    /// over every start of every episode) at 10 and 20 steps: from the controller's estimate at
+    /// k, its model rolled forward under the inputs the actuator then applied, against the
+    /// plant's state at k + 10 and k + 20.
     #[serde(default)]
     pub loop_prediction_error: [Option<f64>; 2],
     /// Controller solves that fell back to the previous input.
@@ -395,28 +412,59 @@ fn controller_label(c: &Controller<'_>) -> &'static str {
     }
 }
 
-/// The closed-loop prediction error at `depth`: `100 · sqrt(mean_k ‖x̃_{k+depth} − x_{k+depth}‖²)
-/// / range`, where `roll(k, u_k..u_{k+depth−1})` is the controller's prediction from its
-/// estimate at k under the inputs applied; starts whose estimate is missing (`roll` gives
-/// `None`) or whose prediction is not finite are skipped. `None` when no start counts.
-pub fn loop_prediction_error(
+/// The closed-loop prediction error at `depth`, one value per start k:
+/// `100 · ‖x̃_{k+depth} − x_{k+depth}‖ / range`, where `roll(k, u_k..u_{k+depth−1})` is the
+/// controller's prediction from its estimate at k under the inputs applied; starts whose
+/// estimate is missing (`roll` gives `None`) or whose prediction is not finite are skipped.
+pub fn loop_prediction_errors(
     states: &[State],
     applied: &[f64],
     depth: usize,
     range: f64,
     mut roll: impl FnMut(usize, &[f64]) -> Option<State>,
-) -> Option<(f64, usize)> {
-    let (mut sq, mut n) = (0.0, 0usize);
+) -> Vec<f64> {
+    let mut out = Vec::new();
+    if range <= 0.0 {
+        return out;
+    }
     for k in 0..applied.len().saturating_sub(depth - 1) {
         let Some(truth) = states.get(k + depth) else { break };
         let Some(pred) = roll(k, &applied[k..k + depth]) else { continue };
-        if !pred.iter().all(|v| v.is_finite()) {
-            continue;
+        let e = (0..4).map(|i| (pred[i] - truth[i]).powi(2)).sum::<f64>().sqrt();
+        if e.is_finite() {
+            out.push(100.0 * e / range);
         }
-        sq += (0..4).map(|i| (pred[i] - truth[i]).powi(2)).sum::<f64>();
-        n += 1;
     }
-    (n > 0 && range > 0.0).then(|| (100.0 * (sq / n as f64).sqrt() / range, n))
+    out
+}
+
+/// The median of `v` (None when empty): robust to the few starts of a failed episode whose
+/// states run to ±10⁶.
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+}
+
+/// The latent MPC of `model` towards `x_star` with the weight `cfg.latent_weight` asks for.
+pub fn latent_mpc(model: &Model, x_star: &State, cfg: &ControlConfig, mpc_cfg: MpcConfig) -> Result<Mpc> {
+    match cfg.latent_weight {
+        LatentWeight::Decoder => Ok(Mpc::for_model(model, &x_star.map(|v| v as f32), &cfg.q_x, mpc_cfg)?),
+        LatentWeight::Encoder => {
+            let d = model.dims().d;
+            let q_z = crate::eval::encoder_weight(model, x_star, &cfg.q_x)?;
+            let a: Vec<f64> = model.koopman_a().iter().map(|&v| f64::from(v)).collect();
+            let b: Vec<f64> = model.koopman_b().iter().map(|&v| f64::from(v)).collect();
+            let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, mpc_cfg)?;
+            let mut z_star = vec![0f32; d];
+            model.encode(&x_star.map(|v| v as f32), &mut z_star)?;
+            mpc.set_target(&z_star.iter().map(|&v| f64::from(v)).collect::<Vec<_>>())?;
+            Ok(mpc)
+        }
+    }
 }
 
 /// Runs `cfg.episodes` episodes of `scenario` with `controller` over a link of `link`.
@@ -458,7 +506,7 @@ pub fn run_control_recorded(
         ..Default::default()
     };
     let mut mpc = match controller {
-        Controller::LatentMpc(m) => Some(Mpc::for_model(m, &xs.map(|v| v as f32), &cfg.q_x, mpc_cfg)?),
+        Controller::LatentMpc(m) => Some(latent_mpc(m, &xs, cfg, mpc_cfg)?),
         Controller::DmdcMpc(m) => {
             let a: Vec<f64> = m.a.iter().flatten().copied().collect();
             let q: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { cfg.q_x[k / 5] } else { 0.0 }).collect();
@@ -598,7 +646,7 @@ pub fn run_control_recorded(
     summary.mpc_fast_steps = mpc.as_ref().map_or(0, Mpc::fast_steps);
     let range = state_range_of(&ideal_states);
     for (slot, depth) in summary.loop_prediction_error.iter_mut().zip(LOOP_DEPTHS) {
-        let (mut sq, mut count) = (0.0, 0usize);
+        let mut all = Vec::new();
         for (states, estimates, applied) in &episodes {
             let roll = |k: usize, us: &[f64]| -> Option<State> {
                 let est = estimates.get(k).filter(|v| !v.is_empty())?;
@@ -610,12 +658,9 @@ pub fn run_control_recorded(
                     }
                 })
             };
-            if let Some((v, c)) = loop_prediction_error(states, applied, depth, range, roll) {
-                sq += (v * range / 100.0).powi(2) * c as f64;
-                count += c;
-            }
+            all.extend(loop_prediction_errors(states, applied, depth, range, roll));
         }
-        *slot = (count > 0 && range > 0.0).then(|| 100.0 * (sq / count as f64).sqrt() / range);
+        *slot = median(all);
     }
     Ok(summary)
 }
@@ -684,11 +729,12 @@ mod tests {
             states.push(next);
         }
         let roll = |k: usize, us: &[f64]| Some(us.iter().fold(states[k], |x, &u| step(&x, u)));
-        let (e, n) = loop_prediction_error(&states, &applied, 10, 1.0, roll).unwrap();
-        assert_eq!(n, 51);
-        assert!(e < 1e-12, "{e}");
+        let e = loop_prediction_errors(&states, &applied, 10, 1.0, roll);
+        assert_eq!(e.len(), 51);
+        assert!(median(e).unwrap() < 1e-12);
         // A wrong model shows.
         let wrong = |k: usize, us: &[f64]| Some(us.iter().fold(states[k], |x, &u| step(&x, 0.5 * u)));
-        assert!(loop_prediction_error(&states, &applied, 10, 1.0, wrong).unwrap().0 > 0.1);
+        assert!(median(loop_prediction_errors(&states, &applied, 10, 1.0, wrong)).unwrap() > 0.1);
+        assert_eq!(median(vec![3.0, 1.0, 2.0, 1e300]), Some(2.5));
     }
 }

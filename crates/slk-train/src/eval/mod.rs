@@ -7,8 +7,8 @@ mod physics;
 
 pub use control::{
     Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, LOOP_DEPTHS,
-    LatentTarget, OnLoss, TerminalCost, episode_start, gauss_newton_target, loop_prediction_error,
-    run_control, run_control_recorded,
+    LatentTarget, LatentWeight, OnLoss, TerminalCost, episode_start, gauss_newton_target, latent_mpc,
+    loop_prediction_errors, run_control, run_control_recorded,
 };
 pub use nrmse::{Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, nrmse, state_range};
-pub use physics::{LinearCheck, least_squares_koopman, linear_check};
+pub use physics::{LinearCheck, encoder_jacobian, encoder_weight, least_squares_koopman, linear_check};

@@ -11,7 +11,7 @@ use slk_sim::{Scenario, Trajectory};
 
 use crate::error::{Error, Result};
 use crate::eval::{ControlConfig, TerminalCost};
-use slk_core::mpc::{Mpc, MpcConfig, Terminal};
+use slk_core::mpc::{MpcConfig, Terminal};
 
 /// The latent spectrum and input direction of a model against the true linearisation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,7 +42,7 @@ fn radius(m: &DMatrix<f64>) -> f64 {
 }
 
 /// The encoder's Jacobian at `x` (d × p) by central differences in f64 around f32 evaluations.
-fn encoder_jacobian(model: &Model, x: &[f64; 4]) -> Result<DMatrix<f64>> {
+pub fn encoder_jacobian(model: &Model, x: &[f64; 4]) -> Result<DMatrix<f64>> {
     let d = model.dims().d;
     let mut jac = DMatrix::zeros(d, 4);
     let (mut zp, mut zm) = (vec![0f32; d], vec![0f32; d]);
@@ -112,7 +112,7 @@ fn latent_mpc_gain(model: &Model, scenario: &Scenario, control: &ControlConfig) 
         },
         ..Default::default()
     };
-    let mut mpc = Mpc::for_model(model, &xs.map(|v| v as f32), &control.q_x, cfg)?;
+    let mut mpc = crate::eval::latent_mpc(model, &xs, control, cfg)?;
     let d = model.dims().d;
     let mut z = vec![0f32; d];
     let mut u_of = |x: &[f64; 4]| -> Result<f64> {
@@ -129,6 +129,18 @@ fn latent_mpc_gain(model: &Model, scenario: &Scenario, control: &ControlConfig) 
         *kj = (u_of(&x)? - u0) / h;
     }
     Ok(k)
+}
+
+/// The latent weight that makes the latent cost the state cost seen through the encoder:
+/// `Q_z = J⁺ᵀ diag(q_x) J⁺`, J = J_Ψ(x*) (d × p) and J⁺ its pseudo-inverse (p × d), so that
+/// `(z − z*)ᵀ Q_z (z − z*) ≈ (x − x*)ᵀ Q_x (x − x*)` for z = Ψ(x) near the target.
+pub fn encoder_weight(model: &Model, x_star: &[f64; 4], q_x: &[f64; 4]) -> Result<Vec<f64>> {
+    let j = encoder_jacobian(model, x_star)?;
+    let d = j.nrows();
+    let pinv = j.clone().pseudo_inverse(1e-12).map_err(|e| Error::Data(format!("encoder Jacobian: {e}")))?;
+    let q = DMatrix::from_diagonal(&DVector::from_column_slice(q_x));
+    let w = pinv.transpose() * q * &pinv;
+    Ok((0..d * d).map(|k| 0.5 * (w[(k / d, k % d)] + w[(k % d, k / d)])).collect())
 }
 
 /// The least-squares latent pair `z_{k+1} ≈ A z_k + B u_k` over `model`'s encoding of every
