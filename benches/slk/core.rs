@@ -41,18 +41,35 @@ pub fn bench(c: &mut Criterion) {
         for n in [10usize, 20, 50] {
             let MpcProblem { a, b, q_z, u_max, states } = mpc_problem(d);
             let cfg = MpcConfig { horizon: n, r: 1e-3, u_max, ..Default::default() };
+            // The interior-point solve on every step (the previous code path) and the default,
+            // whose exact fast path serves the steps where the bound does not bind.
+            let mut qp = Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { fast_path: false, ..cfg.clone() }).unwrap();
             let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, cfg).unwrap();
-            // Share of the benchmark's states whose first input sits on the bound.
-            let active =
-                states.iter().filter(|z| mpc.step(z, &[0.0]).unwrap().u[0].abs() >= u_max - 1e-6).count();
-            eprintln!("mpc d={d} N={n}: |u| bound active in {active} of {} steps", states.len());
-            let mut k = 0;
-            g.bench_function(BenchmarkId::new(format!("step_d{d}"), n), |bch| {
-                bch.iter(|| {
-                    k = (k + 1) % states.len();
-                    mpc.step(black_box(&states[k]), &[0.0]).unwrap().u[0]
+            // Share of the benchmark's states whose first input sits on the bound, the fast
+            // path's share, and its agreement with the QP.
+            let mut worst = 0.0f64;
+            let active = states
+                .iter()
+                .filter(|z| {
+                    let (u, v) = (mpc.step(z, &[0.0]).unwrap().u[0], qp.step(z, &[0.0]).unwrap().u[0]);
+                    worst = worst.max((u - v).abs());
+                    v.abs() >= u_max - 1e-6
                 })
-            });
+                .count();
+            eprintln!(
+                "mpc d={d} N={n}: |u| bound active in {active} of {} steps; fast path served {}; max |Δu| vs QP {worst:.1e}",
+                states.len(),
+                mpc.fast_steps()
+            );
+            for (name, m) in [("step_qp", &mut qp), ("step", &mut mpc)] {
+                let mut k = 0;
+                g.bench_function(BenchmarkId::new(format!("{name}_d{d}"), n), |bch| {
+                    bch.iter(|| {
+                        k = (k + 1) % states.len();
+                        m.step(black_box(&states[k]), &[0.0]).unwrap().u[0]
+                    })
+                });
+            }
         }
     }
     g.finish();

@@ -102,6 +102,30 @@ fn quick_run_report_is_complete_sane_and_resumable() {
         }
     }
     assert!(!json.headline.is_empty() && !json.findings.is_empty() && !json.interpretations.is_empty());
+    // The first screen: the claims with verdicts, then where the method is worth using.
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let head: Vec<&str> = md.lines().take(60).collect();
+    let at = |needle: &str| head.iter().position(|l| l.contains(needle));
+    let (claims, worth) =
+        (at("## Does the method work here?").unwrap(), at("### Where the method is worth using").unwrap());
+    assert!(claims < worth, "{head:#?}");
+    let rows = |from: usize, to: usize| {
+        head[from..to]
+            .iter()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| claim") && !l.starts_with("| SNR"))
+            .count()
+    };
+    assert_eq!(rows(claims, worth), json.claims.len());
+    assert!(json.claims.len() >= 3, "samples, prediction and control claims");
+    for c in &json.claims {
+        assert!(
+            head.iter().any(|l| l.contains(&c.claim) && l.contains(&format!("**{}**", c.verdict.words()))),
+            "{}",
+            c.claim
+        );
+    }
+    assert_eq!(json.worth_using.len(), 5 * cfg.snr_db.len());
+    assert!(rows(worth, head.len()) >= json.worth_using.len());
     assert_eq!(json, report);
     // Resume: remove one unit's file; only that unit is recomputed, and it comes back identical.
     let units: Vec<PathBuf> =

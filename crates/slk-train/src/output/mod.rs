@@ -1,6 +1,7 @@
 //! What a run writes: files (atomically), the report in Markdown and JSON, the plots and the
 //! MCAP log of the closed-loop episodes (features `plots` and `mcap`).
 
+mod claims;
 mod io;
 #[cfg(feature = "mcap")]
 mod mcap_log;
@@ -9,6 +10,7 @@ mod plots;
 mod report;
 mod run;
 
+pub use claims::{Claim, Verdict, WorthRow, claims, worth_using};
 pub use io::{create_dir, read_text, write_atomic};
 #[cfg(feature = "mcap")]
 pub use mcap_log::{SCHEMAS, write_episodes};

@@ -167,6 +167,12 @@ pub struct Report {
     pub findings: Vec<String>,
     /// How we read the paper's open points (docs/protocol.md).
     pub interpretations: Vec<String>,
+    /// The paper's three claims as measured here, at d = 2 and d = 4 (15 dB, L5 = 0).
+    #[serde(default)]
+    pub claims: Vec<crate::output::Claim>,
+    /// Per SNR and system, the best proposed configuration against the best floor.
+    #[serde(default)]
+    pub worth_using: Vec<crate::output::WorthRow>,
 }
 
 /// The readings of the paper's open points that this experiment implements.
@@ -227,7 +233,63 @@ impl Report {
             headline: heads,
             findings,
             interpretations: INTERPRETATIONS.iter().map(|s| s.to_string()).collect(),
+            claims: [2, 4]
+                .iter()
+                .flat_map(|&d| {
+                    crate::output::claims(units, config.reference, d, 15.0, config.control.packet_inputs)
+                })
+                .collect(),
+            worth_using: crate::output::worth_using(units),
         }
+    }
+
+    /// The first screen: the claims with verdicts and where the method is worth using.
+    fn first_screen(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "## Does the method work here?
+"
+        );
+        let _ = writeln!(
+            s,
+            "Training preset `{}`. The paper's three claims, ours as mean ± std over seeds:
+",
+            self.config.preset.name()
+        );
+        let _ = writeln!(s, "| claim | paper | ours | verdict | why |\n|---|---|---|---|---|");
+        for c in &self.claims {
+            let ours = c.ours.map_or("undefined".to_string(), |o| format!("{:.1} ± {:.1} %", o.mean, o.std));
+            let _ = writeln!(
+                s,
+                "| {} | {:.2} % | {ours} | **{}** | {} |",
+                c.claim,
+                c.paper,
+                c.verdict.words(),
+                c.reason
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\n### Where the method is worth using\n\nPer SNR and system, the best configuration of the proposed method (score as a fraction of the reference) against the best full-state floor (DMDc MPC); ✓ where it matches the floor within 0.05 or beats it, with a fraction of the floor's uplink bits.\n"
+        );
+        let _ = writeln!(
+            s,
+            "| SNR | system | best proposed configuration | score | floor | uplink kbit / episode (ours / floor) | |\n|---|---|---|---|---|---|---|"
+        );
+        for w in &self.worth_using {
+            let mark = if w.best_score >= w.floor_score - 0.05 { "✓" } else { "✗" };
+            let _ = writeln!(
+                s,
+                "| {} dB | {} | {} | {:.2} | {:.2} | {:.1} / {:.1} | {mark} |",
+                w.snr_db, w.system, w.best, w.best_score, w.floor_score, w.kbit.0, w.kbit.1
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nFigures: [NRMSE](plots/nrmse.png) · [samples](plots/samples.png) · [scores](plots/scores.png) (where plots were written).\n"
+        );
+        s
     }
 
     /// The report as Markdown.
@@ -248,6 +310,7 @@ impl Report {
             c.adapt_trajectories(),
             c.control.episodes,
         );
+        s += &self.first_screen();
         let _ = writeln!(s, "## Headline ratios (d = 2, 15 dB; L5 = 0 is the paper's set-up)\n");
         let _ = writeln!(s, "| quantity | against | ours | paper |\n|---|---|---|---|");
         for h in &self.headline {

@@ -1,0 +1,264 @@
+//! The report's first screen: the paper's three claims with our figure, its spread over seeds
+//! and a plain verdict, and where the method is worth using against the best floor.
+
+use serde::{Deserialize, Serialize};
+
+use crate::eval::ControllerKind;
+use crate::experiment::{Method, SystemResult, UnitResult};
+use crate::output::{Stat, controller_name};
+
+/// How a claim of the paper fares here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Verdict {
+    /// Ours reaches the paper's figure (within 10 points) or beats it.
+    Holds,
+    /// Ours goes the paper's way, but well short of its figure.
+    Partly,
+    /// Ours does not go the paper's way (or is undefined).
+    DoesNot,
+}
+
+impl Verdict {
+    /// Words for the table.
+    pub fn words(self) -> &'static str {
+        match self {
+            Verdict::Holds => "holds",
+            Verdict::Partly => "partly",
+            Verdict::DoesNot => "does not hold",
+        }
+    }
+
+    fn of(ours: Option<f64>, paper: f64) -> Verdict {
+        match ours {
+            Some(v) if v >= paper - 10.0 => Verdict::Holds,
+            Some(v) if v > 0.0 => Verdict::Partly,
+            _ => Verdict::DoesNot,
+        }
+    }
+}
+
+/// One of the paper's claims as measured here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Claim {
+    /// The claim, with the cell it is read in.
+    pub claim: String,
+    /// The paper's figure (percent).
+    pub paper: f64,
+    /// Ours over seeds (percent; `None` where undefined on every seed).
+    pub ours: Option<Stat>,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// One line of why.
+    pub reason: String,
+}
+
+/// The best configuration of the proposed method on one system at one SNR against the best
+/// floor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorthRow {
+    /// Mean link SNR (dB).
+    pub snr_db: f64,
+    /// System id.
+    pub system: u8,
+    /// The best proposed configuration, in words (d, L5, normalisation, controller, M).
+    pub best: String,
+    /// Its score relative to the reference score (mean over seeds).
+    pub best_score: f64,
+    /// The DMDc-MPC floor's relative score at its best M.
+    pub floor_score: f64,
+    /// Uplink kbit per episode of the best configuration and of the floor.
+    pub kbit: (f64, f64),
+}
+
+fn rel(s: &crate::eval::ControlSummary) -> f64 {
+    if s.reference_score > 0.0 { s.score / s.reference_score } else { 0.0 }
+}
+
+fn mean_nrmse(sys: &[SystemResult], m: Method) -> Option<f64> {
+    let v: Vec<f64> =
+        sys.iter().filter_map(|s| s.nrmse.iter().find(|n| n.method == m).and_then(|n| n.values[0])).collect();
+    (v.len() == sys.len() && !v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn mean_score(sys: &[SystemResult], m: Method, k: ControllerKind, packet_inputs: usize) -> Option<f64> {
+    let v: Vec<f64> = sys
+        .iter()
+        .filter_map(|s| {
+            s.control
+                .iter()
+                .find(|c| {
+                    c.method == m && c.summary.controller == k && c.summary.packet_inputs == packet_inputs
+                })
+                .map(|c| rel(&c.summary))
+        })
+        .collect();
+    (v.len() == sys.len() && !v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn stat(v: &[f64]) -> Option<Stat> {
+    (!v.is_empty()).then(|| Stat::of(v))
+}
+
+/// The claims, read in the cell d = `d`, `snr` dB, L5 = 0 of `units` (`reference` the
+/// phase-1 system, left out of the sample count as the paper does).
+pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_inputs: usize) -> Vec<Claim> {
+    let cell: Vec<&UnitResult> = units
+        .iter()
+        .filter(|u| u.unit.latent_dim == d && u.unit.snr_db == snr && u.unit.goal == 0.0)
+        .collect();
+    if cell.is_empty() {
+        return Vec::new();
+    }
+    let at = format!("d = {d}, {snr} dB, L5 = 0");
+    // Samples: the target systems' uplink packets, proposed against individual.
+    let samples: Vec<f64> = cell
+        .iter()
+        .filter_map(|u| {
+            let (mut p, mut i) = (0.0, 0.0);
+            for s in u.systems.iter().filter(|s| s.system != reference) {
+                let get = |m| s.samples.iter().find(|x| x.0 == m).map(|x| x.1.attempted as f64);
+                p += get(Method::Proposed)?;
+                i += get(Method::Individual)?;
+            }
+            (i > 0.0).then(|| 100.0 * (1.0 - p / i))
+        })
+        .collect();
+    let prediction: Vec<f64> = cell
+        .iter()
+        .filter_map(|u| {
+            let (p, i) =
+                (mean_nrmse(&u.systems, Method::Proposed)?, mean_nrmse(&u.systems, Method::Individual)?);
+            Some(100.0 * (1.0 - p / i))
+        })
+        .collect();
+    let mut out = vec![
+        {
+            let ours = stat(&samples);
+            Claim {
+                claim: format!(
+                    "fewer communication samples than the individual models (target systems, {at})"
+                ),
+                paper: 91.65,
+                verdict: Verdict::of(ours.map(|s| s.mean), 91.65),
+                reason: "phase 2 trains on a tenth of the target's data; the ratio is set by the protocol"
+                    .into(),
+                ours,
+            }
+        },
+        {
+            let ours = stat(&prediction);
+            let v = Verdict::of(ours.map(|s| s.mean), 75.78);
+            Claim {
+                claim: format!(
+                    "better one-step prediction than the individual models (mean NRMSE over systems, {at})"
+                ),
+                paper: 75.78,
+                verdict: v,
+                reason: match v {
+                    Verdict::Holds => "adapted models predict as the paper says".into(),
+                    Verdict::Partly => {
+                        "adapted models predict better, by less than the paper's margin".into()
+                    }
+                    Verdict::DoesNot => {
+                        "adapted models predict no better than models trained on all of a system's data"
+                            .into()
+                    }
+                },
+                ours,
+            }
+        },
+    ];
+    for k in [ControllerKind::DecodedLqr, ControllerKind::LatentMpc] {
+        let gains: Vec<f64> = cell
+            .iter()
+            .filter_map(|u| {
+                let (p, i) = (
+                    mean_score(&u.systems, Method::Proposed, k, packet_inputs)?,
+                    mean_score(&u.systems, Method::Individual, k, packet_inputs)?,
+                );
+                (i > 0.0).then(|| 100.0 * (p - i) / i)
+            })
+            .collect();
+        let ours = stat(&gains);
+        let v = Verdict::of(ours.map(|s| s.mean), 92.91);
+        let p: Vec<f64> =
+            cell.iter().filter_map(|u| mean_score(&u.systems, Method::Proposed, k, packet_inputs)).collect();
+        let level = if p.is_empty() { 0.0 } else { p.iter().sum::<f64>() / p.len() as f64 };
+        out.push(Claim {
+            claim: format!("better control than the individual models ({}, {at})", controller_name(k)),
+            paper: 92.91,
+            verdict: v,
+            reason: format!(
+                "the proposed models score {level:.2} of the reference; {}",
+                if ours.is_none() {
+                    "the individual models score 0, so the ratio is undefined"
+                } else {
+                    "the paper's individual models fail where ours do not"
+                }
+            ),
+            ours,
+        });
+    }
+    out
+}
+
+/// Per SNR and system, the best configuration of the proposed method (either normalisation
+/// reading, any d and L5 weight, either latent controller, with or without the buffer) against
+/// the DMDc-MPC floor.
+pub fn worth_using(units: &[UnitResult]) -> Vec<WorthRow> {
+    let mut snrs: Vec<f64> = units.iter().map(|u| u.unit.snr_db).collect();
+    snrs.sort_by(f64::total_cmp);
+    snrs.dedup();
+    let systems: Vec<u8> =
+        units.first().map(|u| u.systems.iter().map(|s| s.system).collect()).unwrap_or_default();
+    let mut out = Vec::new();
+    for &snr in &snrs {
+        for &id in &systems {
+            // (label, scores over seeds, kbit)
+            let mut options: std::collections::BTreeMap<String, (Vec<f64>, f64)> = Default::default();
+            let mut floor: std::collections::BTreeMap<usize, (Vec<f64>, f64)> = Default::default();
+            for u in units.iter().filter(|u| u.unit.snr_db == snr) {
+                let Some(s) = u.systems.iter().find(|s| s.system == id) else { continue };
+                for c in &s.control {
+                    let eps = c.summary.uplink_packets.max(1) as f64 / 251.0;
+                    let kbit = c.summary.uplink_bits as f64 / eps / 1e3;
+                    if c.method == Method::Dmdc {
+                        let e = floor.entry(c.summary.packet_inputs).or_default();
+                        e.0.push(rel(&c.summary));
+                        e.1 = kbit;
+                    } else if matches!(
+                        c.method,
+                        Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference
+                    ) {
+                        let label = format!(
+                            "d = {}, L5 = {}, {}, {}, M = {}",
+                            u.unit.latent_dim,
+                            u.unit.goal,
+                            c.method.name(),
+                            controller_name(c.summary.controller),
+                            c.summary.packet_inputs
+                        );
+                        let e = options.entry(label).or_default();
+                        e.0.push(rel(&c.summary));
+                        e.1 = kbit;
+                    }
+                }
+            }
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let best = options.iter().max_by(|a, b| mean(&a.1.0).total_cmp(&mean(&b.1.0)));
+            let fl = floor.values().map(|(v, k)| (mean(v), *k)).max_by(|a, b| a.0.total_cmp(&b.0));
+            if let (Some((label, (v, k))), Some((f, fk))) = (best, fl) {
+                out.push(WorthRow {
+                    snr_db: snr,
+                    system: id,
+                    best: label.clone(),
+                    best_score: mean(v),
+                    floor_score: f,
+                    kbit: (*k, fk),
+                });
+            }
+        }
+    }
+    out
+}
