@@ -37,6 +37,19 @@ impl Preset {
     }
 }
 
+/// Which units' closed-loop episodes go into MCAP logs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum McapEpisodes {
+    /// The first unit's, as `episodes.mcap` (default).
+    #[default]
+    First,
+    /// Every unit's, one file per unit under `mcap/` (and the first also as `episodes.mcap`).
+    All,
+    /// None.
+    None,
+}
+
 /// The whole experiment; defaults are the paper's set-up with the converged training preset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -64,6 +77,8 @@ pub struct Config {
     pub depths: Vec<usize>,
     /// Worker threads over the grid; 0 is one per core (default 0).
     pub threads: usize,
+    /// Which units' episodes are recorded and written as MCAP (default the first unit's).
+    pub mcap: McapEpisodes,
     /// Phase 1 and baselines (latent_dim, seed and weights.goal come from the grid).
     pub dsk: DskConfig,
     /// Phase 2 and the logic loss (seed and weights.goal come from the grid).
@@ -88,6 +103,7 @@ impl Default for Config {
             adapt_fraction: 0.1,
             depths: vec![1, 10, 50],
             threads: 0,
+            mcap: McapEpisodes::First,
             dsk: DskConfig::default(),
             lsk: LskConfig::default(),
             control: ControlConfig::default(),

@@ -21,8 +21,11 @@ use slk_train::train::{DskConfig, LskConfig};
 /// gets report.md, report.json, plots/*.png, episodes.mcap (Foxglove opens it), the trained
 /// .slk models, config.toml and one file per finished unit under units/.
 #[derive(Parser, Debug)]
-#[command(name = "slk-train", version, about, long_about)]
+#[command(name = "slk-train", version, about, long_about, args_conflicts_with_subcommands = true)]
 struct Cli {
+    /// A step other than the experiment (the default when none is given).
+    #[command(subcommand)]
+    command: Option<Command>,
     /// TOML config; fields left out keep their defaults (see --print-config).
     #[arg(long, value_name = "FILE", conflicts_with = "quick")]
     config: Option<PathBuf>,
@@ -34,7 +37,7 @@ struct Cli {
     out: Option<PathBuf>,
     /// Finish the run in --out DIR: units already on disk are kept, the rest computed, the
     /// report rewritten. The config is the one saved in DIR.
-    #[arg(long, requires = "out", conflicts_with_all = ["config", "quick", "preset", "seeds", "d", "snr", "goal"])]
+    #[arg(long, requires = "out", conflicts_with_all = ["config", "quick", "preset", "seeds", "d", "snr", "goal", "mcap"])]
     resume: bool,
     /// Training preset: `converged` (default) or `paper` (50 epochs, patience 10, constant
     /// learning rate); with --config, the file's own `preset` is used instead.
@@ -55,6 +58,10 @@ struct Cli {
     /// Worker threads (0: one per core).
     #[arg(long, value_name = "N")]
     threads: Option<usize>,
+    /// Closed-loop episodes as MCAP: `first` (the first unit's, default), `all` (one file per
+    /// unit under mcap/) or `none` (overrides the config).
+    #[arg(long, value_name = "WHICH")]
+    mcap: Option<String>,
     /// Print the default config with every field documented, and exit.
     #[arg(long)]
     print_config: bool,
@@ -63,8 +70,28 @@ struct Cli {
     quiet: bool,
 }
 
+/// Steps other than the experiment.
+#[derive(clap::Subcommand, Debug)]
+enum Command {
+    /// Re-renders report.md, report.json, the plots and the MCAP logs of the finished run in
+    /// DIR from its config.toml and units/, computing nothing (the same bytes as the run's own).
+    Report {
+        /// The run folder.
+        dir: PathBuf,
+    },
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(Command::Report { dir }) = &cli.command {
+        return match report(dir) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("slk-train: error: {e}");
+                ExitCode::from(2)
+            }
+        };
+    }
     if cli.print_config {
         print!("{DEFAULT_TOML}");
         return ExitCode::SUCCESS;
@@ -76,6 +103,14 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+fn report(dir: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+    let exp = Experiment::open(dir)?;
+    let results = exp.load_units()?;
+    finish_run(&exp, &results)?;
+    eprintln!("slk-train: report of {} units rewritten in {}", results.len(), dir.display());
+    Ok(())
 }
 
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
@@ -116,6 +151,9 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let mut config = config;
     if let Some(t) = cli.threads {
         config.threads = t;
+    }
+    if let Some(m) = &cli.mcap {
+        config.mcap = Config::from_toml(&format!("mcap = {m:?}"), "--mcap")?.mcap;
     }
     let exp = Experiment::create(config, &out, cli.resume)?;
     eprintln!("slk-train: run folder {}", out.display());

@@ -1,6 +1,7 @@
 //! A real `slk-train --quick` run killed with SIGKILL after its first unit, then resumed,
-//! gives the same bytes in units/ and in the report as a run that was never interrupted; and
-//! a damaged unit file is named on stderr and computed again.
+//! gives the same bytes in units/ and in the report as a run that was never interrupted;
+//! `slk-train report DIR` re-renders the same bytes from units/; and a damaged unit file is
+//! named on stderr and computed again.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -61,6 +62,21 @@ fn sigkill_then_resume_is_byte_identical_to_an_uninterrupted_run() {
             "{f} differs"
         );
     }
+    // `slk-train report DIR` re-renders the report, plots and log from units/ alone.
+    let plots = listing(&whole.join("plots"));
+    for f in ["report.md", "report.json", "episodes.mcap"] {
+        std::fs::remove_file(whole.join(f)).unwrap();
+    }
+    std::fs::remove_dir_all(whole.join("plots")).unwrap();
+    let out = bin().arg("report").arg(&whole).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["report.md", "report.json", "episodes.mcap"] {
+        assert!(
+            std::fs::read(whole.join(f)).unwrap() == std::fs::read(killed.join(f)).unwrap(),
+            "report: {f} differs"
+        );
+    }
+    assert_eq!(listing(&whole.join("plots")), plots, "report: the plots differ");
     // A damaged unit file: named on stderr, computed again, the same bytes come back.
     let victim = std::fs::read_dir(&units)
         .unwrap()

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use slk_channel::LinkParams;
 use slk_sim::{Dataset, DatasetConfig, Scenario, Trajectory};
 
-use crate::config::Config;
+use crate::config::{Config, McapEpisodes};
 use crate::error::{Error, Result};
 use crate::eval::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
@@ -283,6 +283,26 @@ impl Experiment {
         Ok(r)
     }
 
+    /// The run folder `out` of a finished run, opened to read (its config.toml), for
+    /// re-rendering the report from its units without computing anything.
+    pub fn open(out: &Path) -> Result<Experiment> {
+        let saved = out.join("config.toml");
+        let config = Config::from_toml(&read_text(&saved)?, &saved.display().to_string())?;
+        Ok(Experiment { config, out: out.to_path_buf() })
+    }
+
+    /// Every unit's result from its file, in order; a missing or damaged file is an error
+    /// naming it.
+    pub fn load_units(&self) -> Result<Vec<UnitResult>> {
+        units(&self.config)
+            .iter()
+            .map(|u| {
+                let path = self.unit_path(u);
+                Self::read_unit(&path, u).map_err(|why| Error::Data(format!("{}: {why}", path.display())))
+            })
+            .collect()
+    }
+
     /// Runs every unit not yet on disk, on the config's threads; returns all results in order.
     /// A unit file that cannot be read back is named on stderr and its unit computed again.
     pub fn run(&self, progress: &(dyn Fn(&Progress) + Sync)) -> Result<Vec<UnitResult>> {
@@ -321,7 +341,12 @@ impl Experiment {
                         let j = next.fetch_add(1, Ordering::SeqCst);
                         let Some(&i) = todo.get(j) else { break };
                         let u = all[i];
-                        let outcome = run_unit(&self.config, &u, i == 0, Some(&self.out.join("models")))
+                        let record = match self.config.mcap {
+                            McapEpisodes::First => i == 0,
+                            McapEpisodes::All => true,
+                            McapEpisodes::None => false,
+                        };
+                        let outcome = run_unit(&self.config, &u, record, Some(&self.out.join("models")))
                             .and_then(|r| {
                                 let json = serde_json::to_string(&r).expect("results serialise");
                                 let timing =

@@ -16,12 +16,21 @@ pub fn finish_run(exp: &Experiment, results: &[UnitResult]) -> Result<Report> {
     #[cfg(feature = "plots")]
     crate::output::write_plots(&exp.out.join("plots"), &report, results.first())?;
     #[cfg(feature = "mcap")]
-    if let Some(first) = results.first() {
-        crate::output::write_episodes(
-            &exp.out.join("episodes.mcap"),
-            first,
-            exp.config.link.sampling_period_s,
-        )?;
+    {
+        use crate::config::McapEpisodes;
+        let period = exp.config.link.sampling_period_s;
+        if exp.config.mcap != McapEpisodes::None
+            && let Some(first) = results.first()
+        {
+            crate::output::write_episodes(&exp.out.join("episodes.mcap"), first, period)?;
+        }
+        if exp.config.mcap == McapEpisodes::All {
+            let dir = exp.out.join("mcap");
+            crate::output::create_dir(&dir)?;
+            for r in results {
+                crate::output::write_episodes(&dir.join(format!("{}.mcap", r.unit.name())), r, period)?;
+            }
+        }
     }
     Ok(report)
 }
