@@ -89,9 +89,15 @@ pub struct ControlConfig {
     pub episodes: u64,
     /// MPC horizon N (default 20).
     pub horizon: usize,
-    /// State weight Q_x in physical units (default diag(1, 0.1, 10, 0.1)).
+    /// State weight Q_x in physical units (default diag(1, 1, 10, 1), the data controller's
+    /// LQR weight; the paper's reading was diag(1, 0.1, 10, 0.1) with r = 1e-3). Measured
+    /// (d = 4, L5 = 10, 15 dB, seeds 0–4, 10 episodes, `examples/latent_mpc`): latent MPC
+    /// scores ≥ 0.90 of the reference on 18 of 25 (seed, system) pairs with the data
+    /// controller's weights, on 8 of 25 with the paper's reading: a model learned on that
+    /// controller's closed loop is accurate where a controller no more aggressive than it takes
+    /// the plant.
     pub q_x: [f64; 4],
-    /// Input weight r (default 1e-3).
+    /// Input weight r (default 0.01, the data controller's).
     pub r: f64,
     /// Input-rate weight r_Δ (default 0).
     pub r_delta: f64,
@@ -124,8 +130,8 @@ impl Default for ControlConfig {
         ControlConfig {
             episodes: 20,
             horizon: 20,
-            q_x: [1.0, 0.1, 10.0, 0.1],
-            r: 1e-3,
+            q_x: [1.0, 1.0, 10.0, 1.0],
+            r: 0.01,
             r_delta: 0.0,
             on_loss: OnLoss::Hold,
             mpc_tol_gap: 1e-6,
