@@ -12,16 +12,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = std::path::PathBuf::from(args.next().ok_or("usage: latent_mpc RUN/models/UNIT [METHOD]")?);
     let method = args.next().unwrap_or_else(|| "proposed".into());
     let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("");
-    let seed: u64 =
-        name.split("_seed").nth(1).and_then(|s| s.split('_').next()).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let seed: u64 = name
+        .split("_seed")
+        .nth(1)
+        .and_then(|s| s.split('_').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     let base = ControlConfig { episodes: 10, seed, ..Default::default() };
     let variants: Vec<(&str, ControlConfig)> = vec![
         ("default", base),
-        ("data-controller weights Q = diag(1,1,10,1), r = 0.01", ControlConfig { q_x: [1.0, 1.0, 10.0, 1.0], r: 0.01, ..base }),
+        (
+            "data-controller weights Q = diag(1,1,10,1), r = 0.01",
+            ControlConfig { q_x: [1.0, 1.0, 10.0, 1.0], r: 0.01, ..base },
+        ),
         ("data weights, r = 0.03", ControlConfig { q_x: [1.0, 1.0, 10.0, 1.0], r: 0.03, ..base }),
         ("data weights, r = 0.003", ControlConfig { q_x: [1.0, 1.0, 10.0, 1.0], r: 0.003, ..base }),
         ("data weights, N = 10", ControlConfig { q_x: [1.0, 1.0, 10.0, 1.0], r: 0.01, horizon: 10, ..base }),
-        ("data weights, encoder weight", ControlConfig { q_x: [1.0, 1.0, 10.0, 1.0], r: 0.01, latent_weight: LatentWeight::Encoder, ..base }),
+        (
+            "data weights, encoder weight",
+            ControlConfig {
+                q_x: [1.0, 1.0, 10.0, 1.0],
+                r: 0.01,
+                latent_weight: LatentWeight::Encoder,
+                ..base
+            },
+        ),
         ("r = 0.1", ControlConfig { r: 0.1, ..base }),
         ("position weight 10", ControlConfig { q_x: [10.0, 0.1, 10.0, 0.1], ..base }),
         ("N = 50", ControlConfig { horizon: 50, ..base }),
