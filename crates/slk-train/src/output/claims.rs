@@ -182,20 +182,19 @@ pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_in
             .collect();
         let ours = stat(&gains);
         let v = Verdict::of(ours.map(|s| s.mean), 92.91);
-        let p: Vec<f64> =
-            cell.iter().filter_map(|u| mean_score(&u.systems, Method::Proposed, k, packet_inputs)).collect();
-        let level = if p.is_empty() { 0.0 } else { p.iter().sum::<f64>() / p.len() as f64 };
+        let level = |m: Method| {
+            let v: Vec<f64> =
+                cell.iter().filter_map(|u| mean_score(&u.systems, m, k, packet_inputs)).collect();
+            if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
+        };
+        let (p, i) = (level(Method::Proposed), level(Method::Individual));
         out.push(Claim {
             claim: format!("better control than the individual models ({}, {at})", controller_name(k)),
             paper: 92.91,
             verdict: v,
             reason: format!(
-                "the proposed models score {level:.2} of the reference; {}",
-                if ours.is_none() {
-                    "the individual models score 0, so the ratio is undefined"
-                } else {
-                    "the paper's individual models fail where ours do not"
-                }
+                "of the reference score, the proposed models reach {p:.2} and the individual ones {i:.2}{}",
+                if ours.is_none() { ", so the ratio is undefined" } else { "" }
             ),
             ours,
         });

@@ -17,7 +17,7 @@ pub use mcap_log::{SCHEMAS, write_episodes};
 #[cfg(feature = "plots")]
 pub use plots::write_plots;
 pub use report::{
-    Cell, ControlStat, Headline, INTERPRETATIONS, NrmseStat, Report, SampleStat, Stat, SystemSummary,
-    controller_name,
+    Cell, ControlStat, Headline, INTERPRETATIONS, NrmseStat, PhysicsStat, Report, SampleStat, Stat,
+    SystemSummary, controller_name,
 };
 pub use run::{finish_run, utc_timestamp};

@@ -122,6 +122,27 @@ pub struct SystemSummary {
     pub control: Vec<ControlStat>,
     /// Robustness of the proposed model's latent rule on the test data (mean over seeds).
     pub latent_rule_robustness: Option<Stat>,
+    /// Per learned method: K_A's spectral radius over the plant's, the latent MPC's local
+    /// closed-loop radius on the true plant, and ‖K_B‖ / ‖J_Ψ B_d‖ (over seeds).
+    #[serde(default)]
+    pub physics: Vec<PhysicsStat>,
+    /// Per learned method, the first seed's training and validation loss per epoch of its last
+    /// phase (phase 2 for the proposed method on a target system).
+    #[serde(default)]
+    pub curves: Vec<(Method, crate::experiment::LossCurve)>,
+}
+
+/// The physical check of one method's models on one system, over seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PhysicsStat {
+    /// The method.
+    pub method: Method,
+    /// ρ(K_A) / ρ(A_d).
+    pub radius_ratio: Stat,
+    /// ρ(A_d + B_d K_x) of the latent MPC's local gain K_x (< 1: it stabilises the plant).
+    pub latent_mpc_radius: Stat,
+    /// ‖K_B‖ / ‖J_Ψ B_d‖.
+    pub input_gain_ratio: Stat,
 }
 
 /// Results of one (d, SNR, L5 weight) over the seeds.
@@ -287,7 +308,7 @@ impl Report {
         }
         let _ = writeln!(
             s,
-            "\nFigures: [NRMSE](plots/nrmse.png) · [samples](plots/samples.png) · [scores](plots/scores.png) (where plots were written).\n"
+            "\nFigures of each cell (with the `plots` feature): `plots/nrmse_<cell>.png` (Fig. 2), `plots/samples_<cell>.png` (Fig. 3), `plots/control_<cell>.png` (Fig. 4), e.g. [d = 2, 15 dB, L5 = 0](plots/nrmse_d2_snr15_goal0.png).\n"
         );
         s
     }
@@ -423,6 +444,29 @@ impl Report {
                         loop_err,
                         cs.solver_failures
                     );
+                }
+            }
+            if cell.systems.iter().any(|s| !s.physics.is_empty()) {
+                let _ = writeln!(
+                    s,
+                    "\n### Physical check: the latent pair against the plant's linearisation\n\nρ(K_A) / ρ(A_d) (1: the model's unstable pole is the plant's), the latent MPC's local loop on the true plant ρ(A_d + B_d K_x) (< 1: stable near the target), and ‖K_B‖ / ‖J_Ψ B_d‖ (1: the input acts as on the plant).\n"
+                );
+                let _ = writeln!(
+                    s,
+                    "| system | method | ρ(K_A) / ρ(A_d) | latent-MPC local ρ | ‖K_B‖ / ‖J_Ψ B_d‖ |\n|---|---|---|---|---|"
+                );
+                for sys in &cell.systems {
+                    for ph in &sys.physics {
+                        let _ = writeln!(
+                            s,
+                            "| {} | {} | {} | {} | {} |",
+                            sys.system,
+                            ph.method.name(),
+                            ph.radius_ratio.md(3),
+                            ph.latent_mpc_radius.md(3),
+                            ph.input_gain_ratio.md(2)
+                        );
+                    }
                 }
             }
             let rules: Vec<String> = cell
@@ -603,12 +647,29 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
             })
             .collect();
         let rob: Vec<f64> = per.iter().filter_map(|p| p.latent_rule_robustness).collect();
+        let physics = per[0]
+            .physics
+            .iter()
+            .map(|(m, _)| {
+                let get = |f: fn(&crate::eval::LinearCheck) -> f64| {
+                    stat_of(&per, |p| p.physics.iter().find(|x| x.0 == *m).map(|x| f(&x.1)))
+                };
+                PhysicsStat {
+                    method: *m,
+                    radius_ratio: get(|c| c.model_radius / c.true_radius),
+                    latent_mpc_radius: get(|c| c.latent_mpc_radius),
+                    input_gain_ratio: get(|c| c.input_gain_ratio),
+                }
+            })
+            .collect();
         systems.push(SystemSummary {
             system: id,
             nrmse,
             samples,
             control,
             latent_rule_robustness: (!rob.is_empty()).then(|| Stat::of(&rob)),
+            physics,
+            curves: per[0].curves.clone(),
         });
     }
     Cell { latent_dim: d, snr_db: snr, goal, seeds: group.iter().map(|u| u.unit.seed).collect(), systems }
