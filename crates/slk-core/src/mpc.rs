@@ -175,6 +175,31 @@ pub struct MpcStep {
     pub iterations: u32,
 }
 
+/// Where u_t and z_t sit in the QP's variables `[u_0, z_1, u_1, z_2, …, u_{N−1}, z_N]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct QpLayout {
+    d: usize,
+    q: usize,
+    n: usize,
+}
+
+impl QpLayout {
+    /// Index of u_t's first component, t = 0..N−1.
+    fn u(&self, t: usize) -> usize {
+        t * (self.q + self.d)
+    }
+
+    /// Index of z_t's first component, t = 1..=N.
+    fn z(&self, t: usize) -> usize {
+        (t - 1) * (self.q + self.d) + self.q
+    }
+
+    /// Number of variables.
+    fn len(&self) -> usize {
+        self.n * (self.q + self.d)
+    }
+}
+
 /// A latent MPC controller with a persistent Clarabel solver.
 pub struct Mpc {
     d: usize,
@@ -189,6 +214,7 @@ pub struct Mpc {
     q_vec: Vec<f64>,
     b_vec: Vec<f64>,
     solver: DefaultSolver<f64>,
+    layout: QpLayout,
     failures: u64,
     fast: Option<Condensed>,
     fast_steps: u64,
@@ -552,9 +578,9 @@ impl Mpc {
             }
         }
         let n = cfg.horizon;
-        let nv = n * (q + d);
-        let ui = |t: usize| t * (q + d);
-        let zi = |t: usize| (t - 1) * (q + d) + q; // t = 1..=n
+        let layout = QpLayout { d, q, n };
+        let nv = layout.len();
+        let (ui, zi) = (|t| layout.u(t), |t| layout.z(t));
         let q_n = match cfg.terminal {
             Terminal::Stage => q_z.to_vec(),
             Terminal::Riccati => riccati(a, b, q_z, cfg.r, d, q)?,
@@ -659,6 +685,7 @@ impl Mpc {
             q_vec,
             b_vec,
             solver,
+            layout,
             failures: 0,
             fast,
             fast_steps: 0,
@@ -759,7 +786,7 @@ impl Mpc {
                 |w: &[f64]| -(0..d).map(|j| (w[i * d + j] + w[j * d + i]) * self.target[j]).sum::<f64>();
             let (stage, last) = (lin(&self.q_z), lin(&self.q_n));
             for t in 1..=n {
-                self.q_vec[(t - 1) * (q + d) + q + i] = if t == n { last } else { stage };
+                self.q_vec[self.layout.z(t) + i] = if t == n { last } else { stage };
             }
         }
         for k in 0..q {
@@ -807,8 +834,9 @@ impl Mpc {
         if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             return None;
         }
-        let (q, d) = (self.q, self.d);
-        Some((0..self.n).flat_map(|t| sol.x[t * (q + d)..t * (q + d) + q].iter().copied()).collect())
+        let q = self.q;
+        let l = self.layout;
+        Some((0..self.n).flat_map(|t| sol.x[l.u(t)..l.u(t) + q].iter().copied()).collect())
     }
 
     /// The predicted latent trajectory of the last solve (N × d), if it succeeded.
@@ -820,8 +848,9 @@ impl Mpc {
         if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             return None;
         }
-        let (q, d) = (self.q, self.d);
-        Some((1..=self.n).flat_map(|t| sol.x[(t - 1) * (q + d) + q..t * (q + d)].iter().copied()).collect())
+        let d = self.d;
+        let l = self.layout;
+        Some((1..=self.n).flat_map(|t| sol.x[l.z(t)..l.z(t) + d].iter().copied()).collect())
     }
 }
 

@@ -542,96 +542,15 @@ pub fn run_control_recorded(
         mpc_steps: 0,
         episode: None,
     };
-    let system = scenario.system.id;
+    let ctx = EpisodeContext { scenario, controller, link, cfg, rf: &rf, x_star: xs };
     let mut ideal_states = Vec::new();
     let mut episodes = Vec::new();
     for e in 0..cfg.episodes {
-        let (x0, mut rng) = episode_start(scenario, cfg.seed, e);
-        let ideal = rf.episode(x0, false, &mut rng.clone())?;
-        summary.reference_score += scenario.score.score(&ideal.states, scenario.system.beta);
-        ideal_states.extend(ideal.states);
-        let mut channel = Link::with_stream(*link, cfg.seed, Stream::EpisodeLink { system, index: e }.id())?;
-        let mut est = match controller {
-            Controller::DmdcMpc(dmdc) => Estimate::State { dmdc, x: None },
-            Controller::LatentMpc(model) | Controller::DecodedLqr(model) => {
-                let mut z_star = vec![0f32; model.dims().d];
-                model.encode(&xs.map(|v| v as f32), &mut z_star)?;
-                Estimate::Latent { model, pred: Predictor::with_initial(model, &z_star)? }
-            }
-        };
-        let mut actuator = Actuator::new(cfg.on_loss);
-        // The controller's record of the actuator: after this period's send (assumed
-        // delivered), and as it was before it, for the acknowledgement to correct.
-        let (mut belief, mut belief_before) = (actuator.clone(), actuator.clone());
-        let (mut last_plan, mut last_down): (Vec<f64>, bool) = (Vec::new(), false);
-        let mut x = x0;
-        let mut states = vec![x];
-        let (mut estimates, mut applied_log) = (Vec::new(), Vec::new());
-        let mut log = (record && e == 0).then(EpisodeLog::default);
-        for k in 0..scenario.steps {
-            // Sensor → controller.
-            let up = match &mut est {
-                Estimate::Latent { model, .. } => {
-                    let mut z = vec![0f32; model.dims().d];
-                    model.encode(&x.map(|v| v as f32), &mut z)?;
-                    let mut payload: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
-                    (channel.transmit(Direction::Uplink, &mut payload).delivered, Some(payload))
-                }
-                Estimate::State { .. } => {
-                    let mut payload = x.to_vec();
-                    (channel.transmit(Direction::Uplink, &mut payload).delivered, Some(payload))
-                }
-            };
-            let (delivered, payload) = up;
-            if cfg.ack && delivered && k > 0 {
-                belief = belief_before.clone();
-                belief.receive(last_down.then_some(last_plan.as_slice()));
-            }
-            let u_prev = belief.applied();
-            match (&mut est, payload.filter(|_| delivered)) {
-                (Estimate::Latent { pred, .. }, Some(p)) => {
-                    pred.observe(&p.iter().map(|&v| v as f32).collect::<Vec<_>>())?
-                }
-                (Estimate::Latent { model, pred }, None) => pred.propagate(model, &[u_prev as f32])?,
-                (Estimate::State { x: xhat, .. }, Some(p)) => *xhat = Some([p[0], p[1], p[2], p[3]]),
-                (Estimate::State { dmdc, x: xhat }, None) => {
-                    if let Some(prev) = xhat {
-                        *xhat = Some(dmdc.predict(prev, &[u_prev]));
-                    }
-                }
-            }
-            estimates.push(est.values());
-            // Controller → actuator.
-            let target = (cfg.latent_target == LatentTarget::GaussNewton).then_some((&cfg.q_x, &xs));
-            let plan =
-                plan(&controller, mpc.as_mut(), &est, &rf, u_prev, m_inputs, &mut summary.mpc_steps, target)?;
-            belief_before = belief.clone();
-            belief.receive(Some(&plan));
-            let mut packet = plan.clone();
-            let down = channel.transmit(Direction::Downlink, &mut packet).delivered;
-            let buffered_before = actuator.next < actuator.plan.len();
-            let applied = actuator.receive(down.then_some(packet.as_slice()));
-            if !down && buffered_before {
-                summary.buffered_steps += 1;
-            }
-            (last_plan, last_down) = (plan, down);
-            applied_log.push(applied);
-            if let Some(l) = &mut log {
-                l.estimates.push(est.values());
-                l.commanded.push(last_plan[0]);
-                l.applied.push(applied);
-                l.uplink.push(delivered);
-                l.downlink.push(down);
-                l.packets.push(packet.clone());
-            }
-            x = rf.plant.step_noisy(&x, applied, &mut rng);
-            if !x.iter().all(|v| v.is_finite()) {
-                break;
-            }
-            states.push(x);
-        }
-        summary.score += scenario.score.score(&states, scenario.system.beta);
-        let ledger = channel.ledger();
+        let mut run = run_episode(&ctx, mpc.as_mut(), e, record && e == 0)?;
+        summary.reference_score += run.reference_score;
+        ideal_states.append(&mut run.ideal_states);
+        summary.score += scenario.score.score(&run.states, scenario.system.beta);
+        let ledger = run.ledger;
         summary.uplink_packets += ledger.uplink.packets_attempted;
         summary.uplink_delivered += ledger.uplink.packets_delivered;
         summary.uplink_bits +=
@@ -639,21 +558,178 @@ pub fn run_control_recorded(
         summary.downlink_packets += ledger.downlink.packets_attempted;
         summary.downlink_delivered += ledger.downlink.packets_delivered;
         summary.downlink_bits += ledger.downlink.bits_attempted;
-        episodes.push((states.clone(), estimates, applied_log));
-        if let Some(mut l) = log {
-            l.states = states;
+        summary.buffered_steps += run.buffered_steps;
+        summary.mpc_steps += run.mpc_steps;
+        if let Some(mut l) = run.log.take() {
+            l.states = run.states.clone();
             summary.episode = Some(l);
         }
+        episodes.push(run);
     }
     let n = cfg.episodes.max(1) as f64;
     summary.score /= n;
     summary.reference_score /= n;
     summary.solver_failures = mpc.as_ref().map_or(0, Mpc::failures);
     summary.mpc_fast_steps = mpc.as_ref().map_or(0, Mpc::fast_steps);
-    let range = state_range_of(&ideal_states);
-    for (slot, depth) in summary.loop_prediction_error.iter_mut().zip(LOOP_DEPTHS) {
+    summary.loop_prediction_error = loop_errors(&controller, &episodes, state_range_of(&ideal_states));
+    Ok(summary)
+}
+
+/// Episode `e`'s initial state and the generator its process noise then draws from
+/// ([`Stream::Episode`] of `seed`).
+pub fn episode_start(scenario: &Scenario, seed: u64, e: u64) -> (State, slk_sim::SimRng) {
+    let mut rng = Stream::Episode { system: scenario.system.id, index: e }.rng(seed);
+    let x0 = scenario.initial.sample(&mut rng);
+    (x0, rng)
+}
+
+/// What every episode of one controller on one system shares.
+struct EpisodeContext<'a> {
+    scenario: &'a Scenario,
+    controller: Controller<'a>,
+    link: &'a LinkParams,
+    cfg: &'a ControlConfig,
+    rf: &'a RuleFollower,
+    x_star: State,
+}
+
+/// One closed-loop episode as it happened.
+struct EpisodeRun {
+    /// True states x_0.. (cut where they left the finite numbers).
+    states: Vec<State>,
+    /// The controller's estimate after the uplink at every k.
+    estimates: Vec<Vec<f64>>,
+    /// The input the actuator applied at every k.
+    applied: Vec<f64>,
+    /// The same episode with the reference controller (true LQR, exact state, perfect link).
+    ideal_states: Vec<State>,
+    reference_score: f64,
+    ledger: slk_channel::Ledger,
+    buffered_steps: u64,
+    mpc_steps: u64,
+    log: Option<EpisodeLog>,
+}
+
+/// Episode `e`: sensor, uplink, estimate, plan, downlink, actuator buffer, plant, step by step.
+/// (Over 80 lines on purpose: one sampling period of the loop, read top to bottom in the order
+/// the packets flow.)
+fn run_episode(
+    ctx: &EpisodeContext<'_>,
+    mut mpc: Option<&mut Mpc>,
+    e: u64,
+    record: bool,
+) -> Result<EpisodeRun> {
+    let EpisodeContext { scenario, controller, link, cfg, rf, x_star } = *ctx;
+    let (x0, mut rng) = episode_start(scenario, cfg.seed, e);
+    let ideal = rf.episode(x0, false, &mut rng.clone())?;
+    let reference_score = scenario.score.score(&ideal.states, scenario.system.beta);
+    let stream = Stream::EpisodeLink { system: scenario.system.id, index: e }.id();
+    let mut channel = Link::with_stream(*link, cfg.seed, stream)?;
+    let mut est = match controller {
+        Controller::DmdcMpc(dmdc) => Estimate::State { dmdc, x: None },
+        Controller::LatentMpc(model) | Controller::DecodedLqr(model) => {
+            let mut z_star = vec![0f32; model.dims().d];
+            model.encode(&x_star.map(|v| v as f32), &mut z_star)?;
+            Estimate::Latent { model, pred: Predictor::with_initial(model, &z_star)? }
+        }
+    };
+    let mut actuator = Actuator::new(cfg.on_loss);
+    // The controller's record of the actuator: after this period's send (assumed delivered),
+    // and as it was before it, for the acknowledgement to correct.
+    let (mut belief, mut belief_before) = (actuator.clone(), actuator.clone());
+    let (mut last_plan, mut last_down): (Vec<f64>, bool) = (Vec::new(), false);
+    let (mut buffered_steps, mut mpc_steps) = (0u64, 0u64);
+    let mut x = x0;
+    let mut states = vec![x];
+    let (mut estimates, mut applied_log) = (Vec::new(), Vec::new());
+    let mut log = record.then(EpisodeLog::default);
+    let target = (cfg.latent_target == LatentTarget::GaussNewton).then_some((&cfg.q_x, &x_star));
+    for k in 0..scenario.steps {
+        // Sensor → controller.
+        let mut payload = match &est {
+            Estimate::Latent { model, .. } => {
+                let mut z = vec![0f32; model.dims().d];
+                model.encode(&x.map(|v| v as f32), &mut z)?;
+                z.iter().map(|&v| f64::from(v)).collect()
+            }
+            Estimate::State { .. } => x.to_vec(),
+        };
+        let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
+        if cfg.ack && delivered && k > 0 {
+            belief = belief_before.clone();
+            belief.receive(last_down.then_some(last_plan.as_slice()));
+        }
+        let u_prev = belief.applied();
+        match (&mut est, delivered) {
+            (Estimate::Latent { pred, .. }, true) => {
+                pred.observe(&payload.iter().map(|&v| v as f32).collect::<Vec<_>>())?
+            }
+            (Estimate::Latent { model, pred }, false) => pred.propagate(model, &[u_prev as f32])?,
+            (Estimate::State { x: xhat, .. }, true) => {
+                *xhat = Some([payload[0], payload[1], payload[2], payload[3]])
+            }
+            (Estimate::State { dmdc, x: xhat }, false) => {
+                if let Some(prev) = xhat {
+                    *xhat = Some(dmdc.predict(prev, &[u_prev]));
+                }
+            }
+        }
+        estimates.push(est.values());
+        // Controller → actuator.
+        let plan = plan(
+            &controller,
+            mpc.as_deref_mut(),
+            &est,
+            rf,
+            u_prev,
+            cfg.packet_inputs,
+            &mut mpc_steps,
+            target,
+        )?;
+        belief_before = belief.clone();
+        belief.receive(Some(&plan));
+        let mut packet = plan.clone();
+        let down = channel.transmit(Direction::Downlink, &mut packet).delivered;
+        let buffered_before = actuator.next < actuator.plan.len();
+        let applied = actuator.receive(down.then_some(packet.as_slice()));
+        if !down && buffered_before {
+            buffered_steps += 1;
+        }
+        (last_plan, last_down) = (plan, down);
+        applied_log.push(applied);
+        if let Some(l) = &mut log {
+            l.estimates.push(est.values());
+            l.commanded.push(last_plan[0]);
+            l.applied.push(applied);
+            l.uplink.push(delivered);
+            l.downlink.push(down);
+            l.packets.push(packet.clone());
+        }
+        x = rf.plant.step_noisy(&x, applied, &mut rng);
+        if !x.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        states.push(x);
+    }
+    Ok(EpisodeRun {
+        states,
+        estimates,
+        applied: applied_log,
+        ideal_states: ideal.states,
+        reference_score,
+        ledger: *channel.ledger(),
+        buffered_steps,
+        mpc_steps,
+        log,
+    })
+}
+
+/// The closed-loop prediction error at [`LOOP_DEPTHS`]: the median over every start of every
+/// episode of the controller's own model rolled from its estimate under the applied inputs.
+fn loop_errors(controller: &Controller<'_>, episodes: &[EpisodeRun], range: f64) -> [Option<f64>; 2] {
+    LOOP_DEPTHS.map(|depth| {
         let mut all = Vec::new();
-        for (states, estimates, applied) in &episodes {
+        for EpisodeRun { states, estimates, applied, .. } in episodes {
             let roll = |k: usize, us: &[f64]| -> Option<State> {
                 let est = estimates.get(k).filter(|v| !v.is_empty())?;
                 Some(match controller {
@@ -666,17 +742,8 @@ pub fn run_control_recorded(
             };
             all.extend(loop_prediction_errors(states, applied, depth, range, roll));
         }
-        *slot = median(all);
-    }
-    Ok(summary)
-}
-
-/// Episode `e`'s initial state and the generator its process noise then draws from
-/// ([`Stream::Episode`] of `seed`).
-pub fn episode_start(scenario: &Scenario, seed: u64, e: u64) -> (State, slk_sim::SimRng) {
-    let mut rng = Stream::Episode { system: scenario.system.id, index: e }.rng(seed);
-    let x0 = scenario.initial.sample(&mut rng);
-    (x0, rng)
+        median(all)
+    })
 }
 
 /// `‖max(x) − min(x)‖₂` over `states`.

@@ -19,7 +19,9 @@ use crate::eval::{ControlSummary, Controller, LinearCheck, linear_check, run_con
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
 use crate::model::LossWeights;
 use crate::output::{create_dir, read_text, write_atomic};
-use crate::train::{DskConfig, EpochLog, train_dsk, train_individual_linked, train_shared};
+use crate::train::{
+    DskConfig, DskOutcome, EpochLog, LatentRule, train_dsk, train_individual_linked, train_shared,
+};
 use crate::train::{LinkedData, collect_over_link};
 use crate::train::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
 
@@ -438,17 +440,40 @@ fn other_reading(n: Normalisation) -> (Normalisation, Method) {
     }
 }
 
-/// Runs one unit: every method on every system. `record` keeps the first closed-loop
-/// episode of each controller; `models`, when given, receives the trained `.slk` files.
-pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) -> Result<UnitResult> {
-    cfg.validate()?;
-    let t0 = Instant::now();
-    let mut stages = Stages { mark: t0, seconds: Vec::new() };
-    let link = LinkParams { mean_snr_db: unit.snr_db, ..cfg.link };
-    let weights = LossWeights { goal: unit.goal, ..cfg.dsk.weights };
-    let dsk_cfg = DskConfig { latent_dim: unit.latent_dim, seed: unit.seed, weights, ..cfg.dsk };
-    let lsk_cfg =
-        LskConfig { seed: unit.seed, weights: LossWeights { goal: unit.goal, ..cfg.lsk.weights }, ..cfg.lsk };
+/// The settings one unit trains and controls with (the grid's d, seed and L5 weight applied).
+struct UnitSetup {
+    link: LinkParams,
+    dsk: DskConfig,
+    lsk: LskConfig,
+    control: crate::eval::ControlConfig,
+}
+
+impl UnitSetup {
+    fn new(cfg: &Config, unit: &Unit) -> Self {
+        let weights = LossWeights { goal: unit.goal, ..cfg.dsk.weights };
+        UnitSetup {
+            link: LinkParams { mean_snr_db: unit.snr_db, ..cfg.link },
+            dsk: DskConfig { latent_dim: unit.latent_dim, seed: unit.seed, weights, ..cfg.dsk },
+            lsk: LskConfig {
+                seed: unit.seed,
+                weights: LossWeights { goal: unit.goal, ..cfg.lsk.weights },
+                ..cfg.lsk
+            },
+            control: crate::eval::ControlConfig { seed: unit.seed, ..cfg.control },
+        }
+    }
+
+    /// The closed-loop settings to run: the config's, and without packetised control when
+    /// the config's has it (so the report shows both).
+    fn control_variants(&self) -> Vec<crate::eval::ControlConfig> {
+        let plain = crate::eval::ControlConfig { packet_inputs: 1, ack: false, ..self.control };
+        if plain == self.control { vec![self.control] } else { vec![self.control, plain] }
+    }
+}
+
+/// Every system's data of a unit: all trajectories over the link, the phase-2 share of the
+/// target systems over the link, and the clean test split.
+fn collect_data(cfg: &Config, unit: &Unit, link: &LinkParams) -> Result<Vec<SystemData>> {
     let full_cfg = DatasetConfig { trajectories: cfg.trajectories, ..Default::default() };
     let small_cfg = DatasetConfig { trajectories: cfg.adapt_trajectories(), ..Default::default() };
     let mut data = Vec::new();
@@ -461,21 +486,140 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         } else {
             // The first trajectories of the same recipe; its own test split is not used.
             let s = Dataset::generate(&scenario, &small_cfg, unit.seed)?;
-            Some(collect_over_link(&s, &link, 1)?)
+            Some(collect_over_link(&s, link, 1)?)
         };
-        let full = collect_over_link(&full, &link, 0)?;
+        let full = collect_over_link(&full, link, 0)?;
         data.push(SystemData { scenario, full, small, test });
     }
+    Ok(data)
+}
+
+/// Every learned method on one system, once, in report order; the mined rule of the proposed
+/// model. Every table of the unit is mapped from this list.
+fn train_system(
+    cfg: &Config,
+    setup: &UnitSetup,
+    sd: &SystemData,
+    dsk: &DskOutcome,
+    shared: Option<&DskOutcome>,
+    stages: &mut Stages,
+) -> Result<(Vec<Trained>, Option<LatentRule>)> {
+    let trained = |method, o: &DskOutcome, data: &LinkedData| Trained {
+        method,
+        model: o.model.clone(),
+        samples: ledger_of(data),
+        epochs: o.best_epoch + 1,
+        curve: LossCurve::of(&o.history),
+    };
+    let mut learned = Vec::new();
+    let mut rule = None;
+    let (other_norm, other_method) = other_reading(cfg.lsk.normalisation);
+    match &sd.small {
+        // On the reference system both readings are the phase-1 model.
+        None => learned.extend([Method::Proposed, other_method].map(|m| trained(m, dsk, &sd.full))),
+        Some(small) => {
+            for (method, normalisation) in
+                [(Method::Proposed, cfg.lsk.normalisation), (other_method, other_norm)]
+            {
+                let o = train_lsk_linked(dsk, small, &LskConfig { normalisation, ..setup.lsk })?;
+                if method == Method::Proposed {
+                    rule = o.rule.clone();
+                }
+                learned.push(Trained {
+                    method,
+                    model: o.model,
+                    samples: ledger_of(small),
+                    epochs: o.best_epoch + 1,
+                    curve: LossCurve::of(&o.history),
+                });
+            }
+        }
+    }
+    stages.lap("phase 2");
+    let (individual, _) = train_individual_linked(&setup.dsk, &setup.lsk, &sd.full)?;
+    learned.push(trained(Method::Individual, &individual, &sd.full));
+    if let Some(s) = shared {
+        learned.push(trained(Method::Shared, s, &sd.full));
+    }
+    stages.lap("individual");
+    Ok((learned, rule))
+}
+
+/// NRMSE at the config's depths on the clean test split: every learned method, then the
+/// persistence and DMDc floors.
+fn nrmse_cells(cfg: &Config, sd: &SystemData, learned: &[Trained], dmdc: &Dmdc) -> Vec<NrmseCell> {
+    let range = state_range(&sd.test);
+    let row = |predict: &dyn Fn(&slk_sim::State, &[f64]) -> slk_sim::State| {
+        finite(cfg.depths.iter().map(|&t| nrmse(&sd.test, t, range, predict)).collect())
+    };
+    let mut cells: Vec<NrmseCell> = learned
+        .iter()
+        .map(|t| NrmseCell { method: t.method, values: row(&|x, us| latent_predict(&t.model, x, us)) })
+        .collect();
+    cells.push(NrmseCell { method: Method::Persistence, values: row(&|x, _| *x) });
+    cells.push(NrmseCell { method: Method::Dmdc, values: row(&|x, us| dmdc.predict(x, us)) });
+    cells
+}
+
+/// Both latent controllers on every learned model, then the floor, for every control variant.
+fn close_loops(
+    cfg: &Config,
+    setup: &UnitSetup,
+    sd: &SystemData,
+    learned: &[Trained],
+    dmdc: &Dmdc,
+    record: bool,
+) -> Result<Vec<ControlCell>> {
+    let other_method = other_reading(cfg.lsk.normalisation).1;
+    let variants = setup.control_variants();
+    let mut control: Vec<ControlCell> = Vec::new();
+    for ccfg in &variants {
+        let record = record && ccfg == &variants[0];
+        for t in learned {
+            for controller in [Controller::LatentMpc(&t.model), Controller::DecodedLqr(&t.model)] {
+                // On the reference system both readings are one model: run it once.
+                let same = (sd.small.is_none() && t.method == other_method)
+                    .then(|| {
+                        control.iter().find(|c| {
+                            c.method == Method::Proposed
+                                && c.summary.controller == controller.kind()
+                                && c.summary.packet_inputs == ccfg.packet_inputs
+                                && c.summary.ack == ccfg.ack
+                        })
+                    })
+                    .flatten();
+                let summary = match same {
+                    Some(c) => c.summary.clone(),
+                    None => run_control_recorded(&sd.scenario, controller, &setup.link, ccfg, record)?,
+                };
+                control.push(ControlCell { method: t.method, summary });
+            }
+        }
+        let summary =
+            run_control_recorded(&sd.scenario, Controller::DmdcMpc(dmdc), &setup.link, ccfg, record)?;
+        control.push(ControlCell { method: Method::Dmdc, summary });
+    }
+    Ok(control)
+}
+
+/// Runs one unit: every method on every system. `record` keeps the first closed-loop
+/// episode of each controller; `models`, when given, receives the trained `.slk` files.
+pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) -> Result<UnitResult> {
+    cfg.validate()?;
+    let t0 = Instant::now();
+    let mut stages = Stages { mark: t0, seconds: Vec::new() };
+    let setup = UnitSetup::new(cfg, unit);
+    let data = collect_data(cfg, unit, &setup.link)?;
     stages.lap("data");
     let reference = data
         .iter()
         .find(|s| s.scenario.system.id == cfg.reference)
         .ok_or(Error::InvalidConfig { field: "reference", reason: "must be one of `systems`".into() })?;
-    let dsk = train_dsk(&dsk_cfg, &reference.full.dataset)?;
+    let dsk = train_dsk(&setup.dsk, &reference.full.dataset)?;
     stages.lap("phase 1");
     let shared = if unit.goal == 0.0 {
         let pooled: Vec<Dataset> = data.iter().map(|s| s.full.dataset.clone()).collect();
-        Some(train_shared(&dsk_cfg, &pooled)?)
+        Some(train_shared(&setup.dsk, &pooled)?)
     } else {
         None // L5 needs one system's LQR gain; the pooled model has none
     };
@@ -485,10 +629,10 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         create_dir(dir)?;
     }
     let save = |name: String, m: &slk_core::Model| -> Result<()> {
-        if let Some(dir) = &models {
-            write_atomic(&dir.join(name), &m.to_bytes())?;
+        match &models {
+            Some(dir) => write_atomic(&dir.join(name), &m.to_bytes()),
+            None => Ok(()),
         }
-        Ok(())
     };
     if let Some(s) = &shared {
         save("shared.slk".into(), &s.model)?;
@@ -496,126 +640,31 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
     let mut systems = Vec::new();
     for sd in &data {
         let id = sd.scenario.system.id;
-        // Every learned method, once; every table below is mapped from this list.
-        let mut learned = Vec::new();
-        let mut rule = None;
-        let (other_norm, other_method) = other_reading(cfg.lsk.normalisation);
-        match &sd.small {
-            None => {
-                // On the reference system both readings are the phase-1 model.
-                for method in [Method::Proposed, other_method] {
-                    learned.push(Trained {
-                        method,
-                        model: dsk.model.clone(),
-                        samples: ledger_of(&sd.full),
-                        epochs: dsk.best_epoch + 1,
-                        curve: LossCurve::of(&dsk.history),
-                    });
-                }
-            }
-            Some(small) => {
-                for (method, normalisation) in
-                    [(Method::Proposed, cfg.lsk.normalisation), (other_method, other_norm)]
-                {
-                    let o = train_lsk_linked(&dsk, small, &LskConfig { normalisation, ..lsk_cfg })?;
-                    if method == Method::Proposed {
-                        rule = o.rule.clone();
-                    }
-                    learned.push(Trained {
-                        method,
-                        model: o.model,
-                        samples: ledger_of(small),
-                        epochs: o.best_epoch + 1,
-                        curve: LossCurve::of(&o.history),
-                    });
-                }
-            }
-        }
-        stages.lap("phase 2");
-        let (individual, _) = train_individual_linked(&dsk_cfg, &lsk_cfg, &sd.full)?;
-        learned.push(Trained {
-            method: Method::Individual,
-            model: individual.model,
-            samples: ledger_of(&sd.full),
-            epochs: individual.best_epoch + 1,
-            curve: LossCurve::of(&individual.history),
-        });
-        if let Some(s) = &shared {
-            learned.push(Trained {
-                method: Method::Shared,
-                model: s.model.clone(),
-                samples: ledger_of(&sd.full),
-                epochs: s.best_epoch + 1,
-                curve: LossCurve::of(&s.history),
-            });
-        }
-        stages.lap("individual");
+        let (learned, rule) = train_system(cfg, &setup, sd, &dsk, shared.as_ref(), &mut stages)?;
         for t in learned.iter().filter(|t| t.method != Method::Shared) {
             save(format!("{}_system{id}.slk", t.method.name()), &t.model)?;
         }
         let dmdc = Dmdc::fit(&sd.full.dataset.train)?;
-        // NRMSE on the clean test split.
-        let range = state_range(&sd.test);
-        let row = |predict: &dyn Fn(&slk_sim::State, &[f64]) -> slk_sim::State| {
-            finite(cfg.depths.iter().map(|&t| nrmse(&sd.test, t, range, predict)).collect())
-        };
-        let mut nrmse_cells: Vec<NrmseCell> = learned
-            .iter()
-            .map(|t| NrmseCell { method: t.method, values: row(&|x, us| latent_predict(&t.model, x, us)) })
-            .collect();
-        nrmse_cells.push(NrmseCell { method: Method::Persistence, values: row(&|x, _| *x) });
-        nrmse_cells.push(NrmseCell { method: Method::Dmdc, values: row(&|x, us| dmdc.predict(x, us)) });
+        let nrmse = nrmse_cells(cfg, sd, &learned, &dmdc);
         let mut samples: Vec<(Method, Samples)> = learned.iter().map(|t| (t.method, t.samples)).collect();
         samples.push((Method::Dmdc, ledger_of(&sd.full)));
         stages.lap("evaluation");
-        // Closed loop: both latent controllers on every learned model, then the floor; with
-        // packetised control (M > 1 or the ack bit) every controller again without it, after.
-        let ccfg = crate::eval::ControlConfig { seed: unit.seed, ..cfg.control };
-        let plain = crate::eval::ControlConfig { packet_inputs: 1, ack: false, ..ccfg };
-        let mut variants = vec![ccfg];
-        if plain != ccfg {
-            variants.push(plain);
-        }
-        let mut control: Vec<ControlCell> = Vec::new();
-        for ccfg in &variants {
-            let record = record && ccfg == &variants[0];
-            for t in &learned {
-                for controller in [Controller::LatentMpc(&t.model), Controller::DecodedLqr(&t.model)] {
-                    // On the reference system both readings are one model: run it once.
-                    let same = (sd.small.is_none() && t.method == other_method)
-                        .then(|| {
-                            control.iter().find(|c| {
-                                c.method == Method::Proposed
-                                    && c.summary.controller == controller.kind()
-                                    && c.summary.packet_inputs == ccfg.packet_inputs
-                                    && c.summary.ack == ccfg.ack
-                            })
-                        })
-                        .flatten();
-                    let summary = match same {
-                        Some(c) => c.summary.clone(),
-                        None => run_control_recorded(&sd.scenario, controller, &link, ccfg, record)?,
-                    };
-                    control.push(ControlCell { method: t.method, summary });
-                }
-            }
-            let summary =
-                run_control_recorded(&sd.scenario, Controller::DmdcMpc(&dmdc), &link, ccfg, record)?;
-            control.push(ControlCell { method: Method::Dmdc, summary });
-        }
+        let control = close_loops(cfg, &setup, sd, &learned, &dmdc, record)?;
         stages.lap("control");
-        let proposed = &learned[0].model;
         let latent_rule_robustness = match &rule {
             Some(r) => {
-                let v =
-                    sd.test.iter().map(|t| rule_robustness(proposed, r, t)).collect::<Result<Vec<f64>>>()?;
+                let v = sd
+                    .test
+                    .iter()
+                    .map(|t| rule_robustness(&learned[0].model, r, t))
+                    .collect::<Result<Vec<f64>>>()?;
                 Some(v.iter().sum::<f64>() / v.len().max(1) as f64)
             }
             None => None,
         };
         systems.push(SystemResult {
             system: id,
-            nrmse: nrmse_cells,
+            nrmse,
             samples,
             control,
             latent_rule_robustness,
@@ -623,7 +672,7 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
             epochs: learned.iter().map(|t| (t.method, t.epochs)).collect(),
             physics: learned
                 .iter()
-                .map(|t| Ok((t.method, linear_check(&t.model, &sd.scenario, &variants[0])?)))
+                .map(|t| Ok((t.method, linear_check(&t.model, &sd.scenario, &setup.control)?)))
                 .collect::<Result<_>>()?,
             curves: learned.into_iter().map(|t| (t.method, t.curve)).collect(),
         });
