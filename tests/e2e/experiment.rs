@@ -163,3 +163,81 @@ fn quick_run_report_is_complete_sane_and_resumable() {
     assert!(e.contains("another config"), "{e}");
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// A plant unlike the paper's five (lighter cart, longer and heavier pole than system 1,
+/// friction, another β), defined in the config.
+fn own_plant() -> &'static str {
+    "[[plants]]\nname = \"mine\"\npole_mass = 2.0\ncart_mass = 8.0\npole_length = 0.9\ncart_friction = 0.5\nbeta = 1.5\n"
+}
+
+#[test]
+fn a_user_defined_plant_runs_as_target_and_as_reference() {
+    for reference in [1u8, 101] {
+        let out = temp_dir(&format!("plant{reference}"));
+        let text = format!(
+            "systems = [1]\nreference = {reference}\nlatent_dims = [2]\nsnr_db = [15.0]\nseeds = [0]\ngoal_weights = [10.0]\ntrajectories = 30\nadapt_fraction = 0.3\n[dsk]\nmax_epochs = 15\n[lsk]\nmax_epochs = 15\n[control]\nepisodes = 3\n{}",
+            own_plant()
+        );
+        let cfg = Config::from_toml(&text, "plant.toml").unwrap();
+        assert_eq!(cfg.system_ids(), vec![1, 101]);
+        let exp = Experiment::create(cfg.clone(), &out, false).unwrap();
+        let results = exp.run(&|_: &Progress| {}).unwrap();
+        finish_run(&exp, &results).unwrap();
+        let plant = results[0].systems.iter().find(|s| s.system == 101).unwrap();
+        assert_eq!(plant.beta, 1.5);
+        assert!(plant.rule.contains("1.3") && plant.rule.contains("1.7"), "{}", plant.rule);
+        for c in &plant.control {
+            assert!(c.summary.score.is_finite() && (0.0..=1.0).contains(&c.summary.score));
+            assert!(c.summary.reference_score >= 0.9, "the true-model LQR holds the new plant: {c:?}");
+        }
+        for n in &plant.nrmse {
+            assert!(n.values.iter().all(|v| v.is_some_and(f64::is_finite)), "{n:?}");
+        }
+        // The saved models of the plant load in slk-core.
+        for m in ["proposed", "individual"] {
+            let path = out.join("models").join(results[0].unit.name()).join(format!("{m}_system101.slk"));
+            let bytes = std::fs::read(&path).unwrap();
+            slk_core::Model::from_bytes(&bytes).unwrap();
+        }
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+}
+
+#[test]
+fn bad_plant_definitions_name_the_field_and_create_no_run_folder() {
+    let base = own_plant();
+    let cases: Vec<(String, &str)> = vec![
+        (base.replace("pole_mass = 2.0", "pole_mass = -2.0"), "plants[0].pole_mass"),
+        (base.replace("cart_mass = 8.0", "cart_mass = 0.0"), "plants[0].cart_mass"),
+        (base.replace("pole_length = 0.9", "pole_length = 0.0"), "plants[0].pole_length"),
+        (base.replace("pole_mass = 2.0", "pole_mass = nan"), "plants[0].pole_mass"),
+        (base.replace("beta = 1.5", "beta = 1e6"), "plants[0].beta"),
+        (base.replace("beta = 1.5", "beta = 1.5\ncolour = \"red\""), "colour"),
+        (base.replace("cart_friction = 0.5", "cart_friction = -0.5"), "plants[0].cart_friction"),
+        (format!("{base}trajectories = 3\n"), "plants[0].trajectories"),
+        (format!("{base}{}", base), "plants[1].name"),
+        (format!("reference = 102\n{base}"), "reference"),
+        (
+            base.replace(
+                "pole_length = 0.9",
+                "pole_length = 0.9\ninitial = [[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]]",
+            ),
+            "plants[0].initial",
+        ),
+    ];
+    for (text, field) in cases {
+        let e = Config::from_toml(&text, "plant.toml").unwrap_err().to_string();
+        assert!(e.contains(field), "{field}: {e}");
+        // The experiment refuses it before making the folder.
+        if let Ok(cfg) = toml_lenient(&text) {
+            let out = temp_dir("badplant");
+            assert!(Experiment::create(cfg, &out, false).is_err());
+            assert!(!out.exists(), "{field}: a run folder was created");
+        }
+    }
+}
+
+/// The config as serde reads it, without validation (to hand a bad one to the experiment).
+fn toml_lenient(text: &str) -> Result<Config, toml::de::Error> {
+    toml::from_str(text)
+}

@@ -27,7 +27,7 @@ pub use dataset::{Dataset, DatasetConfig, Trajectory};
 pub use dynamics::State;
 pub use error::{Error, Result};
 pub use lqr::{Lqr, LqrConfig};
-pub use params::CartPoleParams;
+pub use params::{CartPoleParams, CartPoleParamsSpec};
 pub use plant::{CartPole, SimConfig};
 pub use rng::{SimRng, Stream, stream_rng};
 pub use scenario::{InitialStateBox, RuleFollower, Scenario};

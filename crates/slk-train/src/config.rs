@@ -6,6 +6,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use slk_channel::LinkParams;
+use slk_sim::Scenario;
 
 use crate::error::{Error, Result};
 use crate::eval::ControlConfig;
@@ -50,6 +51,113 @@ pub enum McapEpisodes {
     None,
 }
 
+/// A user-defined cart-pole of the config, run beside (or instead of) the paper's systems.
+/// Plant i of `plants` (0-based) takes the system id [`PLANT_ID_BASE`] + i in results.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// A name for reports (free text).
+    pub name: String,
+    /// Pole (point) mass m in kg, > 0.
+    pub pole_mass: f64,
+    /// Cart mass M in kg, > 0.
+    pub cart_mass: f64,
+    /// Pivot-to-mass distance l in m, > 0.
+    pub pole_length: f64,
+    /// Gravity in m/s² (default 9.81).
+    #[serde(default = "default_gravity")]
+    pub gravity: f64,
+    /// Viscous cart friction in N·s/m (default 0).
+    #[serde(default)]
+    pub cart_friction: f64,
+    /// Viscous pivot friction in N·m·s/rad (default 0).
+    #[serde(default)]
+    pub pivot_friction: f64,
+    /// Rule target β: the cart position to hold (m, |β| <= 20).
+    pub beta: f64,
+    /// Rule tolerance ε around β (m, default 0.2).
+    #[serde(default = "default_epsilon")]
+    pub epsilon: f64,
+    /// Initial-state box `[lo, hi]` per state (default p ∈ [−1, 1], v, θ, ω ∈ [−0.1, 0.1]).
+    #[serde(default)]
+    pub initial: Option<([f64; 4], [f64; 4])>,
+    /// Trajectories of this plant (default the config's `trajectories`).
+    #[serde(default)]
+    pub trajectories: Option<usize>,
+    /// Link parameters of this plant's channel (default the config's `link`; the grid's SNR
+    /// still applies).
+    #[serde(default)]
+    pub link: Option<LinkParams>,
+}
+
+fn default_gravity() -> f64 {
+    9.81
+}
+
+fn default_epsilon() -> f64 {
+    0.2
+}
+
+/// System id of the first user-defined plant (paper systems are 1..=5).
+pub const PLANT_ID_BASE: u8 = 101;
+
+impl PlantSpec {
+    /// The plant as a scenario with system id `id`; `index` names it in errors.
+    pub fn scenario(&self, index: usize, id: u8) -> Result<Scenario> {
+        let bad = |field, reason: &str| Error::InvalidPlant { index, field, reason: reason.into() };
+        for (field, v) in [
+            ("pole_mass", self.pole_mass),
+            ("cart_mass", self.cart_mass),
+            ("pole_length", self.pole_length),
+            ("gravity", self.gravity),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(field, "must be finite and > 0"));
+            }
+        }
+        for (field, v) in [
+            ("cart_friction", self.cart_friction),
+            ("pivot_friction", self.pivot_friction),
+            ("epsilon", self.epsilon),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(field, "must be finite and >= 0"));
+            }
+        }
+        if !(self.beta.is_finite() && self.beta.abs() <= 20.0) {
+            return Err(bad(
+                "beta",
+                "must be finite with |beta| <= 20 m (a target the cart can reach in an episode)",
+            ));
+        }
+        if self.trajectories.is_some_and(|n| !(10..=100_000).contains(&n)) {
+            return Err(bad("trajectories", "must be in 10..=100000"));
+        }
+        if let Some(l) = &self.link {
+            l.validate().map_err(|e| bad("link", &e.to_string()))?;
+        }
+        let spec = slk_sim::CartPoleParamsSpec {
+            pole_mass: self.pole_mass,
+            cart_mass: self.cart_mass,
+            length: self.pole_length,
+            gravity: self.gravity,
+            cart_friction: self.cart_friction,
+            pivot_friction: self.pivot_friction,
+        };
+        let params = slk_sim::CartPoleParams::try_from(spec).map_err(|e| bad("pole_mass", &e.to_string()))?;
+        let mut s = Scenario::new(slk_sim::System { id, params, beta: self.beta });
+        s.epsilon = self.epsilon;
+        if let Some((lo, hi)) = self.initial {
+            s.initial = slk_sim::InitialStateBox { lo, hi };
+        }
+        s.validate().map_err(|e| bad("initial", &e.to_string()))?;
+        // The rule follower must exist (its LQR design needs a stabilisable plant).
+        s.rule_follower()
+            .map_err(|e| bad("pole_mass", &format!("no rule-following LQR for this plant: {e}")))?;
+        Ok(s)
+    }
+}
+
 /// The whole experiment; defaults are the paper's set-up with the converged training preset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -59,7 +167,10 @@ pub struct Config {
     pub preset: Preset,
     /// Systems of the paper to run (default 1–5).
     pub systems: Vec<u8>,
-    /// The reference system of phase 1 (default 1); must be among `systems`.
+    /// User-defined plants run after them (default none); plant i has id 101 + i.
+    pub plants: Vec<PlantSpec>,
+    /// The reference system of phase 1 (default 1): a paper id among `systems` or a plant's
+    /// id 101 + i.
     pub reference: u8,
     /// Latent dimensions d (default 2 and 4).
     pub latent_dims: Vec<usize>,
@@ -94,6 +205,7 @@ impl Default for Config {
         Config {
             preset: Preset::Converged,
             systems: vec![1, 2, 3, 4, 5],
+            plants: Vec::new(),
             reference: 1,
             latent_dims: vec![2, 4],
             snr_db: vec![5.0, 15.0],
@@ -172,6 +284,34 @@ impl Config {
         toml::to_string(self).expect("every field of the config has a TOML form")
     }
 
+    /// Every system id of the run in order: the paper's, then the plants' (101, 102, …).
+    pub fn system_ids(&self) -> Vec<u8> {
+        let plants = (0..self.plants.len()).map(|i| PLANT_ID_BASE + i as u8);
+        self.systems.iter().copied().chain(plants).collect()
+    }
+
+    /// The scenario of system `id` of this run.
+    pub fn scenario(&self, id: u8) -> Result<Scenario> {
+        match id.checked_sub(PLANT_ID_BASE).map(usize::from) {
+            Some(i) if i < self.plants.len() => self.plants[i].scenario(i, id),
+            _ => Ok(Scenario::paper(id)?),
+        }
+    }
+
+    /// Trajectories of system `id` (a plant may set its own).
+    pub fn trajectories_of(&self, id: u8) -> usize {
+        self.plant(id).and_then(|p| p.trajectories).unwrap_or(self.trajectories)
+    }
+
+    /// The link of system `id` (a plant may set its own), at mean SNR `snr_db`.
+    pub fn link_of(&self, id: u8, snr_db: f64) -> LinkParams {
+        LinkParams { mean_snr_db: snr_db, ..self.plant(id).and_then(|p| p.link).unwrap_or(self.link) }
+    }
+
+    fn plant(&self, id: u8) -> Option<&PlantSpec> {
+        id.checked_sub(PLANT_ID_BASE).and_then(|i| self.plants.get(usize::from(i)))
+    }
+
     /// Phase-2 trajectories per target system: `adapt_fraction × trajectories`, at least 3.
     pub fn adapt_trajectories(&self) -> usize {
         ((self.adapt_fraction * self.trajectories as f64).round() as usize).max(3)
@@ -180,8 +320,23 @@ impl Config {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<()> {
         let bad = |field, reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
-        if self.systems.is_empty() {
-            return bad("systems", "must name at least one system");
+        if self.systems.is_empty() && self.plants.is_empty() {
+            return bad("systems", "must name at least one system (or define `plants`)");
+        }
+        if self.plants.len() > usize::from(u8::MAX - PLANT_ID_BASE) + 1 {
+            return bad("plants", "at most 155 plants");
+        }
+        let mut names: Vec<&str> = Vec::new();
+        for (i, p) in self.plants.iter().enumerate() {
+            p.scenario(i, PLANT_ID_BASE + i as u8)?;
+            if names.contains(&p.name.as_str()) {
+                return Err(Error::InvalidPlant {
+                    index: i,
+                    field: "name",
+                    reason: "names must be distinct".into(),
+                });
+            }
+            names.push(&p.name);
         }
         for (i, s) in self.systems.iter().enumerate() {
             if !(1..=5).contains(s) {
@@ -191,8 +346,11 @@ impl Config {
                 return bad("systems", "entries must be distinct");
             }
         }
-        if !self.systems.contains(&self.reference) {
-            return bad("reference", "must be one of `systems`");
+        if !self.system_ids().contains(&self.reference) {
+            return bad(
+                "reference",
+                "must be one of `systems` or a plant's id (101 + its index in `plants`)",
+            );
         }
         if self.latent_dims.is_empty()
             || self.latent_dims.iter().any(|d| !(1..=slk_core::layout::MAX_D).contains(d))

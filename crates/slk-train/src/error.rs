@@ -12,6 +12,16 @@ pub enum Error {
         /// What it must satisfy.
         reason: String,
     },
+    /// A field of a user-defined plant of the config is out of range.
+    #[error("invalid config `plants[{index}].{field}`: {reason}")]
+    InvalidPlant {
+        /// The plant's position in `plants`.
+        index: usize,
+        /// The field.
+        field: &'static str,
+        /// What it must satisfy.
+        reason: String,
+    },
     /// A config file does not parse (unknown field, wrong type, bad TOML).
     #[error("config {path}: {message}")]
     ConfigFile {

@@ -145,8 +145,14 @@ pub struct ControlCell {
 /// What one unit measured on one system.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SystemResult {
-    /// Paper system id.
+    /// System id (1–5 the paper's, 101 + i plant i of the config).
     pub system: u8,
+    /// The rule target β (m).
+    #[serde(default)]
+    pub beta: f64,
+    /// The system's rule as STL text.
+    #[serde(default)]
+    pub rule: String,
     /// NRMSE per method.
     pub nrmse: Vec<NrmseCell>,
     /// Training-data uplink cost per method (persistence needs none and is absent).
@@ -390,6 +396,8 @@ impl Experiment {
 
 struct SystemData {
     scenario: Scenario,
+    /// This system's link (the grid's SNR; a plant may bring its own parameters).
+    link: LinkParams,
     /// All trajectories, sent over the link (train + validation); test kept clean.
     full: LinkedData,
     /// The phase-2 share (train + validation over the link), when not the reference.
@@ -473,12 +481,15 @@ impl UnitSetup {
 
 /// Every system's data of a unit: all trajectories over the link, the phase-2 share of the
 /// target systems over the link, and the clean test split.
-fn collect_data(cfg: &Config, unit: &Unit, link: &LinkParams) -> Result<Vec<SystemData>> {
-    let full_cfg = DatasetConfig { trajectories: cfg.trajectories, ..Default::default() };
-    let small_cfg = DatasetConfig { trajectories: cfg.adapt_trajectories(), ..Default::default() };
+fn collect_data(cfg: &Config, unit: &Unit) -> Result<Vec<SystemData>> {
     let mut data = Vec::new();
-    for &id in &cfg.systems {
-        let scenario = Scenario::paper(id)?;
+    for id in cfg.system_ids() {
+        let scenario = cfg.scenario(id)?;
+        let link = &cfg.link_of(id, unit.snr_db);
+        let trajectories = cfg.trajectories_of(id);
+        let full_cfg = DatasetConfig { trajectories, ..Default::default() };
+        let small = ((cfg.adapt_fraction * trajectories as f64).round() as usize).max(3);
+        let small_cfg = DatasetConfig { trajectories: small, ..Default::default() };
         let full = Dataset::generate(&scenario, &full_cfg, unit.seed)?;
         let test = full.test.clone();
         let small = if id == cfg.reference {
@@ -489,7 +500,7 @@ fn collect_data(cfg: &Config, unit: &Unit, link: &LinkParams) -> Result<Vec<Syst
             Some(collect_over_link(&s, link, 1)?)
         };
         let full = collect_over_link(&full, link, 0)?;
-        data.push(SystemData { scenario, full, small, test });
+        data.push(SystemData { scenario, link: *link, full, small, test });
     }
     Ok(data)
 }
@@ -590,7 +601,7 @@ fn close_loops(
                     .flatten();
                 let summary = match same {
                     Some(c) => c.summary.clone(),
-                    None => run_control_recorded(&sd.scenario, controller, &setup.link, ccfg, record)?,
+                    None => run_control_recorded(&sd.scenario, controller, &sd.link, ccfg, record)?,
                 };
                 control.push(ControlCell { method: t.method, summary });
             }
@@ -609,7 +620,7 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
     let t0 = Instant::now();
     let mut stages = Stages { mark: t0, seconds: Vec::new() };
     let setup = UnitSetup::new(cfg, unit);
-    let data = collect_data(cfg, unit, &setup.link)?;
+    let data = collect_data(cfg, unit)?;
     stages.lap("data");
     let reference = data
         .iter()
@@ -664,6 +675,8 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         };
         systems.push(SystemResult {
             system: id,
+            beta: sd.scenario.system.beta,
+            rule: sd.scenario.rule_text(),
             nrmse,
             samples,
             control,

@@ -63,8 +63,7 @@ pub fn write_episodes(path: &Path, unit: &UnitResult, sampling_period_s: f64) ->
     let mut counts = Vec::new();
     let dt_ns = (sampling_period_s * 1e9).round() as u64;
     for s in &unit.systems {
-        let scenario = slk_sim::Scenario::paper(s.system)?;
-        let rule = slk_stl::parse(&scenario.rule_text())?;
+        let rule = slk_stl::parse(&s.rule)?;
         for c in &s.control {
             let Some(log) = &c.summary.episode else { continue };
             let base =

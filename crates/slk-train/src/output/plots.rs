@@ -266,8 +266,9 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
 }
 
 fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult) -> Result<()> {
-    let scenario = slk_sim::Scenario::paper(s.system)?;
-    let beta = scenario.system.beta;
+    let beta = s.beta;
+    // Every system scores over the same window (the plants of a config keep the default).
+    let scenario = slk_sim::Scenario::paper(1)?;
     let logs: Vec<(String, &crate::eval::EpisodeLog)> = s
         .control
         .iter()

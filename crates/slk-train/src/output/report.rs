@@ -320,8 +320,13 @@ impl Report {
         let _ = writeln!(s, "# slk-train report\n");
         let _ = writeln!(
             s,
-            "Systems {:?} (reference {}), d ∈ {:?}, SNR ∈ {:?} dB, seeds {:?}, L5 weights {:?}; {} trajectories per system, phase 2 on {}; {} closed-loop episodes per controller. Values are mean ± std over seeds (the run's timings are in `timings/`).\n",
+            "Systems {:?}{} (reference {}), d ∈ {:?}, SNR ∈ {:?} dB, seeds {:?}, L5 weights {:?}; {} trajectories per system, phase 2 on {}; {} closed-loop episodes per controller. Values are mean ± std over seeds (the run's timings are in `timings/`).\n",
             c.systems,
+            c.plants
+                .iter()
+                .enumerate()
+                .map(|(i, p)| format!(", plant {} = `{}`", crate::config::PLANT_ID_BASE as usize + i, p.name))
+                .collect::<String>(),
             c.reference,
             c.latent_dims,
             c.snr_db,
@@ -574,7 +579,7 @@ pub fn controller_name(c: ControllerKind) -> &'static str {
 
 fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -> Cell {
     let mut systems = Vec::new();
-    for (si, &id) in config.systems.iter().enumerate() {
+    for (si, id) in config.system_ids().into_iter().enumerate() {
         let per: Vec<_> = group.iter().map(|u| &u.systems[si]).collect();
         debug_assert!(per.iter().all(|p| p.system == id));
         let nrmse = Method::ALL
