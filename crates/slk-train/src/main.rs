@@ -8,7 +8,8 @@ use std::time::Instant;
 
 use clap::Parser;
 use slk_train::config::{Config, DEFAULT_TOML};
-use slk_train::experiment::{Experiment, Progress};
+use slk_train::experiment::{Experiment, Progress, StepSettings, adapt, evaluate, fit, plant_of};
+use slk_train::output::write_atomic;
 use slk_train::output::{finish_run, utc_timestamp};
 use slk_train::train::{DskConfig, LskConfig};
 
@@ -79,12 +80,131 @@ enum Command {
         /// The run folder.
         dir: PathBuf,
     },
+    /// Phase 1 on one plant (a paper id or a plant TOML file): writes its `.slk`.
+    Fit {
+        #[command(flatten)]
+        step: StepArgs,
+        /// Latent dimension d.
+        #[arg(long, default_value_t = 4)]
+        d: usize,
+        /// The model file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
+    /// Phase 2: adapts a phase-1 `.slk` to a plant with a tenth of its data; writes its `.slk`.
+    Adapt {
+        #[command(flatten)]
+        step: StepArgs,
+        /// The phase-1 model.
+        #[arg(long, value_name = "FILE")]
+        from: PathBuf,
+        /// The model file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
+    /// A model on a plant: NRMSE beside the floors and the closed loop with each controller,
+    /// as a table on stdout and JSON with --json.
+    Eval {
+        #[command(flatten)]
+        step: StepArgs,
+        /// The model.
+        #[arg(long, value_name = "FILE")]
+        model: PathBuf,
+        /// Also write the evaluation as JSON here.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+    },
+}
+
+/// What fit, adapt and eval share.
+#[derive(clap::Args, Debug)]
+struct StepArgs {
+    /// The plant: a paper system id (1–5) or a TOML file with one plant's fields.
+    #[arg(long, value_name = "FILE|ID")]
+    system: String,
+    /// Mean link SNR in dB.
+    #[arg(long, default_value_t = 15.0, allow_negative_numbers = true)]
+    snr_db: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// L5 weight.
+    #[arg(long, default_value_t = 10.0)]
+    goal: f64,
+    /// TOML config for the training and control settings (default the embedded one).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
+type Outcome = Result<(), Box<dyn std::error::Error>>;
+
+impl StepArgs {
+    /// The config, the step's settings and the plant.
+    fn resolve(
+        &self,
+        d: usize,
+    ) -> Result<(Config, StepSettings, slk_sim::Scenario), Box<dyn std::error::Error>> {
+        let cfg = match &self.config {
+            Some(p) => Config::load(p)?,
+            None => Config::default(),
+        };
+        let s = StepSettings { latent_dim: d, goal: self.goal, seed: self.seed, snr_db: self.snr_db };
+        Ok((cfg, s, plant_of(&self.system)?))
+    }
+}
+
+fn load_model(path: &std::path::Path) -> Result<slk_core::Model, Box<dyn std::error::Error>> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(slk_core::Model::from_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()))?)
+}
+
+/// Runs a step other than the experiment.
+fn step(command: &Command) -> Outcome {
+    match command {
+        Command::Report { dir } => report(dir),
+        Command::Fit { step, d, out } => {
+            let (cfg, s, plant) = step.resolve(*d)?;
+            let o = fit(&plant, &cfg, &s)?;
+            write_atomic(out, &o.model.to_bytes())?;
+            eprintln!(
+                "slk-train: phase 1 on system {} in {} epochs → {}",
+                plant.system.id,
+                o.best_epoch + 1,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Adapt { step, from, out } => {
+            let reference = load_model(from)?;
+            let (cfg, s, plant) = step.resolve(reference.dims().d)?;
+            let o = adapt(&reference, &plant, &cfg, &s)?;
+            write_atomic(out, &o.model.to_bytes())?;
+            let rule = o.rule.as_ref().map_or("none".to_string(), |r| r.text.clone());
+            eprintln!(
+                "slk-train: adapted to system {} in {} epochs (latent rule {rule}) → {}",
+                plant.system.id,
+                o.best_epoch + 1,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Eval { step, model, json } => {
+            let m = load_model(model)?;
+            let (cfg, s, plant) = step.resolve(m.dims().d)?;
+            let e = evaluate(&m, &plant, &cfg, &s)?;
+            print!("{}", e.table());
+            if let Some(path) = json {
+                write_atomic(path, serde_json::to_string_pretty(&e)?.as_bytes())?;
+            }
+            Ok(())
+        }
+    }
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Some(Command::Report { dir }) = &cli.command {
-        return match report(dir) {
+    if let Some(command) = &cli.command {
+        return match step(command) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("slk-train: error: {e}");

@@ -1,8 +1,10 @@
 //! The paper's experiment as a grid of independent, seeded units, and the runner that
 //! computes them on every core and resumes from their files.
 
+mod steps;
 mod unit;
 
+pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
 pub use unit::{
     ControlCell, Experiment, LossCurve, Method, NrmseCell, Progress, Samples, SystemResult, Unit, UnitResult,
     run_unit, units,

@@ -161,6 +161,44 @@ pub struct DskOutcome {
     pub best_epoch: usize,
 }
 
+impl DskOutcome {
+    /// The phase-1 outcome of a deployed model (a `.slk` without an LSK block), so that phase 2
+    /// can adapt it: its weights as trainable parameters, its normalisation, no history.
+    pub fn from_model(model: &slk_core::Model) -> Result<DskOutcome> {
+        use slk_core::layout::Section;
+        if model.has_lsk() {
+            return Err(Error::Data(
+                "the model already carries an LSK block: adapt its phase-1 model".into(),
+            ));
+        }
+        let dm = model.dims();
+        let dims = NetDims { p: dm.p, q: dm.q, d: dm.d, h1: dm.h1 };
+        let (mut store, ids) = NetIds::init(dims, &mut Stream::Init { phase: 0 }.rng(0));
+        let mut copy = |id, s: Section| store.get_mut(id).value.copy_from_slice(model.section(s));
+        copy(ids.enc_w1, Section::EncW1);
+        copy(ids.enc_b1, Section::EncB1);
+        copy(ids.enc_w2, Section::EncW2);
+        copy(ids.enc_b2, Section::EncB2);
+        copy(ids.dec_w1, Section::DecW1);
+        copy(ids.dec_b1, Section::DecB1);
+        copy(ids.dec_w2, Section::DecW2);
+        copy(ids.dec_b2, Section::DecB2);
+        // The tape stores the Koopman pair transposed: P_A = D_Aᵀ, P_B = D_Bᵀ.
+        let (d, q) = (dm.d, dm.q);
+        let (da, db) = (model.section(Section::DA), model.section(Section::DB));
+        store.get_mut(ids.a).value = (0..d * d).map(|k| da[(k % d) * d + k / d]).collect();
+        store.get_mut(ids.b).value = (0..q * d).map(|k| db[(k % d) * q + k / d]).collect();
+        let f64s = |s: Section| model.section(s).iter().map(|&v| f64::from(v)).collect::<Vec<_>>();
+        let norm = Normaliser {
+            x_mean: f64s(Section::XMean),
+            x_std: f64s(Section::XStd),
+            u_scale: f64s(Section::UScale),
+        };
+        let model = crate::model::to_core_model(&store, &ids, dims, &norm)?;
+        Ok(DskOutcome { model, store, ids, dims, norm, history: Vec::new(), best_epoch: 0 })
+    }
+}
+
 /// Trains the DSK model on `data` (train split; validation split for early stopping).
 pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
     Ok(train(cfg, data, None)?.0)
