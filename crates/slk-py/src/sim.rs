@@ -9,8 +9,29 @@ use slk_sim::{Dataset, DatasetConfig, Scenario};
 use crate::arrays::vector;
 use crate::errors::{invalid, value};
 
-fn scenario(system: u8) -> PyResult<Scenario> {
-    Scenario::paper(system).map_err(|e| invalid(format!("system {system}: {e}")))
+/// The plant named by `system`: a paper id (int), or a user-defined plant as a dict or TOML
+/// text with the fields of a config's `[[plants]]` table.
+fn scenario(system: &Bound<'_, PyAny>) -> PyResult<Scenario> {
+    if let Ok(id) = system.extract::<u8>() {
+        return Scenario::paper(id).map_err(|e| invalid(format!("system {id}: {e}")));
+    }
+    let spec: slk_train::config::PlantSpec = if let Ok(d) = system.cast::<PyDict>() {
+        // JSON has no NaN or infinity: name a non-finite number's field here.
+        for (k, v) in d.iter() {
+            if let Ok(x) = v.extract::<f64>()
+                && !x.is_finite()
+            {
+                return Err(invalid(format!("system.{k}: must be finite, got {x}")));
+            }
+        }
+        let json: String = system.py().import("json")?.call_method1("dumps", (d,))?.extract()?;
+        serde_json::from_str(&json).map_err(|e| invalid(format!("system: {e}")))?
+    } else if let Ok(text) = system.extract::<String>() {
+        toml::from_str(&text).map_err(|e| invalid(format!("system: {e}")))?
+    } else {
+        return Err(invalid("`system` must be a paper id (1–5), a dict or TOML text of one plant"));
+    };
+    spec.scenario(0, slk_train::config::PLANT_ID_BASE).map_err(|e| invalid(e.to_string()))
 }
 
 /// One of the paper's cart-pole systems (1–5): the true plant (RK4, zero-order hold, input
@@ -23,16 +44,20 @@ pub struct CartPole {
 
 #[pymethods]
 impl CartPole {
-    /// CartPole(system=1): the paper's system `system` (1 is the reference).
+    /// CartPole(system=1): the paper's system `system` (1 is the reference), or a plant of
+    /// one's own as a dict or TOML text (the fields of a config's `[[plants]]` table).
     #[new]
-    #[pyo3(signature = (system = 1))]
-    fn new(system: u8) -> PyResult<Self> {
-        let scenario = scenario(system)?;
+    #[pyo3(signature = (system = None))]
+    fn new(system: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let scenario = match system {
+            Some(s) => scenario(s)?,
+            None => Scenario::paper(1).map_err(value("plant"))?,
+        };
         let rf = scenario.rule_follower().map_err(value("plant"))?;
         Ok(CartPole { scenario, rf })
     }
 
-    /// The system's id (1–5).
+    /// The system's id (1–5; 101 for a plant of one's own).
     #[getter]
     fn system(&self) -> u8 {
         self.scenario.system.id
@@ -100,7 +125,7 @@ impl CartPole {
 #[pyo3(signature = (system, trajectories, seed = 0, explore = true))]
 pub fn simulate<'py>(
     py: Python<'py>,
-    system: u8,
+    system: &Bound<'py, PyAny>,
     trajectories: usize,
     seed: u64,
     explore: bool,
