@@ -25,7 +25,7 @@ if timeout 120 rustup target add thumbv7em-none-eabihf >/dev/null 2>&1; then
 else
   echo "skip: rustup could not add thumbv7em-none-eabihf here; no embedded build"
 fi
-echo "== cargo test"
+echo "== cargo test (the firmware test runs under qemu-system-arm when it is installed)"
 cargo test --workspace --locked
 echo "== Python package: wheel into a fresh virtual environment, pytest, mypy, stubtest"
 venv="target/py-venv"

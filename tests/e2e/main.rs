@@ -4,4 +4,5 @@ mod alloc_count;
 mod channel;
 mod core;
 mod experiment;
+mod firmware;
 mod sim;
