@@ -167,7 +167,7 @@ fn quick_run_report_is_complete_sane_and_resumable() {
 /// A plant unlike the paper's five (lighter cart, longer and heavier pole than system 1,
 /// friction, another β), defined in the config.
 fn own_plant() -> &'static str {
-    "[[plants]]\nname = \"mine\"\npole_mass = 2.0\ncart_mass = 8.0\npole_length = 0.9\ncart_friction = 0.5\nbeta = 1.5\n"
+    "[[plants]]\nname = \"mine\"\npole_mass = 2.0\ncart_mass = 8.0\npole_length = 0.9\ncart_friction = 0.5\nbeta = 1.5\nrule = \"always[151,251]((p >= 1.3) && (p <= 1.7) && (theta <= 0.1) && (theta >= -0.1))\"\n"
 }
 
 #[test]
@@ -217,6 +217,8 @@ fn bad_plant_definitions_name_the_field_and_create_no_run_folder() {
         (format!("{base}trajectories = 3\n"), "plants[0].trajectories"),
         (format!("{base}{}", base), "plants[1].name"),
         (format!("reference = 102\n{base}"), "reference"),
+        (with_rule(base, "always[151,251](p >= "), "plants[0].rule"),
+        (with_rule(base, "always[151,251](height >= 1.0)"), "plants[0].rule"),
         (
             base.replace(
                 "pole_length = 0.9",
@@ -235,6 +237,12 @@ fn bad_plant_definitions_name_the_field_and_create_no_run_folder() {
             assert!(!out.exists(), "{field}: a run folder was created");
         }
     }
+}
+
+/// `plant` with its rule replaced by `rule`.
+fn with_rule(plant: &str, rule: &str) -> String {
+    let kept: Vec<&str> = plant.lines().filter(|l| !l.starts_with("rule = ")).collect();
+    format!("{}\nrule = {rule:?}\n", kept.join("\n"))
 }
 
 /// The config as serde reads it, without validation (to hand a bad one to the experiment).

@@ -41,3 +41,28 @@ def test_bad_plants_name_the_field(field: str, value: float) -> None:
 def test_unknown_plant_fields_are_refused() -> None:
     with pytest.raises(slk.InvalidValue, match="colour"):
         slk.CartPole({**PLANT, "colour": "red"})
+
+
+def test_train_runs_a_plant_and_its_models_load(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    config = {
+        "systems": [1],
+        "plants": [PLANT],
+        "latent_dims": [2],
+        "snr_db": [15.0],
+        "seeds": [0],
+        "goal_weights": [10.0],
+        "trajectories": 30,
+        "adapt_fraction": 0.3,
+        "dsk": {"max_epochs": 10},
+        "lsk": {"max_epochs": 10},
+        "control": {"episodes": 2},
+    }
+    out = tmp_path / "run"
+    report = slk.train(config, out=str(out))
+    assert report["config"]["plants"][0]["name"] == PLANT["name"]
+    model = slk.Model.load(str(out / "models" / "d2_snr15_seed0_goal10" / "proposed_system101.slk"))
+    z = model.encode(np.zeros((3, 4)))
+    assert z.shape == (3, 2) and np.all(np.isfinite(z))
+    with pytest.raises(slk.InvalidValue, match="plants"):
+        slk.train({**config, "plants": [{**PLANT, "pole_length": 0.0}]}, out=str(tmp_path / "bad"))
+    assert not (tmp_path / "bad").exists()

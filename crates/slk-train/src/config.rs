@@ -78,6 +78,12 @@ pub struct PlantSpec {
     /// Rule tolerance ε around β (m, default 0.2).
     #[serde(default = "default_epsilon")]
     pub epsilon: f64,
+    /// The plant's rule as STL text over `p`, `v`, `theta`, `omega` (default the template
+    /// `always[151,251]((p >= β − ε) && (p <= β + ε))`). It is the rule reports show and the
+    /// episode logs monitor; the score stays the paper's (cart within 0.2 m of β and pole within
+    /// 0.05 rad over samples 151–251), and the data controller still holds β.
+    #[serde(default)]
+    pub rule: Option<String>,
     /// Initial-state box `[lo, hi]` per state (default p ∈ [−1, 1], v, θ, ω ∈ [−0.1, 0.1]).
     #[serde(default)]
     pub initial: Option<([f64; 4], [f64; 4])>,
@@ -97,6 +103,9 @@ fn default_gravity() -> f64 {
 fn default_epsilon() -> f64 {
     0.2
 }
+
+/// The signals a plant's rule may use, in state order.
+pub const RULE_SIGNALS: [&str; 4] = ["p", "v", "theta", "omega"];
 
 /// System id of the first user-defined plant (paper systems are 1..=5).
 pub const PLANT_ID_BASE: u8 = 101;
@@ -135,6 +144,12 @@ impl PlantSpec {
         }
         if let Some(l) = &self.link {
             l.validate().map_err(|e| bad("link", &e.to_string()))?;
+        }
+        if let Some(text) = &self.rule {
+            let f = slk_stl::parse(text).map_err(|e| bad("rule", &e.to_string()))?;
+            // Every signal must be one of the state's: a monitor over them accepts it.
+            slk_stl::Monitor::new(&f, &RULE_SIGNALS, &slk_stl::Params::new())
+                .map_err(|e| bad("rule", &format!("{e} (signals: p, v, theta, omega)")))?;
         }
         let spec = slk_sim::CartPoleParamsSpec {
             pole_mass: self.pole_mass,
@@ -296,6 +311,11 @@ impl Config {
             Some(i) if i < self.plants.len() => self.plants[i].scenario(i, id),
             _ => Ok(Scenario::paper(id)?),
         }
+    }
+
+    /// The rule of system `id` as STL text (a plant may set its own).
+    pub fn rule_of(&self, id: u8, scenario: &Scenario) -> String {
+        self.plant(id).and_then(|p| p.rule.clone()).unwrap_or_else(|| scenario.rule_text())
     }
 
     /// Trajectories of system `id` (a plant may set its own).

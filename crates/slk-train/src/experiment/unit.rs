@@ -676,7 +676,7 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         systems.push(SystemResult {
             system: id,
             beta: sd.scenario.system.beta,
-            rule: sd.scenario.rule_text(),
+            rule: cfg.rule_of(id, &sd.scenario),
             nrmse,
             samples,
             control,

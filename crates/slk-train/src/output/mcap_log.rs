@@ -104,7 +104,7 @@ pub fn write_episodes(path: &Path, unit: &UnitResult, sampling_period_s: f64) ->
 /// (schema index, step, message) of one episode in time order.
 fn messages(log: &EpisodeLog, rule: &slk_stl::Formula) -> Result<Vec<(usize, usize, serde_json::Value)>> {
     let mut out = Vec::new();
-    let mut monitor = Monitor::new(rule, &["p"], &Params::new())?;
+    let mut monitor = Monitor::new(rule, &crate::config::RULE_SIGNALS, &Params::new())?;
     let mut final_sent = false;
     for (k, x) in log.states.iter().enumerate() {
         out.push((0, k, json!({"k": k, "p": x[0], "v": x[1], "theta": x[2], "omega": x[3]})));
@@ -114,7 +114,7 @@ fn messages(log: &EpisodeLog, rule: &slk_stl::Formula) -> Result<Vec<(usize, usi
             out.push((3, k, json!({"k": k, "uplink": log.uplink[k], "downlink": log.downlink[k]})));
         }
         if !final_sent {
-            monitor.push(&[x[0]])?;
+            monitor.push(x)?;
             if let Some(&v) = monitor.values().first() {
                 out.push((4, k, json!({"k": k, "lower": v, "upper": v, "final": true})));
                 final_sent = true;
