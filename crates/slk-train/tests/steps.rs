@@ -35,6 +35,9 @@ fn fit_adapt_eval_on_a_user_defined_plant() {
     let r = slk_core::Model::from_bytes(&std::fs::read(&reference).unwrap()).unwrap();
     let t = slk_core::Model::from_bytes(&std::fs::read(&target).unwrap()).unwrap();
     assert!(!r.has_lsk() && t.has_lsk() && t.dims().d == 4);
+    // An adapted model is not a phase-1 model to adapt again.
+    let e = slk_train::train::DskOutcome::from_model(&t).unwrap_err().to_string();
+    assert!(e.contains("LSK block"), "{e}");
     // A bad plant file is an error naming the field.
     let bad = dir.join("bad.toml");
     std::fs::write(
