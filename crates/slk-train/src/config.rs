@@ -90,10 +90,13 @@ pub struct PlantSpec {
     /// Trajectories of this plant (default the config's `trajectories`).
     #[serde(default)]
     pub trajectories: Option<usize>,
-    /// Link parameters of this plant's channel (default the config's `link`; the grid's SNR
-    /// still applies).
+    /// Link parameters of this plant's channel (default the config's `link`; its mean SNR comes
+    /// from the grid unless `snr_db` is given).
     #[serde(default)]
     pub link: Option<LinkParams>,
+    /// A mean link SNR (dB) of this plant's own, whatever the grid's (default none: the grid's).
+    #[serde(default)]
+    pub snr_db: Option<f64>,
 }
 
 fn default_gravity() -> f64 {
@@ -144,6 +147,9 @@ impl PlantSpec {
         }
         if let Some(l) = &self.link {
             l.validate().map_err(|e| bad("link", &e.to_string()))?;
+        }
+        if self.snr_db.is_some_and(|s| !(s.is_finite() && (-100.0..=200.0).contains(&s))) {
+            return Err(bad("snr_db", "must be in [-100, 200] dB"));
         }
         if let Some(text) = &self.rule {
             let f = slk_stl::parse(text).map_err(|e| bad("rule", &e.to_string()))?;
@@ -323,9 +329,12 @@ impl Config {
         self.plant(id).and_then(|p| p.trajectories).unwrap_or(self.trajectories)
     }
 
-    /// The link of system `id` (a plant may set its own), at mean SNR `snr_db`.
+    /// The link of system `id` at the grid's mean SNR `snr_db` (a plant may set its own link
+    /// parameters and its own SNR).
     pub fn link_of(&self, id: u8, snr_db: f64) -> LinkParams {
-        LinkParams { mean_snr_db: snr_db, ..self.plant(id).and_then(|p| p.link).unwrap_or(self.link) }
+        let plant = self.plant(id);
+        let mean_snr_db = plant.and_then(|p| p.snr_db).unwrap_or(snr_db);
+        LinkParams { mean_snr_db, ..plant.and_then(|p| p.link).unwrap_or(self.link) }
     }
 
     fn plant(&self, id: u8) -> Option<&PlantSpec> {
@@ -463,6 +472,19 @@ mod tests {
         let c = Config::default();
         assert!(c.dsk.max_epochs > 50 && c.lsk.max_epochs > 50);
         assert!(Config::from_toml("preset = \"fast\"", "p").unwrap_err().to_string().contains("preset"));
+    }
+
+    #[test]
+    fn a_plant_may_bring_its_own_link_and_snr() {
+        let plant =
+            "[[plants]]\nname = \"m\"\npole_mass = 1.0\ncart_mass = 4.0\npole_length = 0.5\nbeta = 1.0\n";
+        let c = Config::from_toml(&format!("{plant}snr_db = 3.0\n[plants.link]\ndistance_m = 20.0\n"), "p")
+            .unwrap();
+        let l = c.link_of(101, 15.0);
+        assert_eq!((l.mean_snr_db, l.distance_m), (3.0, 20.0));
+        assert_eq!(c.link_of(1, 15.0), LinkParams { mean_snr_db: 15.0, ..c.link });
+        let e = Config::from_toml(&format!("{plant}snr_db = 1e9\n"), "p").unwrap_err().to_string();
+        assert!(e.contains("plants[0].snr_db"), "{e}");
     }
 
     #[test]
