@@ -83,6 +83,23 @@ impl Model {
         self.inner.save(&path).map_err(model_err)
     }
 
+    /// Writes the model as safetensors to `path` (names and layouts in docs/format.md; a
+    /// PyTorch user reads it with `safetensors.torch.load_file`).
+    fn to_safetensors(&self, path: std::path::PathBuf) -> PyResult<()> {
+        let bytes = slk_train::model::to_safetensors(&self.inner).map_err(|e| invalid(e.to_string()))?;
+        slk_train::output::write_atomic(&path, &bytes).map_err(|e| file(e.to_string()))
+    }
+
+    /// Model.from_safetensors(path): a model from safetensors written by `to_safetensors`
+    /// (or by hand with its names, shapes and float32).
+    #[staticmethod]
+    fn from_safetensors(path: std::path::PathBuf) -> PyResult<Model> {
+        let bytes = std::fs::read(&path).map_err(|e| file(format!("{}: {e}", path.display())))?;
+        slk_train::model::from_safetensors(&bytes)
+            .map(|inner| Model { inner })
+            .map_err(|e| invalid(e.to_string()))
+    }
+
     /// State dimension p.
     #[getter]
     fn p(&self) -> usize {

@@ -102,6 +102,24 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
     },
+    /// Writes a `.slk` model as safetensors (tensor names and layouts in docs/format.md).
+    Export {
+        /// The model.
+        #[arg(long, value_name = "FILE")]
+        model: PathBuf,
+        /// The safetensors file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
+    /// Reads safetensors written by `export` (or by hand with its names) back into a `.slk`.
+    Import {
+        /// The safetensors file.
+        #[arg(long, value_name = "FILE")]
+        from: PathBuf,
+        /// The model file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
     /// A model on a plant: NRMSE beside the floors and the closed loop with each controller,
     /// as a table on stdout and JSON with --json.
     Eval {
@@ -186,6 +204,15 @@ fn step(command: &Command) -> Outcome {
                 o.best_epoch + 1,
                 out.display()
             );
+            Ok(())
+        }
+        Command::Export { model, out } => {
+            write_atomic(out, &slk_train::model::to_safetensors(&load_model(model)?)?)?;
+            Ok(())
+        }
+        Command::Import { from, out } => {
+            let bytes = std::fs::read(from).map_err(|e| format!("{}: {e}", from.display()))?;
+            write_atomic(out, &slk_train::model::from_safetensors(&bytes)?.to_bytes())?;
             Ok(())
         }
         Command::Eval { step, model, json } => {
