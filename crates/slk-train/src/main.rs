@@ -305,35 +305,49 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let exp = Experiment::create(config, &out, cli.resume)?;
     eprintln!("slk-train: run folder {}", out.display());
     let start = Instant::now();
+    // On a terminal an indicatif bar (rate, ETA); otherwise one log line a unit, for CI logs.
     let tty = std::io::stderr().is_terminal();
+    let total = slk_train::experiment::units(&exp.config).len() as u64;
+    let bar = (tty && !cli.quiet).then(|| {
+        let b = indicatif::ProgressBar::new(total);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} units  {per_sec}  ETA {eta}  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
     let last = Mutex::new(());
     let progress = |p: &Progress| {
         if cli.quiet {
             return;
         }
-        let _guard = last.lock();
-        let width = 30;
-        let filled = width * p.done / p.total.max(1);
-        let elapsed = start.elapsed().as_secs_f64();
-        let eta = if p.done > 0 { elapsed / p.done as f64 * (p.total - p.done) as f64 } else { 0.0 };
-        let line = format!(
-            "[{}{}] {}/{} units  {} {}  elapsed {:.0} s, about {:.0} s to go",
-            "#".repeat(filled),
-            "-".repeat(width - filled),
-            p.done,
-            p.total,
-            p.unit.name(),
-            if p.resumed { "(from disk)" } else { "done" },
-            elapsed,
-            eta
-        );
-        let mut err = std::io::stderr().lock();
-        let _ = if tty { write!(err, "\r{line}\x1b[K") } else { writeln!(err, "{line}") };
-        let _ = err.flush();
+        let what = if p.resumed { "(from disk)" } else { "done" };
+        match &bar {
+            Some(b) => {
+                b.set_position(p.done as u64);
+                b.set_message(format!("{} {what}", p.unit.name()));
+            }
+            None => {
+                let _guard = last.lock();
+                let elapsed = start.elapsed().as_secs_f64();
+                let eta = if p.done > 0 { elapsed / p.done as f64 * (p.total - p.done) as f64 } else { 0.0 };
+                let mut err = std::io::stderr().lock();
+                let _ = writeln!(
+                    err,
+                    "{}/{} units  {} {what}  elapsed {elapsed:.0} s, about {eta:.0} s to go",
+                    p.done,
+                    p.total,
+                    p.unit.name()
+                );
+                let _ = err.flush();
+            }
+        }
     };
     let results = exp.run(&progress)?;
-    if tty && !cli.quiet {
-        eprintln!();
+    if let Some(b) = &bar {
+        b.finish();
     }
     let report = finish_run(&exp, &results)?;
     eprintln!(
