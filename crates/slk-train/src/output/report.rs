@@ -264,6 +264,100 @@ impl Report {
         }
     }
 
+    /// Findings as a matrix per SNR: each learned method (rows, per d and L5) against each
+    /// floor at each depth, and each latent controller against the DMDc-MPC floor; ✓ where it
+    /// beats the floor on every system, else how many systems it beats it on, with the margin.
+    fn findings_matrix(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "\n## Findings: where each method beats the floors\n\nPrediction cells: systems where the method's NRMSE is below the floor's (✓: all), and the margin `floor − method` in NRMSE points (median over systems; positive: the method is better; beyond ±1000 points a rollout diverged). Control cells: systems where the controller's score is at least the DMDc-MPC floor's, and the margin in score (fraction of the reference). The config's packetised loop.\n"
+        );
+        let mut snrs: Vec<f64> = self.cells.iter().map(|c| c.snr_db).collect();
+        snrs.sort_by(f64::total_cmp);
+        snrs.dedup();
+        let (m_in, ack) = (self.config.control.packet_inputs, self.config.control.ack);
+        for snr in snrs {
+            let _ = writeln!(s, "### {snr} dB\n");
+            let _ = write!(s, "| d | L5 | method |");
+            for floor in ["persistence", "dmdc"] {
+                for d in &self.depths {
+                    let _ = write!(s, " vs {floor} @{d} |");
+                }
+            }
+            let _ = writeln!(s, " latent-mpc vs floor | decoded-lqr vs floor |");
+            let _ = writeln!(s, "|---|---|---|{}---|---|", "---|".repeat(2 * self.depths.len()));
+            for cell in self.cells.iter().filter(|c| c.snr_db == snr) {
+                let n = cell.systems.len();
+                for m in [
+                    Method::Proposed,
+                    Method::ProposedPerSystem,
+                    Method::ProposedReference,
+                    Method::Individual,
+                    Method::Shared,
+                ] {
+                    if !cell.systems[0].nrmse.iter().any(|x| x.method == m) {
+                        continue;
+                    }
+                    let _ = write!(s, "| {} | {} | {} |", cell.latent_dim, cell.goal, m.name());
+                    let mark = |wins: usize, mut margins: Vec<f64>| {
+                        let head = if wins == n { "✓".to_string() } else { format!("{wins}/{n}") };
+                        margins.sort_by(f64::total_cmp);
+                        let m = margins.get(margins.len() / 2).copied().unwrap_or(f64::NAN);
+                        let margin = if m.abs() < 1e3 {
+                            format!("{m:+.2}")
+                        } else {
+                            format!("{}1e3", if m > 0.0 { ">+" } else { "<−" })
+                        };
+                        format!(" {head} ({margin}) |")
+                    };
+                    for floor in [Method::Persistence, Method::Dmdc] {
+                        for di in 0..self.depths.len() {
+                            let pairs: Vec<(f64, f64)> = cell
+                                .systems
+                                .iter()
+                                .filter_map(|sys| {
+                                    let get = |m| {
+                                        sys.nrmse.iter().find(|x| x.method == m).map(|x| x.values[di].mean)
+                                    };
+                                    Some((get(m)?, get(floor)?))
+                                })
+                                .collect();
+                            let wins = pairs.iter().filter(|(a, b)| a < b).count();
+                            s += &mark(wins, pairs.iter().map(|(a, b)| b - a).collect());
+                        }
+                    }
+                    for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
+                        let pairs: Vec<(f64, f64)> = cell
+                            .systems
+                            .iter()
+                            .filter_map(|sys| {
+                                let find = |m: Method, k: ControllerKind| {
+                                    sys.control.iter().find(|c| {
+                                        c.method == m
+                                            && c.controller == k
+                                            && c.packet_inputs == m_in
+                                            && c.ack == ack
+                                    })
+                                };
+                                let (a, f) = (find(m, kind)?, find(Method::Dmdc, ControllerKind::DmdcMpc)?);
+                                let rel = |c: &ControlStat| {
+                                    if c.reference.mean > 0.0 { c.score.mean / c.reference.mean } else { 0.0 }
+                                };
+                                Some((rel(a), rel(f)))
+                            })
+                            .collect();
+                        let wins = pairs.iter().filter(|(a, f)| a >= f).count();
+                        s += &mark(wins, pairs.iter().map(|(a, f)| a - f).collect());
+                    }
+                    let _ = writeln!(s);
+                }
+            }
+            let _ = writeln!(s);
+        }
+        s
+    }
+
     /// The first screen: the claims with verdicts and where the method is worth using.
     fn first_screen(&self) -> String {
         let mut s = String::new();
@@ -344,10 +438,7 @@ impl Report {
             let ours = h.ours.map_or("undefined (baseline scores 0)".into(), |v| format!("{v:.2} %"));
             let _ = writeln!(s, "| {} | {} | {ours} | {} |", h.quantity, h.baseline.name(), paper);
         }
-        let _ = writeln!(s, "\n## Where methods lose to the floors or to each other\n");
-        for f in &self.findings {
-            let _ = writeln!(s, "- {f}");
-        }
+        s += &self.findings_matrix();
         for cell in &self.cells {
             let _ = writeln!(
                 s,
