@@ -213,9 +213,12 @@ impl Parser {
 
     /// One level deeper in the parser's recursion (and in the tree); an error well before the
     /// stack could run out. The tree's own height is checked against [`MAX_DEPTH`] at the end.
+    /// The canonical text of a tree of height h nests the parser up to 3h deep (an operator,
+    /// the parenthesis around its operand, the formula inside), so the guard allows that: any
+    /// formula that parses prints to text that parses back (found by the fuzzer at 2h).
     fn enter(&mut self) -> Result<()> {
         self.depth += 1;
-        if self.depth > 2 * MAX_DEPTH + 4 {
+        if self.depth > 3 * MAX_DEPTH + 8 {
             return Err(Error::TooDeep { offset: self.offset(), max: MAX_DEPTH });
         }
         Ok(())
@@ -490,6 +493,28 @@ mod tests {
             }
         }
         // The limit is generous for real rules, and exact at the boundary for a chain.
+        // Every tree at the limit prints to text that parses back (the canonical text puts
+        // each operand in parentheses: a fuzzer-found input of 500 `!` did not).
+        let leaf = || parse("x > 0").unwrap();
+        type Grow = fn(Formula, Formula) -> Formula;
+        let kinds: [Grow; 7] = [
+            |f, _| Formula::Not(Box::new(f)),
+            |f, _| Formula::Always(0, 1, Box::new(f)),
+            |f, _| Formula::Eventually(0, 1, Box::new(f)),
+            |f, l| Formula::And(Box::new(f), Box::new(l)),
+            |f, l| Formula::Or(Box::new(l), Box::new(f)),
+            |f, l| Formula::Implies(Box::new(f), Box::new(l)),
+            |f, l| Formula::Until(0, 1, Box::new(l), Box::new(f)),
+        ];
+        for grow in kinds {
+            let mut f = leaf();
+            for _ in 1..MAX_DEPTH {
+                f = grow(f, leaf());
+            }
+            assert_eq!(f.depth(), MAX_DEPTH);
+            assert_eq!(parse(&f.to_string()).as_ref(), Ok(&f));
+        }
+        assert_eq!(parse(&format!("{}3>33", "!".repeat(450))).unwrap().to_string().matches('!').count(), 450);
         let ok = vec!["x > 0"; MAX_DEPTH].join(" && ");
         assert_eq!(parse(&ok).unwrap().depth(), MAX_DEPTH);
         assert!(parse(&vec!["x > 0"; MAX_DEPTH + 1].join(" && ")).is_err());
