@@ -31,8 +31,9 @@ echo "== Python package: wheel into a fresh virtual environment, pytest, mypy, s
 venv="target/py-venv"
 rm -rf "$venv"
 python3 -m venv "$venv"
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "./crates/slk-py[test]"
-"$venv/bin/python" -m pytest -q crates/slk-py/tests
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "./crates/slk-py[test,ray]"
+# The Ray and Gymnasium tests must run here, not skip.
+SLK_REQUIRE_OPTIONAL=1 "$venv/bin/python" -m pytest -q crates/slk-py/tests
 "$venv/bin/python" -m mypy --strict crates/slk-py/python/slk
 "$venv/bin/python" -m mypy --strict crates/slk-py/tests/typed_usage.py
 "$venv/bin/python" -m mypy.stubtest slk._slk

@@ -6,7 +6,9 @@
 use pyo3::prelude::*;
 
 mod arrays;
+mod env;
 mod errors;
+mod experiment;
 mod link;
 mod model;
 mod sim;
@@ -27,6 +29,13 @@ fn _slk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::Mpc>()?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::default_config, m)?)?;
+    m.add_function(wrap_pyfunction!(train::quick_config, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::experiment_units, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::experiment_run_unit, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::experiment_prepare, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::experiment_save_unit, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::experiment_assemble, m)?)?;
+    m.add_class::<env::LinkedPlants>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

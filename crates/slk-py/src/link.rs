@@ -18,6 +18,26 @@ fn direction(d: &str) -> PyResult<Direction> {
     }
 }
 
+/// The link parameters of the keyword dict `params` (fields of the Rust `LinkParams`), the
+/// defaults where it is None.
+pub(crate) fn link_params(py: Python<'_>, params: Option<&Bound<'_, PyDict>>) -> PyResult<LinkParams> {
+    match params {
+        Some(d) => {
+            // JSON has no NaN or infinity: name a non-finite number's field here.
+            for (k, v) in d.iter() {
+                if let Ok(x) = v.extract::<f64>()
+                    && !x.is_finite()
+                {
+                    return Err(invalid(format!("link parameter `{k}` must be finite, got {x}")));
+                }
+            }
+            let json = py.import("json")?.call_method1("dumps", (d,))?.extract::<String>()?;
+            serde_json::from_str::<LinkParams>(&json).map_err(value("link parameters"))
+        }
+        None => Ok(LinkParams::default()),
+    }
+}
+
 /// A TDD wireless link: every sampling period has an uplink and a downlink slot; a packet is
 /// delivered when the slot's capacity reaches the target rate. Parameters are docs/link.md's
 /// (`slk.Link(snr_db=15.0, seed=0, distance_m=50.0, fading={"kind": "gauss-markov", "rho": 0.9})`).
@@ -32,21 +52,7 @@ impl Link {
     #[new]
     #[pyo3(signature = (snr_db = 15.0, seed = 0, **params))]
     fn new(py: Python<'_>, snr_db: f64, seed: u64, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let mut p = match params {
-            Some(d) => {
-                // JSON has no NaN or infinity: name a non-finite number's field here.
-                for (k, v) in d.iter() {
-                    if let Ok(x) = v.extract::<f64>()
-                        && !x.is_finite()
-                    {
-                        return Err(invalid(format!("link parameter `{k}` must be finite, got {x}")));
-                    }
-                }
-                let json = py.import("json")?.call_method1("dumps", (d,))?.extract::<String>()?;
-                serde_json::from_str::<LinkParams>(&json).map_err(value("link parameters"))?
-            }
-            None => LinkParams::default(),
-        };
+        let mut p = link_params(py, params)?;
         p.mean_snr_db = snr_db;
         let inner = slk_channel::Link::new(p, seed).map_err(value("link"))?;
         Ok(Link { inner })

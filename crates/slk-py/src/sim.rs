@@ -11,7 +11,7 @@ use crate::errors::{invalid, value};
 
 /// The plant named by `system`: a paper id (int), or a user-defined plant as a dict or TOML
 /// text with the fields of a config's `[[plants]]` table.
-fn scenario(system: &Bound<'_, PyAny>) -> PyResult<Scenario> {
+pub(crate) fn scenario(system: &Bound<'_, PyAny>) -> PyResult<Scenario> {
     if let Ok(id) = system.extract::<u8>() {
         return Scenario::paper(id).map_err(|e| invalid(format!("system {id}: {e}")));
     }

@@ -3,18 +3,10 @@
 use std::path::PathBuf;
 
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use slk_train::config::{Config, DEFAULT_TOML};
 use slk_train::experiment::Experiment;
 
-use crate::errors::{file, invalid};
-
-fn train_err(e: slk_train::error::Error) -> PyErr {
-    match e {
-        slk_train::error::Error::Io { .. } => file(e.to_string()),
-        other => invalid(other.to_string()),
-    }
-}
+use crate::experiment::{config_of, train_err};
 
 /// train(config=None, out=None, quick=False, resume=False) -> dict: runs the experiment
 /// (config: None for the default, or `quick`; a dict of the TOML fields; or TOML text) into
@@ -29,21 +21,7 @@ pub fn train<'py>(
     quick: bool,
     resume: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let cfg = match config {
-        None if quick => Config::quick(),
-        None => Config::default(),
-        Some(c) if c.is_instance_of::<PyDict>() => {
-            let json: String = py.import("json")?.call_method1("dumps", (c,))?.extract()?;
-            let cfg: Config = serde_json::from_str(&json).map_err(|e| invalid(format!("config: {e}")))?;
-            cfg.validate().map_err(train_err)?;
-            cfg
-        }
-        Some(c) => {
-            let text: String =
-                c.extract().map_err(|_| invalid("`config` must be None, a dict or TOML text"))?;
-            Config::from_toml(&text, "config").map_err(train_err)?
-        }
-    };
+    let cfg = config_of(py, config, quick)?;
     let out = out.unwrap_or_else(|| PathBuf::from("runs").join(slk_train::output::utc_timestamp()));
     let report = py
         .detach(|| -> Result<String, slk_train::error::Error> {
@@ -60,4 +38,10 @@ pub fn train<'py>(
 #[pyfunction]
 pub fn default_config() -> &'static str {
     DEFAULT_TOML
+}
+
+/// The `--quick` configuration (one seed, one depth, few trajectories) as TOML.
+#[pyfunction]
+pub fn quick_config() -> String {
+    Config::quick().to_toml()
 }

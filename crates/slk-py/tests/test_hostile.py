@@ -46,6 +46,6 @@ def test_the_error_message_names_the_field() -> None:
     with pytest.raises(slk.InvalidValue, match="quantization.hi"):
         slk.Link(quantization={"kind": "uniform", "bits": 8, "lo": -1e308, "hi": 1e308})
     with pytest.raises(slk.InvalidValue, match="too deep"):
-        slk.stl.parse("(" * 600 + "x > 0" + ")" * 600)
+        slk.stl.parse("(" * 1000 + "x > 0" + ")" * 1000)
     assert issubclass(slk.InvalidValue, ValueError) and issubclass(slk.InvalidValue, slk.SlkError)
     assert issubclass(slk.FileError, OSError) and issubclass(slk.FileError, slk.SlkError)

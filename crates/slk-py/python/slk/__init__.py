@@ -2,14 +2,27 @@
 
 The paper's cart-pole plants (:class:`CartPole`, :func:`simulate`), the wireless link
 (:class:`Link`), signal temporal logic (:mod:`slk.stl`), trained latent models
-(:class:`Model`), latent MPC (:class:`Mpc`) and the whole experiment (:func:`train`).
+(:class:`Model`), latent MPC (:class:`Mpc`), the whole experiment (:func:`train`) and its
+units one by one (:mod:`slk.experiment`; Ray sweeps in :mod:`slk.sweep`), and many plants
+with their links in one call (:class:`LinkedPlants`; Gymnasium environments in :mod:`slk.gym`).
 Arrays are float64 numpy arrays in and out. Every error is an :class:`SlkError`; bad
 values raise :class:`InvalidValue` (a ``ValueError``), files :class:`FileError` (an
 ``OSError``).
 """
 
-from slk import stl
-from slk._slk import CartPole, Link, Model, Mpc, __version__, default_config, simulate, train
+from slk import experiment, stl
+from slk._slk import (
+    CartPole,
+    Link,
+    LinkedPlants,
+    Model,
+    Mpc,
+    __version__,
+    default_config,
+    quick_config,
+    simulate,
+    train,
+)
 from slk.errors import FileError, InvalidValue, SlkError
 
 __all__ = [
@@ -17,11 +30,14 @@ __all__ = [
     "FileError",
     "InvalidValue",
     "Link",
+    "LinkedPlants",
     "Model",
     "Mpc",
     "SlkError",
     "__version__",
     "default_config",
+    "experiment",
+    "quick_config",
     "simulate",
     "stl",
     "train",

@@ -24,6 +24,13 @@ __all__ = [
     "Mpc",
     "train",
     "default_config",
+    "quick_config",
+    "experiment_units",
+    "experiment_run_unit",
+    "experiment_prepare",
+    "experiment_save_unit",
+    "experiment_assemble",
+    "LinkedPlants",
     "__version__",
     "SlkError",
     "InvalidValue",
@@ -147,3 +154,41 @@ def train(
     resume: bool = False,
 ) -> Dict[str, Any]: ...
 def default_config() -> str: ...
+def quick_config() -> str: ...
+
+_Config = Union[None, Mapping[str, Any], str]
+_Unit = Dict[str, Any]
+
+def experiment_units(config: _Config = None) -> list[_Unit]: ...
+def experiment_run_unit(config: Union[Mapping[str, Any], str], unit: Mapping[str, Any], models: Optional[_Path] = None) -> str: ...
+def experiment_prepare(config: Union[Mapping[str, Any], str], out: _Path, resume: bool = False) -> list[_Unit]: ...
+def experiment_save_unit(out: _Path, result: Union[str, Mapping[str, Any]]) -> None: ...
+def experiment_assemble(
+    config: Union[Mapping[str, Any], str], results: list[Union[str, Mapping[str, Any]]], out: _Path
+) -> Dict[str, Any]: ...
+@final
+class LinkedPlants:
+    """Many cart-poles, each with its own wireless link in the loop, stepped in one call."""
+
+    def __new__(
+        cls,
+        n: int = 1,
+        system: Union[None, int, Mapping[str, Any], str] = None,
+        snr_db: float = 15.0,
+        model: Optional[Model] = None,
+        downlink: bool = True,
+        link: Optional[Mapping[str, Any]] = None,
+    ) -> LinkedPlants: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def u_max(self) -> float: ...
+    @property
+    def steps(self) -> int: ...
+    def reset(self, seeds: Sequence[int], indices: Optional[Sequence[int]] = None) -> _Array: ...
+    def step(
+        self, actions: _ArrayLike, skip: Optional[Sequence[int]] = None
+    ) -> Tuple[_Array, _Array, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]: ...
+    def states(self) -> Tuple[_Array, _Array]: ...

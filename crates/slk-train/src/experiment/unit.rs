@@ -311,28 +311,69 @@ impl Experiment {
             .collect()
     }
 
+    /// Whether unit number `index` (in [`units`] order) keeps its episodes for the MCAP log
+    /// (the config's `mcap`: the first unit, all or none).
+    pub fn records(config: &Config, index: usize) -> bool {
+        match config.mcap {
+            McapEpisodes::First => index == 0,
+            McapEpisodes::All => true,
+            McapEpisodes::None => false,
+        }
+    }
+
+    /// The units still to compute, with their index in [`units`] order, and the finished ones
+    /// read back from their files. A unit file that cannot be read back is named on stderr
+    /// and its unit counted as still to compute.
+    pub fn pending(&self) -> (Vec<(usize, Unit)>, Vec<(usize, UnitResult)>) {
+        #![allow(clippy::type_complexity)] // (to compute, finished), each with its grid index
+        let (mut todo, mut done) = (Vec::new(), Vec::new());
+        for (i, u) in units(&self.config).into_iter().enumerate() {
+            let path = self.unit_path(&u);
+            match path.exists().then(|| Self::read_unit(&path, &u)) {
+                Some(Ok(r)) => done.push((i, r)),
+                Some(Err(why)) => {
+                    eprintln!("slk-train: warning: {}: {why}; computing the unit again", path.display());
+                    todo.push((i, u));
+                }
+                None => todo.push((i, u)),
+            }
+        }
+        (todo, done)
+    }
+
+    /// Computes unit number `index` of the grid (its models into the run folder's `models/`),
+    /// without writing its result.
+    pub fn compute(&self, index: usize, unit: &Unit) -> Result<UnitResult> {
+        let record = Self::records(&self.config, index);
+        run_unit(&self.config, unit, record, Some(&self.out.join("models")))
+    }
+
+    /// Writes a unit's result atomically into `units/` (and, when it was measured, its
+    /// wall-clock time into `timings/`); the unit must be one of the config's.
+    pub fn save(&self, r: &UnitResult) -> Result<()> {
+        if !units(&self.config).contains(&r.unit) {
+            return Err(Error::Data(format!("unit {} is not one of the run's units", r.unit.name())));
+        }
+        let json = serde_json::to_string(r).expect("results serialise");
+        let timing = serde_json::json!({ "seconds": r.seconds, "stages": r.stage_seconds });
+        if r.seconds > 0.0 {
+            let tpath = self.out.join("timings").join(format!("{}.json", r.unit.name()));
+            write_atomic(&tpath, timing.to_string().as_bytes())?;
+        }
+        write_atomic(&self.unit_path(&r.unit), json.as_bytes())
+    }
+
     /// Runs every unit not yet on disk, on the config's threads; returns all results in order.
     /// A unit file that cannot be read back is named on stderr and its unit computed again.
     pub fn run(&self, progress: &(dyn Fn(&Progress) + Sync)) -> Result<Vec<UnitResult>> {
-        let all = units(&self.config);
-        let total = all.len();
+        let total = units(&self.config).len();
         let results: Mutex<Vec<Option<UnitResult>>> = Mutex::new(vec![None; total]);
         let done = AtomicUsize::new(0);
-        let mut todo = Vec::new();
-        for (i, u) in all.iter().enumerate() {
-            let path = self.unit_path(u);
-            match path.exists().then(|| Self::read_unit(&path, u)) {
-                Some(Ok(r)) => {
-                    results.lock().expect("no worker panics")[i] = Some(r);
-                    let n = done.fetch_add(1, Ordering::SeqCst) + 1;
-                    progress(&Progress { done: n, total, unit: *u, resumed: true });
-                }
-                Some(Err(why)) => {
-                    eprintln!("slk-train: warning: {}: {why}; computing the unit again", path.display());
-                    todo.push(i);
-                }
-                None => todo.push(i),
-            }
+        let (todo, finished) = self.pending();
+        for (i, r) in finished {
+            let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+            progress(&Progress { done: n, total, unit: r.unit, resumed: true });
+            results.lock().expect("no worker panics")[i] = Some(r);
         }
         let threads = match self.config.threads {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -347,23 +388,8 @@ impl Experiment {
                 s.spawn(|| {
                     while !failed.load(Ordering::SeqCst) {
                         let j = next.fetch_add(1, Ordering::SeqCst);
-                        let Some(&i) = todo.get(j) else { break };
-                        let u = all[i];
-                        let record = match self.config.mcap {
-                            McapEpisodes::First => i == 0,
-                            McapEpisodes::All => true,
-                            McapEpisodes::None => false,
-                        };
-                        let outcome = run_unit(&self.config, &u, record, Some(&self.out.join("models")))
-                            .and_then(|r| {
-                                let json = serde_json::to_string(&r).expect("results serialise");
-                                let timing =
-                                    serde_json::json!({ "seconds": r.seconds, "stages": r.stage_seconds });
-                                let tpath = self.out.join("timings").join(format!("{}.json", u.name()));
-                                write_atomic(&tpath, timing.to_string().as_bytes())?;
-                                write_atomic(&self.unit_path(&u), json.as_bytes())?;
-                                Ok(r)
-                            });
+                        let Some(&(i, u)) = todo.get(j) else { break };
+                        let outcome = self.compute(i, &u).and_then(|r| self.save(&r).map(|()| r));
                         match outcome {
                             Ok(r) => {
                                 results.lock().expect("no worker panics")[i] = Some(r);

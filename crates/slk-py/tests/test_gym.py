@@ -1,0 +1,125 @@
+"""The Gymnasium environments: the checker passes, an episode is the one rebuilt from
+``slk.simulate`` and ``slk.Link`` value for value, the vector steps like single environments."""
+
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+import slk
+from conftest import MODEL
+
+# CI installs gymnasium (the `test` extra) and sets SLK_REQUIRE_OPTIONAL=1: no skip there.
+if os.environ.get("SLK_REQUIRE_OPTIONAL") == "1":
+    import gymnasium
+else:
+    gymnasium = pytest.importorskip("gymnasium")
+
+import slk.gym  # noqa: E402
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+
+def policy(obs: np.ndarray, cp: slk.CartPole) -> float:
+    """The plant's LQR on whatever state arrived (a deterministic function of the observation)."""
+    return float(-cp.lqr_gain() @ (obs[:4] - cp.setpoint()))
+
+
+def test_check_env_passes_for_state_and_latent_payloads() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the checker's advice on unbounded / unnormalised boxes
+        check_env(slk.gym.CartPoleLinkEnv(system=2, snr_db=5.0), skip_render_check=True)
+        env = gymnasium.make(slk.gym.ENV_ID, system=1, model=str(MODEL))
+        check_env(env.unwrapped, skip_render_check=True)
+    assert env.observation_space.shape == (slk.Model.load(MODEL).d + 1,)
+
+
+@pytest.mark.parametrize("system,snr_db,seed", [(3, 5.0, 7), (1, 15.0, 0)])
+def test_an_episode_equals_simulate_plus_link_value_for_value(system: int, snr_db: float, seed: int) -> None:
+    env = slk.gym.CartPoleLinkEnv(system=system, snr_db=snr_db)
+    obs, info = env.reset(seed=seed)
+    cp = slk.CartPole(system)
+    x = slk.simulate(system, 1, seed=seed)["states"][0, 0]
+    link = slk.Link(snr_db, seed=seed)
+    seen, applied = np.zeros(4), 0.0
+
+    def sense(x: np.ndarray) -> np.ndarray:
+        nonlocal seen
+        ok, v = link.transmit(x, "uplink")
+        if ok:
+            seen = v
+        return np.concatenate([seen, [1.0 if ok else 0.0]])
+
+    assert np.array_equal(obs, sense(x)) and np.array_equal(info["state"], x)
+    total, lost = 0.0, 0
+    for k in range(1, cp_steps(env) + 1):
+        u = policy(obs, cp)
+        obs, reward, terminated, truncated, info = env.step(np.array([u]))
+        ok, d = link.transmit([u], "downlink")
+        applied = d[0] if ok else applied
+        lost += not ok
+        x = cp.step(x, applied)
+        assert np.array_equal(info["state"], x) and info["applied"] == applied, k
+        assert np.array_equal(obs, sense(x)), k
+        hit = abs(x[0] - cp.beta) < 0.2 and abs(x[2]) < 0.05
+        assert reward == (1 / 101 if 151 <= k <= 251 and hit else 0.0), k
+        total += reward
+        assert not terminated and truncated == (k == 251)
+    assert 0.0 <= total <= 1.0 + 1e-12
+    if snr_db == 5.0:
+        assert lost > 10  # the link really drops packets at 5 dB
+    with pytest.raises(slk.InvalidValue, match="reset it first"):
+        env.step(np.array([0.0]))
+
+
+def cp_steps(env: "slk.gym.CartPoleLinkEnv") -> int:
+    return env._core.steps
+
+
+def test_the_vector_steps_like_single_environments_and_resets_finished_plants() -> None:
+    n = 3
+    vec = gymnasium.make_vec(slk.gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                             system=2, snr_db=10.0)
+    assert isinstance(vec, slk.gym.CartPoleLinkVecEnv)
+    singles = [slk.gym.CartPoleLinkEnv(system=2, snr_db=10.0) for _ in range(n)]
+    obs, _ = vec.reset(seed=5)
+    expect = np.stack([e.reset(seed=5 + i)[0] for i, e in enumerate(singles)])
+    assert np.array_equal(obs, expect)
+    cp = slk.CartPole(2)
+    for k in range(251):
+        u = np.array([[policy(o, cp)] for o in obs]) * (1.0 + 0.1 * np.arange(n))[:, None]
+        obs, reward, term, trunc, _ = vec.step(u)
+        for i, e in enumerate(singles):
+            o, r, te, tr, _ = e.step(u[i])
+            assert np.array_equal(obs[i], o) and reward[i] == r and (term[i], trunc[i]) == (te, tr), (k, i)
+    assert trunc.all()
+    # NEXT_STEP autoreset: the next step starts new episodes (reward 0, fresh observations).
+    obs, reward, term, trunc, _ = vec.step(np.zeros((n, 1)))
+    assert not reward.any() and not term.any() and not trunc.any()
+    states, applied = vec._core.states()
+    assert not applied.any()
+    obs, reward, *_ = vec.step(np.zeros((n, 1)))  # and the episodes go on
+    assert not np.array_equal(vec._core.states()[0], states)
+
+
+def test_bad_arguments_raise_named_errors() -> None:
+    with pytest.raises(slk.InvalidValue, match="`n`"):
+        slk.LinkedPlants(0)
+    with pytest.raises(slk.InvalidValue, match="snr_db"):
+        slk.LinkedPlants(1, snr_db=float("nan"))
+    with pytest.raises(slk.InvalidValue, match="tx_power_w"):
+        slk.LinkedPlants(1, link={"tx_power_w": float("inf")})
+    plants = slk.LinkedPlants(2)
+    with pytest.raises(slk.InvalidValue, match="not been reset"):
+        plants.step([0.0, 0.0])
+    plants.reset([1, 2])
+    with pytest.raises(slk.InvalidValue, match=r"`actions`.*index 1"):
+        plants.step([0.0, float("nan")])
+    with pytest.raises(slk.InvalidValue, match="one input per plant"):
+        plants.step([0.0])
+    with pytest.raises(slk.InvalidValue, match="one seed per plant"):
+        plants.reset([1])
+    with pytest.raises(slk.InvalidValue, match=r"indices\[0\]"):
+        plants.reset([1], [5])
+    with pytest.raises(slk.InvalidValue, match=r"skip\[0\]"):
+        plants.step([0.0, 0.0], [9])
