@@ -67,7 +67,70 @@ pub fn file(msg: impl Into<String>) -> PyErr {
     raise(&FILE, msg.into())
 }
 
-/// Maps any displayable error to `InvalidValue`, prefixed with where it happened.
-pub fn value<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> PyErr {
-    move |e| invalid(format!("{what}: {e}"))
+/// Every error of the crates slk binds, on its way to becoming a Python exception: files
+/// become `FileError`, everything else `InvalidValue`, with the message of the source.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A model file or a model call (slk-core).
+    #[error(transparent)]
+    Model(#[from] slk_core::ModelError),
+    /// The latent MPC (slk-core).
+    #[error(transparent)]
+    Mpc(#[from] slk_core::mpc::MpcError),
+    /// A plant, its data or its controller (slk-sim).
+    #[error(transparent)]
+    Sim(#[from] slk_sim::Error),
+    /// The link (slk-channel).
+    #[error(transparent)]
+    Channel(#[from] slk_channel::Error),
+    /// A formula, trace or monitor (slk-stl).
+    #[error(transparent)]
+    Stl(#[from] slk_stl::Error),
+    /// Training, the experiment and its files (slk-train).
+    #[error(transparent)]
+    Train(#[from] slk_train::error::Error),
+    /// JSON handed between Python and Rust.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    /// TOML text from Python.
+    #[error(transparent)]
+    Toml(#[from] toml::de::Error),
+    /// Any of these, with where it happened.
+    #[error("{what}: {source}")]
+    In {
+        /// The call or argument.
+        what: &'static str,
+        /// The error.
+        source: Box<Error>,
+    },
+}
+
+impl Error {
+    /// Whether the error is about a file (read, write, create), not a value.
+    fn is_file(&self) -> bool {
+        match self {
+            Error::Model(slk_core::ModelError::Io { .. })
+            | Error::Sim(slk_sim::Error::Io { .. })
+            | Error::Train(slk_train::error::Error::Io { .. }) => true,
+            Error::In { source, .. } => source.is_file(),
+            _ => false,
+        }
+    }
+}
+
+impl From<Error> for PyErr {
+    fn from(e: Error) -> PyErr {
+        if e.is_file() { file(e.to_string()) } else { invalid(e.to_string()) }
+    }
+}
+
+/// Converts any bound crate's error to the package's exception, prefixed with where it happened.
+pub fn value<E: Into<Error>>(what: &'static str) -> impl Fn(E) -> PyErr {
+    move |e| Error::In { what, source: Box::new(e.into()) }.into()
+}
+
+/// Converts any bound crate's error to the package's exception.
+pub fn py_err<E: Into<Error>>(e: E) -> PyErr {
+    e.into().into()
 }

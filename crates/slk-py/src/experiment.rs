@@ -8,15 +8,7 @@ use pyo3::types::{PyDict, PyList};
 use slk_train::config::Config;
 use slk_train::experiment::{Experiment, Unit, UnitResult, units};
 
-use crate::errors::{file, invalid};
-
-/// A slk-train error as the package's exception: files as `FileError`, the rest `InvalidValue`.
-pub fn train_err(e: slk_train::error::Error) -> PyErr {
-    match e {
-        slk_train::error::Error::Io { .. } => file(e.to_string()),
-        other => invalid(other.to_string()),
-    }
-}
+use crate::errors::{invalid, py_err, value};
 
 /// The config named by `config`: None for the default, a dict of the TOML fields, or TOML text.
 pub fn config_of(py: Python<'_>, config: Option<&Bound<'_, PyAny>>, quick: bool) -> PyResult<Config> {
@@ -25,26 +17,26 @@ pub fn config_of(py: Python<'_>, config: Option<&Bound<'_, PyAny>>, quick: bool)
         None => Ok(Config::default()),
         Some(c) if c.is_instance_of::<PyDict>() => {
             let json: String = py.import("json")?.call_method1("dumps", (c,))?.extract()?;
-            let cfg: Config = serde_json::from_str(&json).map_err(|e| invalid(format!("config: {e}")))?;
-            cfg.validate().map_err(train_err)?;
+            let cfg: Config = serde_json::from_str(&json).map_err(value("config"))?;
+            cfg.validate().map_err(py_err)?;
             Ok(cfg)
         }
         Some(c) => {
             let text: String =
                 c.extract().map_err(|_| invalid("`config` must be None, a dict or TOML text"))?;
-            Config::from_toml(&text, "config").map_err(train_err)
+            Config::from_toml(&text, "config").map_err(py_err)
         }
     }
 }
 
 fn to_py<'py, T: serde::Serialize>(py: Python<'py>, v: &T) -> PyResult<Bound<'py, PyAny>> {
-    let json = serde_json::to_string(v).map_err(|e| invalid(e.to_string()))?;
+    let json = serde_json::to_string(v).map_err(py_err)?;
     py.import("json")?.call_method1("loads", (json,))
 }
 
 fn unit_of(py: Python<'_>, unit: &Bound<'_, PyAny>) -> PyResult<Unit> {
     let json: String = py.import("json")?.call_method1("dumps", (unit,))?.extract()?;
-    serde_json::from_str(&json).map_err(|e| invalid(format!("unit: {e}")))
+    serde_json::from_str(&json).map_err(value("unit"))
 }
 
 fn result_of(py: Python<'_>, result: &Bound<'_, PyAny>) -> PyResult<UnitResult> {
@@ -52,7 +44,7 @@ fn result_of(py: Python<'_>, result: &Bound<'_, PyAny>) -> PyResult<UnitResult> 
         Ok(text) => text,
         Err(_) => py.import("json")?.call_method1("dumps", (result,))?.extract()?,
     };
-    serde_json::from_str(&json).map_err(|e| invalid(format!("unit result: {e}")))
+    serde_json::from_str(&json).map_err(value("unit result"))
 }
 
 /// experiment_units(config=None) -> list[dict]: every unit of the config's grid, in report
@@ -86,14 +78,14 @@ pub fn experiment_run_unit(
         .position(|u| *u == unit)
         .ok_or_else(|| invalid(format!("unit {} is not one of the config's units", unit.name())))?;
     let record = Experiment::records(&cfg, index);
-    py.detach(|| {
+    py.detach(|| -> Result<String, slk_train::error::Error> {
         if let Some(dir) = &models {
             slk_train::output::create_dir(dir)?;
         }
         let r = slk_train::experiment::run_unit(&cfg, &unit, record, models.as_deref())?;
         Ok(serde_json::to_string(&r).expect("results serialise"))
     })
-    .map_err(train_err)
+    .map_err(py_err)
 }
 
 /// experiment_prepare(config, out, resume=False) -> list[dict]: creates the run folder `out`
@@ -108,7 +100,7 @@ pub fn experiment_prepare<'py>(
     resume: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let cfg = config_of(py, Some(config), false)?;
-    let exp = Experiment::create(cfg, &out, resume).map_err(train_err)?;
+    let exp = Experiment::create(cfg, &out, resume).map_err(py_err)?;
     let todo: Vec<Unit> = exp.pending().0.into_iter().map(|(_, u)| u).collect();
     to_py(py, &todo)
 }
@@ -118,8 +110,8 @@ pub fn experiment_prepare<'py>(
 #[pyfunction]
 pub fn experiment_save_unit(py: Python<'_>, out: PathBuf, result: &Bound<'_, PyAny>) -> PyResult<()> {
     let r = result_of(py, result)?;
-    let exp = Experiment::open(&out).map_err(train_err)?;
-    exp.save(&r).map_err(train_err)
+    let exp = Experiment::open(&out).map_err(py_err)?;
+    exp.save(&r).map_err(py_err)
 }
 
 /// experiment_assemble(config, results, out) -> dict: writes `results` (JSON texts or dicts of
@@ -146,6 +138,6 @@ pub fn experiment_assemble<'py>(
             let report = slk_train::output::finish_run(&exp, &all)?;
             Ok(serde_json::to_string(&report).expect("the report serialises"))
         })
-        .map_err(train_err)?;
+        .map_err(py_err)?;
     py.import("json")?.call_method1("loads", (report,))
 }

@@ -9,14 +9,7 @@ use slk_core::ModelError;
 use slk_core::mpc::{MpcConfig, MpcStatus};
 
 use crate::arrays::{rows, vector};
-use crate::errors::{file, invalid, value};
-
-fn model_err(e: ModelError) -> PyErr {
-    match e {
-        ModelError::Io { .. } => file(e.to_string()),
-        other => invalid(format!("model: {other}")),
-    }
-}
+use crate::errors::{file, invalid, py_err, value};
 
 /// Returns a 1-D array when the input was one row, else (m, width).
 fn out<'py>(py: Python<'py>, data: Vec<f64>, m: usize, width: usize, batch: bool) -> Bound<'py, PyAny> {
@@ -64,13 +57,13 @@ impl Model {
     /// subclass naming the defect if damaged).
     #[staticmethod]
     fn load(path: std::path::PathBuf) -> PyResult<Model> {
-        slk_core::Model::load(&path).map(|inner| Model { inner }).map_err(model_err)
+        slk_core::Model::load(&path).map(|inner| Model { inner }).map_err(value("model"))
     }
 
     /// Model.from_bytes(data): a model from the bytes of a `.slk` file.
     #[staticmethod]
     fn from_bytes(data: &[u8]) -> PyResult<Model> {
-        slk_core::Model::from_bytes(data).map(|inner| Model { inner }).map_err(model_err)
+        slk_core::Model::from_bytes(data).map(|inner| Model { inner }).map_err(value("model"))
     }
 
     /// The `.slk` bytes of this model.
@@ -80,14 +73,14 @@ impl Model {
 
     /// Writes the model to `path` atomically.
     fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
-        self.inner.save(&path).map_err(model_err)
+        self.inner.save(&path).map_err(value("model"))
     }
 
     /// Writes the model as safetensors to `path` (names and layouts in docs/format.md; a
     /// PyTorch user reads it with `safetensors.torch.load_file`).
     fn to_safetensors(&self, path: std::path::PathBuf) -> PyResult<()> {
-        let bytes = slk_train::model::to_safetensors(&self.inner).map_err(|e| invalid(e.to_string()))?;
-        slk_train::output::write_atomic(&path, &bytes).map_err(|e| file(e.to_string()))
+        let bytes = slk_train::model::to_safetensors(&self.inner).map_err(py_err)?;
+        slk_train::output::write_atomic(&path, &bytes).map_err(py_err)
     }
 
     /// Model.from_safetensors(path): a model from safetensors written by `to_safetensors`
@@ -95,9 +88,7 @@ impl Model {
     #[staticmethod]
     fn from_safetensors(path: std::path::PathBuf) -> PyResult<Model> {
         let bytes = std::fs::read(&path).map_err(|e| file(format!("{}: {e}", path.display())))?;
-        slk_train::model::from_safetensors(&bytes)
-            .map(|inner| Model { inner })
-            .map_err(|e| invalid(e.to_string()))
+        slk_train::model::from_safetensors(&bytes).map(|inner| Model { inner }).map_err(py_err)
     }
 
     /// State dimension p.

@@ -7,13 +7,13 @@ use pyo3::types::PyDict;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 
 use crate::arrays::vector;
-use crate::errors::{invalid, value};
+use crate::errors::{invalid, py_err, value};
 
 /// The plant named by `system`: a paper id (int), or a user-defined plant as a dict or TOML
 /// text with the fields of a config's `[[plants]]` table.
 pub(crate) fn scenario(system: &Bound<'_, PyAny>) -> PyResult<Scenario> {
     if let Ok(id) = system.extract::<u8>() {
-        return Scenario::paper(id).map_err(|e| invalid(format!("system {id}: {e}")));
+        return Scenario::paper(id).map_err(value("system"));
     }
     let spec: slk_train::config::PlantSpec = if let Ok(d) = system.cast::<PyDict>() {
         // JSON has no NaN or infinity: name a non-finite number's field here.
@@ -25,13 +25,13 @@ pub(crate) fn scenario(system: &Bound<'_, PyAny>) -> PyResult<Scenario> {
             }
         }
         let json: String = system.py().import("json")?.call_method1("dumps", (d,))?.extract()?;
-        serde_json::from_str(&json).map_err(|e| invalid(format!("system: {e}")))?
+        serde_json::from_str(&json).map_err(value("system"))?
     } else if let Ok(text) = system.extract::<String>() {
-        toml::from_str(&text).map_err(|e| invalid(format!("system: {e}")))?
+        toml::from_str(&text).map_err(value("system"))?
     } else {
         return Err(invalid("`system` must be a paper id (1–5), a dict or TOML text of one plant"));
     };
-    spec.scenario(0, slk_train::config::PLANT_ID_BASE).map_err(|e| invalid(e.to_string()))
+    spec.scenario(0, slk_train::config::PLANT_ID_BASE).map_err(py_err)
 }
 
 /// One of the paper's cart-pole systems (1–5): the true plant (RK4, zero-order hold, input

@@ -6,7 +6,8 @@ use pyo3::prelude::*;
 use slk_train::config::{Config, DEFAULT_TOML};
 use slk_train::experiment::Experiment;
 
-use crate::experiment::{config_of, train_err};
+use crate::errors::py_err;
+use crate::experiment::config_of;
 
 /// train(config=None, out=None, quick=False, resume=False) -> dict: runs the experiment
 /// (config: None for the default, or `quick`; a dict of the TOML fields; or TOML text) into
@@ -30,7 +31,7 @@ pub fn train<'py>(
             let report = slk_train::output::finish_run(&exp, &results)?;
             Ok(serde_json::to_string(&report).expect("the report serialises"))
         })
-        .map_err(train_err)?;
+        .map_err(py_err)?;
     py.import("json")?.call_method1("loads", (report,))
 }
 

@@ -45,6 +45,12 @@ def test_the_error_message_names_the_field() -> None:
         slk.Link(tx_power_w=float("nan"))
     with pytest.raises(slk.InvalidValue, match="quantization.hi"):
         slk.Link(quantization={"kind": "uniform", "bits": 8, "lo": -1e308, "hi": 1e308})
+    with pytest.raises(slk.InvalidValue, match=r"predicate `2 \* p > p` is not finite at sample 1"):
+        slk.stl.parse("2 * p > p").robustness({"p": [1.0, 1.5e308]})
+    monitor = slk.stl.Monitor(slk.stl.parse("2 * p > 2 * p"), ["p"])
+    monitor.push([1.0])
+    with pytest.raises(slk.InvalidValue, match="sample 1"):
+        monitor.push([1.5e308])
     with pytest.raises(slk.InvalidValue, match="too deep"):
         slk.stl.parse("(" * 1000 + "x > 0" + ")" * 1000)
     assert issubclass(slk.InvalidValue, ValueError) and issubclass(slk.InvalidValue, slk.SlkError)

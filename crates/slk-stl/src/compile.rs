@@ -98,16 +98,25 @@ impl Lin {
     }
 }
 
+/// The first sample of a predicate's values that is not finite, as the error naming it.
+pub(crate) fn check_finite(text: &str, values: &[f64]) -> crate::error::Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(crate::error::Error::Overflow { predicate: text.to_string(), index }),
+    }
+}
+
 /// One node of a bound formula; children are earlier nodes.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Op {
     True,
     False,
-    /// Robustness `lhs − rhs` (`flip`: `rhs − lhs`).
+    /// Robustness `lhs − rhs` (`flip`: `rhs − lhs`); `text` names it in errors.
     Pred {
         lhs: Lin,
         rhs: Lin,
         flip: bool,
+        text: String,
     },
     Not(usize),
     And(usize, usize),
@@ -194,6 +203,7 @@ fn emit(f: &Formula, columns: &[String], params: &Params, ops: &mut Vec<Op>) -> 
             lhs: lin(lhs, columns, params)?,
             rhs: lin(rhs, columns, params)?,
             flip: matches!(cmp, Cmp::Lt | Cmp::Le),
+            text: f.to_string(),
         },
         Formula::Not(g) => Op::Not(emit(g, columns, params, ops)?),
         Formula::And(a, b) => {

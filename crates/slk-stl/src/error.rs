@@ -92,6 +92,16 @@ pub enum Error {
     /// A monitor sample value is NaN or infinite.
     #[error("sample value for `{0}` is not finite")]
     SampleNonFinite(String),
+    /// A predicate's value overflows: finite inputs give a NaN or infinite `lhs − rhs` (for
+    /// instance `2 * p > p` at p = 1e308), which the evaluators would otherwise order
+    /// differently.
+    #[error("predicate `{predicate}` is not finite at sample {index} (its terms overflow)")]
+    Overflow {
+        /// The predicate, as text.
+        predicate: String,
+        /// The sample.
+        index: usize,
+    },
 }
 
 /// Result alias of slk-stl.

@@ -1,19 +1,22 @@
 //! Exact quantitative robustness at every time index, O(n) per operator whatever the window.
 
 use crate::ast::Formula;
-use crate::compile::{BTerm, Op, Program, compile};
+use crate::compile::{BTerm, Op, Program, check_finite, compile};
+#[cfg(doc)]
+use crate::error::Error;
 use crate::error::Result;
 use crate::trace::{Params, Trace};
 use crate::window::{sliding_blocks, until};
 
 /// Robustness signals of every node of `prog` over `n` samples of `cols`.
-pub(crate) fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize) -> Vec<Vec<f64>> {
+pub(crate) fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize) -> Result<Vec<Vec<f64>>> {
     eval_with(prog, cols, n, false)
 }
 
 /// Evaluates the nodes in order. With `reuse`, a node takes over its children's buffers (each
-/// child has one parent), so only the root's signal is left; the others come back empty.
-pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) -> Vec<Vec<f64>> {
+/// child has one parent), so only the root's signal is left; the others come back empty. A
+/// predicate that is not finite somewhere is an error naming it ([`Error::Overflow`]).
+pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) -> Result<Vec<Vec<f64>>> {
     let mut out: Vec<Vec<f64>> = Vec::with_capacity(prog.ops.len());
     let mut scratch = Vec::new();
     let take =
@@ -22,7 +25,7 @@ pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) 
         let v = match op {
             Op::True => vec![f64::INFINITY; n],
             Op::False => vec![f64::NEG_INFINITY; n],
-            Op::Pred { lhs, rhs, flip } => {
+            Op::Pred { lhs, rhs, flip, text } => {
                 let mut l = lhs.eval_all(cols, n);
                 match rhs.single() {
                     // `l − t` with a one-term right side is the term subtracted in place.
@@ -37,6 +40,7 @@ pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) 
                         }
                     }
                 }
+                check_finite(text, &l)?;
                 l
             }
             Op::Not(c) => {
@@ -71,7 +75,7 @@ pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) 
         };
         out.push(v);
     }
-    out
+    Ok(out)
 }
 
 pub(crate) fn columns(trace: &Trace) -> Vec<&[f64]> {
@@ -83,7 +87,7 @@ pub(crate) fn columns(trace: &Trace) -> Vec<&[f64]> {
 /// until).
 pub fn robustness(f: &Formula, trace: &Trace, params: &Params) -> Result<Vec<f64>> {
     let prog = compile(f, trace.names(), params)?;
-    let mut nodes = eval_with(&prog, &columns(trace), trace.len(), true);
+    let mut nodes = eval_with(&prog, &columns(trace), trace.len(), true)?;
     Ok(nodes.pop().unwrap_or_default())
 }
 
@@ -91,6 +95,40 @@ pub fn robustness(f: &Formula, trace: &Trace, params: &Params) -> Result<Vec<f64
 mod tests {
     use super::*;
     use crate::parser::parse;
+
+    #[test]
+    fn an_overflowing_predicate_is_an_error_offline_online_and_smooth_alike() {
+        // Finite samples whose predicate overflows at k = 1 (2 · 1.5e308 = inf, inf − inf = NaN
+        // for the second): both evaluators refuse at the same sample instead of disagreeing.
+        let t = Trace::new([("p", vec![1.0e300, 1.5e308, -1.0])]).unwrap();
+        for text in ["2 * p > p", "always[0,2] (2 * p > 2 * p)", "p > -1e308"] {
+            let f = parse(text).unwrap();
+            let want = Err(crate::Error::Overflow {
+                predicate: match &f {
+                    Formula::Always(_, _, g) => g.to_string(),
+                    g => g.to_string(),
+                },
+                index: 1,
+            });
+            assert_eq!(robustness(&f, &t, &Params::new()), want, "{text}");
+            assert_eq!(
+                crate::smooth_robustness(&f, &t, &Params::new(), 0.1).map(|_| ()),
+                want.clone().map(|_: Vec<f64>| ())
+            );
+            let mut m = crate::Monitor::new(&f, &["p".to_string()], &Params::new()).unwrap();
+            m.push(&[1.0e300]).unwrap();
+            assert_eq!(m.push(&[1.5e308]).map(|_| ()), want.map(|_: Vec<f64>| ()), "{text}");
+            m.push(&[-1.0]).unwrap(); // the refused sample left the monitor as it was
+        }
+        // Large but representable stays a value.
+        let f = parse("2 * p > p").unwrap();
+        assert_eq!(
+            robustness(&f, &t, &Params::new()).err(),
+            Some(crate::Error::Overflow { predicate: f.to_string(), index: 1 })
+        );
+        let ok = Trace::new([("p", vec![1.0e307])]).unwrap();
+        assert_eq!(robustness(&f, &ok, &Params::new()).unwrap(), vec![1.0e307]);
+    }
 
     #[test]
     fn paper_rule_on_a_hand_built_trace() {

@@ -55,7 +55,7 @@ pub fn robustness_gradient(
         return Err(Error::TimeIndex { index: at, len: n });
     }
     let prog = compile(f, trace.names(), params)?;
-    let vals = eval_nodes(&prog, &columns(trace), n);
+    let vals = eval_nodes(&prog, &columns(trace), n)?;
     let mut adj = vec![vec![0.0; n]; prog.ops.len()];
     let root = prog.root();
     adj[root][at] = 1.0;
@@ -71,7 +71,7 @@ pub fn robustness_gradient(
             cands.clear();
             match &prog.ops[node] {
                 Op::True | Op::False => {}
-                Op::Pred { lhs, rhs, flip } => {
+                Op::Pred { lhs, rhs, flip, .. } => {
                     let s = if *flip { -g } else { g };
                     lhs.add_gradient(s, k, &mut grad);
                     rhs.add_gradient(-s, k, &mut grad);

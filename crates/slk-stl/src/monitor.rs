@@ -102,6 +102,17 @@ impl Monitor {
         if let Some(i) = sample.iter().position(|v| !v.is_finite()) {
             return Err(Error::SampleNonFinite(self.names[i].clone()));
         }
+        // A predicate that overflows on this sample refuses it, as the offline evaluator
+        // refuses the trace; the monitor is left as it was.
+        let cols: Vec<&[f64]> = sample.iter().map(core::slice::from_ref).collect();
+        for op in &self.prog.ops {
+            if let Op::Pred { lhs, rhs, flip, text } = op {
+                let (l, r) = (lhs.eval(&cols, 0), rhs.eval(&cols, 0));
+                if !(if *flip { r - l } else { l - r }).is_finite() {
+                    return Err(Error::Overflow { predicate: text.clone(), index: self.samples });
+                }
+            }
+        }
         let before = self.values.len();
         self.step(Some(sample));
         self.samples += 1;
@@ -144,7 +155,7 @@ impl Monitor {
         match &self.prog.ops[node] {
             Op::True => (f64::INFINITY, f64::INFINITY),
             Op::False => (f64::NEG_INFINITY, f64::NEG_INFINITY),
-            Op::Pred { lhs, rhs, flip } => {
+            Op::Pred { lhs, rhs, flip, .. } => {
                 if i < self.raw_base {
                     return ALL;
                 }
@@ -219,7 +230,7 @@ impl Monitor {
                         let v = match &op {
                             Op::True => f64::INFINITY,
                             Op::False => f64::NEG_INFINITY,
-                            Op::Pred { lhs, rhs, flip } => {
+                            Op::Pred { lhs, rhs, flip, .. } => {
                                 let cols: Vec<&[f64]> = row.iter().map(core::slice::from_ref).collect();
                                 let (l, r) = (lhs.eval(&cols, 0), rhs.eval(&cols, 0));
                                 if *flip { r - l } else { l - r }

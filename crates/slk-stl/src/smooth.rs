@@ -8,7 +8,7 @@
 //! O(n·w) per operator.
 
 use crate::ast::Formula;
-use crate::compile::{Op, Program, compile};
+use crate::compile::{Op, Program, check_finite, compile};
 use crate::error::{Error, Result};
 use crate::eval::columns;
 use crate::trace::{Params, Trace};
@@ -61,18 +61,22 @@ fn until_at(s: Soft, phi: &[f64], psi: &[f64], k: usize, a: usize, b: usize) -> 
     (s.reduce(cs.iter().copied(), -1.0), cs, ps)
 }
 
-fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize, s: Soft) -> Vec<Vec<f64>> {
+fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize, s: Soft) -> Result<Vec<Vec<f64>>> {
     let mut out: Vec<Vec<f64>> = Vec::with_capacity(prog.ops.len());
     for op in &prog.ops {
         let v: Vec<f64> = match op {
             Op::True => vec![f64::INFINITY; n],
             Op::False => vec![f64::NEG_INFINITY; n],
-            Op::Pred { lhs, rhs, flip } => (0..n)
-                .map(|k| {
-                    let (l, r) = (lhs.eval(cols, k), rhs.eval(cols, k));
-                    if *flip { r - l } else { l - r }
-                })
-                .collect(),
+            Op::Pred { lhs, rhs, flip, text } => {
+                let v: Vec<f64> = (0..n)
+                    .map(|k| {
+                        let (l, r) = (lhs.eval(cols, k), rhs.eval(cols, k));
+                        if *flip { r - l } else { l - r }
+                    })
+                    .collect();
+                check_finite(text, &v)?;
+                v
+            }
             Op::Not(c) => out[*c].iter().map(|v| -v).collect(),
             Op::And(x, y) => (0..n).map(|k| s.reduce([out[*x][k], out[*y][k]].into_iter(), 1.0)).collect(),
             Op::Or(x, y) => (0..n).map(|k| s.reduce([out[*x][k], out[*y][k]].into_iter(), -1.0)).collect(),
@@ -89,7 +93,7 @@ fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize, s: Soft) -> Vec<Vec<f64
         };
         out.push(v);
     }
-    out
+    Ok(out)
 }
 
 fn soft(temperature: f64) -> Result<Soft> {
@@ -104,7 +108,7 @@ fn soft(temperature: f64) -> Result<Soft> {
 pub fn smooth_robustness(f: &Formula, trace: &Trace, params: &Params, temperature: f64) -> Result<Vec<f64>> {
     let s = soft(temperature)?;
     let prog = compile(f, trace.names(), params)?;
-    Ok(eval_nodes(&prog, &columns(trace), trace.len(), s).pop().unwrap_or_default())
+    Ok(eval_nodes(&prog, &columns(trace), trace.len(), s)?.pop().unwrap_or_default())
 }
 
 /// Smooth robustness at time `at` and its gradient with respect to every trace sample,
@@ -123,7 +127,7 @@ pub fn smooth_gradient(
     }
     let prog = compile(f, trace.names(), params)?;
     let cols = columns(trace);
-    let vals = eval_nodes(&prog, &cols, n, s);
+    let vals = eval_nodes(&prog, &cols, n, s)?;
     let mut adj = vec![vec![0.0; n]; prog.ops.len()];
     let root = prog.root();
     adj[root][at] = 1.0;
@@ -135,7 +139,7 @@ pub fn smooth_gradient(
             let out = vals[node][k];
             match &prog.ops[node] {
                 Op::True | Op::False => {}
-                Op::Pred { lhs, rhs, flip } => {
+                Op::Pred { lhs, rhs, flip, .. } => {
                     let s = if *flip { -g } else { g };
                     lhs.add_gradient(s, k, &mut grad);
                     rhs.add_gradient(-s, k, &mut grad);
