@@ -6,7 +6,7 @@ use slk_sim::{Dataset, Stream};
 use crate::error::{Error, Result};
 use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore};
 use crate::optim::{Adam, AdamConfig, Schedule};
-use crate::train::fit::{EpochLog, EpochScratch, FitSettings, Fitted, Net, epoch, fit};
+use crate::train::fit::{EpochLog, EpochScratch, Fitted, Net, epoch, fit};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{LatentRule, LinkedData, LogicData, LogicLoss, LskConfig, Windows, complete};
 
@@ -45,6 +45,7 @@ pub struct DskConfig {
 
 impl Default for DskConfig {
     fn default() -> Self {
+        let b = crate::train::fit::Budget::CONVERGED;
         DskConfig {
             latent_dim: 2,
             hidden: 32,
@@ -52,42 +53,17 @@ impl Default for DskConfig {
             weights: LossWeights::default(),
             adam: AdamConfig::default(),
             batch_size: 256,
-            max_epochs: 400,
-            patience: 20,
-            min_delta: 1e-3,
-            schedule: Schedule::PLATEAU,
-            koopman_refit: true,
+            max_epochs: b.max_epochs,
+            patience: b.patience,
+            min_delta: b.min_delta,
+            schedule: b.schedule,
+            koopman_refit: b.koopman_refit,
             seed: 0,
         }
     }
 }
 
-impl DskConfig {
-    /// The paper's literal training: 50 epochs, patience 10, constant learning rate.
-    pub fn paper() -> Self {
-        DskConfig {
-            max_epochs: 50,
-            patience: 10,
-            min_delta: 0.0,
-            schedule: Schedule::Constant,
-            koopman_refit: false,
-            ..Self::default()
-        }
-    }
-
-    /// What the shared fit loop is told.
-    pub(crate) fn fit_settings(&self) -> FitSettings {
-        FitSettings {
-            weights: self.weights,
-            adam: self.adam,
-            batch_size: self.batch_size,
-            max_epochs: self.max_epochs,
-            patience: self.patience,
-            min_delta: self.min_delta,
-            schedule: self.schedule,
-        }
-    }
-}
+crate::train::fit::fit_fields!(DskConfig);
 
 impl DskConfig {
     /// Checks every field; the error names the first bad one.

@@ -78,6 +78,75 @@ pub(crate) struct FitSettings {
     pub schedule: Schedule,
 }
 
+/// How long and how a fit trains: the fields the two presets set (docs/method.md, "training
+/// presets"); the one place their values are written.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Budget {
+    pub max_epochs: usize,
+    pub patience: usize,
+    pub min_delta: f64,
+    pub schedule: Schedule,
+    pub koopman_refit: bool,
+}
+
+impl Budget {
+    /// The default: until the validation loss has plateaued, then the least-squares refit.
+    pub const CONVERGED: Budget = Budget {
+        max_epochs: 400,
+        patience: 20,
+        min_delta: 1e-3,
+        schedule: Schedule::PLATEAU,
+        koopman_refit: true,
+    };
+    /// The paper's literal training: 50 epochs, patience 10, constant learning rate, no refit.
+    pub const PAPER: Budget = Budget {
+        max_epochs: 50,
+        patience: 10,
+        min_delta: 0.0,
+        schedule: Schedule::Constant,
+        koopman_refit: false,
+    };
+}
+
+/// The shared training fields of a phase's config (`weights`, `adam`, `batch_size` and the
+/// [`Budget`]'s): what the fit loop is told, a budget laid over them, the paper's preset.
+macro_rules! fit_fields {
+    ($config:ident) => {
+        impl $config {
+            /// The paper's literal training (`Budget::PAPER`) over the other defaults.
+            pub fn paper() -> Self {
+                Self::default().with_budget(crate::train::fit::Budget::PAPER)
+            }
+
+            /// These settings with the budget `b`.
+            pub(crate) const fn with_budget(self, b: crate::train::fit::Budget) -> Self {
+                $config {
+                    max_epochs: b.max_epochs,
+                    patience: b.patience,
+                    min_delta: b.min_delta,
+                    schedule: b.schedule,
+                    koopman_refit: b.koopman_refit,
+                    ..self
+                }
+            }
+
+            /// What the shared fit loop is told.
+            pub(crate) fn fit_settings(&self) -> crate::train::fit::FitSettings {
+                crate::train::fit::FitSettings {
+                    weights: self.weights,
+                    adam: self.adam,
+                    batch_size: self.batch_size,
+                    max_epochs: self.max_epochs,
+                    patience: self.patience,
+                    min_delta: self.min_delta,
+                    schedule: self.schedule,
+                }
+            }
+        }
+    };
+}
+pub(crate) use fit_fields;
+
 /// The loss history and the epoch whose weights were kept.
 pub(crate) struct Fitted {
     pub history: Vec<EpochLog>,

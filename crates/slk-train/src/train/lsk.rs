@@ -17,7 +17,7 @@ use crate::autodiff::{Real, Tape, Var};
 use crate::error::{Error, Result};
 use crate::model::{LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, encode, koopman_step};
 use crate::optim::{AdamConfig, Schedule};
-use crate::train::fit::{EpochLog, FitSettings, Fitted, Net, fit};
+use crate::train::fit::{EpochLog, Fitted, Net, fit};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{DskOutcome, LinkedData, Received, Windows};
 
@@ -90,6 +90,7 @@ pub struct LskConfig {
 
 impl Default for LskConfig {
     fn default() -> Self {
+        let b = crate::train::fit::Budget::CONVERGED;
         LskConfig {
             weights: LossWeights::default(),
             logic_weight: 0.1,
@@ -100,43 +101,18 @@ impl Default for LskConfig {
             adam: AdamConfig::default(),
             horizon: 1,
             batch_size: 256,
-            max_epochs: 400,
-            patience: 20,
-            min_delta: 1e-3,
-            schedule: Schedule::PLATEAU,
-            koopman_refit: true,
+            max_epochs: b.max_epochs,
+            patience: b.patience,
+            min_delta: b.min_delta,
+            schedule: b.schedule,
+            koopman_refit: b.koopman_refit,
             seed: 0,
             normalisation: Normalisation::PerSystem,
         }
     }
 }
 
-impl LskConfig {
-    /// The paper's literal training: 50 epochs, patience 10, constant learning rate.
-    pub fn paper() -> Self {
-        LskConfig {
-            max_epochs: 50,
-            patience: 10,
-            min_delta: 0.0,
-            schedule: Schedule::Constant,
-            koopman_refit: false,
-            ..Self::default()
-        }
-    }
-
-    /// What the shared fit loop is told.
-    pub(crate) fn fit_settings(&self) -> FitSettings {
-        FitSettings {
-            weights: self.weights,
-            adam: self.adam,
-            batch_size: self.batch_size,
-            max_epochs: self.max_epochs,
-            patience: self.patience,
-            min_delta: self.min_delta,
-            schedule: self.schedule,
-        }
-    }
-}
+crate::train::fit::fit_fields!(LskConfig);
 
 impl LskConfig {
     /// Checks every field; the error names the first bad one.
