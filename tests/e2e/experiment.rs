@@ -102,8 +102,24 @@ fn quick_run_report_is_complete_sane_and_resumable() {
         }
     }
     assert!(!json.headline.is_empty() && !json.findings.is_empty() && !json.interpretations.is_empty());
-    // The first screen: the claims with verdicts, then where the method is worth using.
+    // The first screen: the claims with verdicts, then where the method is worth using; the
+    // per-cell tables in report-details.md, the score per bit in report.md.
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let details = std::fs::read_to_string(out.join("report-details.md")).unwrap();
+    assert!(!md.contains("### Prediction NRMSE") && details.contains("### Prediction NRMSE (%), depth 1"));
+    assert!(details.contains("## d = 2, 15 dB, L5 weight 0") && md.contains("(report-details.md)"));
+    assert!(
+        md.contains("## Score per transmitted bit") && md.contains("| 15 dB | 2 | 0 | dmdc / dmdc-mpc | 4 |")
+    );
+    for png in [
+        "nrmse_d2_snr15_goal0",
+        "samples_d2_snr15_goal0",
+        "control_d2_snr15_goal0",
+        "training_d2_snr15_seed0_goal0",
+    ] {
+        assert!(md.contains(&format!("(plots/{png}.png)")), "{png} linked");
+        assert!(out.join("plots").join(format!("{png}.png")).exists(), "{png} written");
+    }
     let head: Vec<&str> = md.lines().take(60).collect();
     let at = |needle: &str| head.iter().position(|l| l.contains(needle));
     let (claims, worth) =

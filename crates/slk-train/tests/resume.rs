@@ -56,7 +56,7 @@ fn sigkill_then_resume_is_byte_identical_to_an_uninterrupted_run() {
     let out = bin().args(["--quiet", "--resume", "--out"]).arg(&killed).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(listing(&whole.join("units")), listing(&killed.join("units")));
-    for f in ["report.md", "report.json", "episodes.mcap"] {
+    for f in ["report.md", "report-details.md", "report.json", "episodes.mcap"] {
         assert!(
             std::fs::read(whole.join(f)).unwrap() == std::fs::read(killed.join(f)).unwrap(),
             "{f} differs"
@@ -64,13 +64,13 @@ fn sigkill_then_resume_is_byte_identical_to_an_uninterrupted_run() {
     }
     // `slk-train report DIR` re-renders the report, plots and log from units/ alone.
     let plots = listing(&whole.join("plots"));
-    for f in ["report.md", "report.json", "episodes.mcap"] {
+    for f in ["report.md", "report-details.md", "report.json", "episodes.mcap"] {
         std::fs::remove_file(whole.join(f)).unwrap();
     }
     std::fs::remove_dir_all(whole.join("plots")).unwrap();
     let out = bin().arg("report").arg(&whole).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    for f in ["report.md", "report.json", "episodes.mcap"] {
+    for f in ["report.md", "report-details.md", "report.json", "episodes.mcap"] {
         assert!(
             std::fs::read(whole.join(f)).unwrap() == std::fs::read(killed.join(f)).unwrap(),
             "report: {f} differs"

@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use crate::error::{Error, Result};
 use crate::experiment::{Method, UnitResult};
 use crate::output::write_atomic;
-use crate::output::{Report, controller_name};
+use crate::output::{Report, controller_name, paper_nrmse};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
@@ -70,43 +70,125 @@ fn image_png(rgb: &[u8]) -> Vec<u8> {
     out
 }
 
+/// The value axis of a bar chart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Scale {
+    /// Logarithmic, over the data's decades.
+    Log,
+    /// Linear from 0 to a little above the largest value.
+    Linear,
+    /// Linear over [0, 1] (scores), whatever the data.
+    Unit,
+}
+
+/// Width of the legend panel right of a chart.
+const LEGEND_W: u32 = 250;
+
+/// A legend in its own panel: a swatch and the name of each entry, top down.
+fn legend(
+    path: &Path,
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    entries: &[(String, RGBColor, bool)],
+) -> Result<()> {
+    for (i, (name, c, line)) in entries.iter().enumerate() {
+        let y = 48 + 20 * i as i32;
+        let swatch: Box<dyn Fn() -> Result<()>> = if *line {
+            Box::new(|| {
+                area.draw(&PathElement::new([(6, y), (22, y)], c.stroke_width(3)))
+                    .map_err(|e| plot_err(path, e))
+            })
+        } else {
+            Box::new(|| {
+                area.draw(&Rectangle::new([(6, y - 6), (20, y + 6)], c.filled()))
+                    .map_err(|e| plot_err(path, e))
+            })
+        };
+        swatch()?;
+        area.draw(&Text::new(name.clone(), (28, y - 8), ("sans-serif", 14)))
+            .map_err(|e| plot_err(path, e))?;
+    }
+    Ok(())
+}
+
 /// Grouped bars: one group per label, one bar per series; `None` values are left out.
+/// `marks` draws a dashed level across the chart in a series' colour (the paper's values).
 fn grouped_bars(
     path: &Path,
     title: &str,
     y_label: &str,
     groups: &[String],
     series: &Series,
-    log: bool,
+    scale: Scale,
+    marks: &[(usize, f64)],
 ) -> Result<()> {
     render(path, |root| {
-        let vals: Vec<f64> =
-            series.iter().flat_map(|s| s.1.iter().flatten().copied()).filter(|v| v.is_finite()).collect();
+        let (plot, side) = root.split_horizontally(W - LEGEND_W);
+        let mut entries: Vec<(String, RGBColor, bool)> = series
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.0.clone(), COLOURS[i % COLOURS.len()], false))
+            .collect();
+        entries.extend(
+            marks
+                .iter()
+                .map(|&(i, v)| (format!("paper ≈ {v} ({})", series[i].0), COLOURS[i % COLOURS.len()], true)),
+        );
+        legend(path, &side, &entries)?;
+        let vals: Vec<f64> = series
+            .iter()
+            .flat_map(|s| s.1.iter().flatten().copied())
+            .chain(marks.iter().map(|m| m.1))
+            .filter(|v| v.is_finite())
+            .collect();
         let hi = vals.iter().copied().fold(0.0f64, f64::max).max(1e-9);
         let lo = vals.iter().copied().filter(|v| *v > 0.0).fold(hi, f64::min);
         let n = groups.len() as f64;
         let k = series.len().max(1) as f64;
         let bar = 0.8 / k;
-        let mut chart_builder = ChartBuilder::on(root);
+        let mut chart_builder = ChartBuilder::on(&plot);
         chart_builder
             .caption(title, ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(70);
-        if log {
-            let (y0, y1) = (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil() + 1.0));
+        if scale == Scale::Log {
+            let (y0, y1) = (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil()));
             let mut chart = chart_builder
                 .build_cartesian_2d(0.0..n, (y0..y1).log_scale())
                 .map_err(|e| plot_err(path, e))?;
             mesh(path, &mut chart, groups, y_label)?;
-            draw_bars(path, &mut chart, series, bar, y0)
+            draw_bars(path, &mut chart, series, bar, y0)?;
+            draw_marks(path, &mut chart, marks, n)
         } else {
+            let top = if scale == Scale::Unit { 1.0 } else { hi * 1.1 };
             let mut chart =
-                chart_builder.build_cartesian_2d(0.0..n, 0.0..hi * 1.7).map_err(|e| plot_err(path, e))?;
+                chart_builder.build_cartesian_2d(0.0..n, 0.0..top).map_err(|e| plot_err(path, e))?;
             mesh(path, &mut chart, groups, y_label)?;
-            draw_bars(path, &mut chart, series, bar, 0.0)
+            draw_bars(path, &mut chart, series, bar, 0.0)?;
+            draw_marks(path, &mut chart, marks, n)
         }
     })
+}
+
+/// Dashed levels across the whole chart, each in its series' colour.
+fn draw_marks<'a, Y>(
+    path: &Path,
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
+    marks: &[(usize, f64)],
+    n: f64,
+) -> Result<()>
+where
+    Y: plotters::coord::ranged1d::Ranged<ValueType = f64>,
+{
+    for &(i, v) in marks {
+        let c = COLOURS[i % COLOURS.len()];
+        let dashes = (0..(n * 20.0) as usize).step_by(2).map(|j| {
+            let x = j as f64 / 20.0;
+            PathElement::new([(x, v), ((x + 0.05).min(n), v)], c.stroke_width(2))
+        });
+        chart.draw_series(dashes).map_err(|e| plot_err(path, e))?;
+    }
+    Ok(())
 }
 
 /// The axes of a grouped bar chart, the group labels under the group centres.
@@ -146,7 +228,7 @@ fn draw_bars<'a, Y>(
 where
     Y: plotters::coord::ranged1d::Ranged<ValueType = f64>,
 {
-    for (si, (name, v)) in series.iter().enumerate() {
+    for (si, (_, v)) in series.iter().enumerate() {
         let c = COLOURS[si % COLOURS.len()];
         let rects = v.iter().enumerate().filter_map(|(gi, y)| {
             let y = (*y)?;
@@ -156,20 +238,9 @@ where
             let x0 = gi as f64 + 0.1 + si as f64 * bar;
             Some(Rectangle::new([(x0, floor), (x0 + bar * 0.95, y.max(floor))], c.filled()))
         });
-        chart
-            .draw_series(rects)
-            .map_err(|e| plot_err(path, e))?
-            .label(name.clone())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+        chart.draw_series(rects).map_err(|e| plot_err(path, e))?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| plot_err(path, e))
+    Ok(())
 }
 
 /// Writes every plot of `report` (and the recorded episodes of `first`) into `dir`.
@@ -193,13 +264,31 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
             })
             .collect();
         let name = format!("nrmse_{tag}.png");
+        let methods: Vec<Method> = Method::ALL
+            .iter()
+            .copied()
+            .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == *m))
+            .collect();
+        let marks: Vec<(usize, f64)> = if cell.snr_db == 15.0 {
+            methods
+                .iter()
+                .enumerate()
+                .filter_map(|(i, &m)| Some((i, paper_nrmse(m, cell.latent_dim)?)))
+                .collect()
+        } else {
+            Vec::new()
+        };
         grouped_bars(
             &dir.join(&name),
-            &format!("One-step NRMSE, d = {}, {} dB, L5 = {}", cell.latent_dim, cell.snr_db, cell.goal),
+            &format!(
+                "Fig. 2: one-step NRMSE, d = {}, {} dB, L5 = {}",
+                cell.latent_dim, cell.snr_db, cell.goal
+            ),
             "NRMSE (%), log scale",
             &groups,
             &series,
-            true,
+            Scale::Log,
+            &marks,
         )?;
         written.push(name);
         // Fig. 3: training samples.
@@ -218,15 +307,26 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
         let name = format!("samples_{tag}.png");
         grouped_bars(
             &dir.join(&name),
-            &format!("Training state packets on the uplink, d = {}, {} dB", cell.latent_dim, cell.snr_db),
+            &format!(
+                "Fig. 3: training state packets on the uplink, d = {}, {} dB",
+                cell.latent_dim, cell.snr_db
+            ),
             "packets sent",
             &groups,
             &series,
-            false,
+            Scale::Linear,
+            &[],
         )?;
         written.push(name);
-        // Fig. 4: control scores.
-        let combos: Vec<_> = cell.systems[0].control.iter().map(|c| (c.method, c.controller)).collect();
+        // Fig. 4: control scores, the config's packetised loop (the M = 1 variants are in the
+        // report's tables).
+        let m_loop = report.config.control.packet_inputs;
+        let combos: Vec<_> = cell.systems[0]
+            .control
+            .iter()
+            .filter(|c| c.packet_inputs == m_loop)
+            .map(|c| (c.method, c.controller))
+            .collect();
         let mut series: Vec<(String, Vec<Option<f64>>)> = combos
             .iter()
             .map(|&(m, k)| {
@@ -234,7 +334,10 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
                     .systems
                     .iter()
                     .map(|s| {
-                        s.control.iter().find(|c| c.method == m && c.controller == k).map(|c| c.score.mean)
+                        s.control
+                            .iter()
+                            .find(|c| c.method == m && c.controller == k && c.packet_inputs == m_loop)
+                            .map(|c| c.score.mean)
                     })
                     .collect();
                 (format!("{} / {}", m.name(), controller_name(k)), v)
@@ -247,15 +350,22 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
         let name = format!("control_{tag}.png");
         grouped_bars(
             &dir.join(&name),
-            &format!("Closed-loop score, d = {}, {} dB, L5 = {}", cell.latent_dim, cell.snr_db, cell.goal),
-            "score",
+            &format!(
+                "Fig. 4: closed-loop score, d = {}, {} dB, L5 = {}, M = {m_loop}",
+                cell.latent_dim, cell.snr_db, cell.goal
+            ),
+            "score (fraction of the window near the target)",
             &groups,
             &series,
-            false,
+            Scale::Unit,
+            &[],
         )?;
         written.push(name);
     }
     if let Some(u) = first {
+        let name = format!("training_{}.png", u.unit.name());
+        training_plot(&dir.join(&name), u)?;
+        written.push(name);
         for s in &u.systems {
             let name = format!("episode_system{}.png", s.system);
             episode_plot(&dir.join(&name), u, s)?;
@@ -281,24 +391,40 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
         })
         .collect();
     render(path, |root| {
-        let (top, bottom) = root.split_vertically(H / 2);
+        let (plot, side) = root.split_horizontally(W - LEGEND_W);
+        let entries: Vec<(String, RGBColor, bool)> = logs
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.0.clone(), COLOURS[i % COLOURS.len()], true))
+            .chain(std::iter::once(("rule band (score window)".to_string(), GREEN, false)))
+            .collect();
+        legend(path, &side, &entries)?;
+        let (top, bottom) = plot.split_vertically(H / 2);
         let steps = logs.iter().map(|l| l.1.states.len()).max().unwrap_or(1) as f64;
-        for (area, idx, label, band) in
-            [(&top, 0usize, "cart position p (m)", 0.2), (&bottom, 2usize, "pole angle θ (rad)", 0.05)]
-        {
+        // The angle wrapped to (−π, π]; the position clipped to β ± 3 m (said on the axis).
+        let wrap = |t: f64| {
+            let w = (t + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            if w == -std::f64::consts::PI { std::f64::consts::PI } else { w }
+        };
+        let value = |idx: usize, x: &[f64; 4]| if idx == 2 { wrap(x[2]) } else { x[0] };
+        for (area, idx, band) in [(&top, 0usize, 0.2), (&bottom, 2usize, 0.05)] {
             let centre = if idx == 0 { beta } else { 0.0 };
             let vals: Vec<f64> = logs
                 .iter()
-                .flat_map(|l| l.1.states.iter().map(move |x| x[idx]))
+                .flat_map(|l| l.1.states.iter().map(move |x| value(idx, x)))
                 .filter(|v| v.is_finite())
                 .collect();
-            let lo = vals.iter().copied().fold(centre - 2.0 * band, f64::min).max(centre - 20.0);
-            let hi = vals.iter().copied().fold(centre + 2.0 * band, f64::max).min(centre + 20.0);
+            let spread = vals.iter().map(|v| (v - centre).abs()).fold(4.0 * band, f64::max);
+            let (half, label) = if idx == 0 {
+                (spread.min(3.0), "cart position p (m), clipped to β ± 3")
+            } else if spread > 0.3 {
+                (std::f64::consts::PI, "pole angle θ (rad), wrapped to (−π, π]")
+            } else {
+                (spread, "pole angle θ (rad)")
+            };
+            let (lo, hi) = (centre - half * 1.05, centre + half * 1.05);
             let caption = if idx == 0 {
-                format!(
-                    "System {} episode 0, d = {}, {} dB (rule band shaded)",
-                    s.system, u.unit.latent_dim, u.unit.snr_db
-                )
+                format!("System {} episode 0, d = {}, {} dB", s.system, u.unit.latent_dim, u.unit.snr_db)
             } else {
                 String::new()
             };
@@ -311,6 +437,7 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
                 .map_err(|e| plot_err(path, e))?;
             chart
                 .configure_mesh()
+                .x_label_formatter(&|x| format!("{x:.0}"))
                 .y_desc(label)
                 .x_desc("step k")
                 .label_style(("sans-serif", 13))
@@ -318,31 +445,90 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
                 .map_err(|e| plot_err(path, e))?;
             let (w0, w1) =
                 (f64::from(scenario.score.window_start as u32), f64::from(scenario.score.window_end as u32));
+            let corners = [(w0, centre - band), (w1, centre + band)];
             chart
-                .draw_series(std::iter::once(Rectangle::new(
-                    [(w0, centre - band), (w1, centre + band)],
-                    GREEN.mix(0.2).filled(),
-                )))
+                .draw_series([
+                    Rectangle::new(corners, GREEN.mix(0.35).filled()),
+                    Rectangle::new(corners, GREEN.stroke_width(1)),
+                ])
                 .map_err(|e| plot_err(path, e))?;
-            for (i, (name, log)) in logs.iter().enumerate() {
+            for (i, (_, log)) in logs.iter().enumerate() {
                 let c = COLOURS[i % COLOURS.len()];
                 chart
                     .draw_series(LineSeries::new(
-                        log.states.iter().enumerate().map(|(k, x)| (k as f64, x[idx].clamp(lo, hi))),
+                        log.states.iter().enumerate().map(|(k, x)| (k as f64, value(idx, x).clamp(lo, hi))),
                         c.stroke_width(2),
                     ))
-                    .map_err(|e| plot_err(path, e))?
-                    .label(name.clone())
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 14, y)], c.stroke_width(2)));
-            }
-            if idx == 0 {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 13))
-                    .draw()
                     .map_err(|e| plot_err(path, e))?;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// The training curves of the unit's first seed: validation loss (solid) and training loss
+/// (thin) per epoch of every learned method's last phase, one panel per system.
+fn training_plot(path: &Path, u: &UnitResult) -> Result<()> {
+    let methods: Vec<Method> = Method::ALL
+        .iter()
+        .copied()
+        .filter(|m| u.systems.iter().any(|s| s.curves.iter().any(|c| c.0 == *m)))
+        .collect();
+    render(path, |root| {
+        let (plot, side) = root.split_horizontally(W - LEGEND_W);
+        let entries: Vec<(String, RGBColor, bool)> = methods
+            .iter()
+            .enumerate()
+            .map(|(i, m)| (m.name().to_string(), COLOURS[i % COLOURS.len()], true))
+            .collect();
+        legend(path, &side, &entries)?;
+        let n = u.systems.len().max(1);
+        let cols = n.min(3);
+        let rows = n.div_ceil(cols);
+        let panels = plot.split_evenly((rows, cols));
+        for (s, area) in u.systems.iter().zip(panels.iter()) {
+            let vals: Vec<f64> = s
+                .curves
+                .iter()
+                .flat_map(|(_, c)| c.train.iter().chain(&c.validation).map(|&v| f64::from(v)))
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .collect();
+            let hi = vals.iter().copied().fold(1e-9, f64::max);
+            let lo = vals.iter().copied().fold(hi, f64::min);
+            let epochs = s.curves.iter().map(|(_, c)| c.validation.len()).max().unwrap_or(1).max(1) as f64;
+            let (y0, y1) = (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil()));
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!("system {}, d = {}, {} dB", s.system, u.unit.latent_dim, u.unit.snr_db),
+                    ("sans-serif", 15),
+                )
+                .margin(6)
+                .x_label_area_size(24)
+                .y_label_area_size(52)
+                .build_cartesian_2d(0.0..epochs, (y0..y1).log_scale())
+                .map_err(|e| plot_err(path, e))?;
+            chart
+                .configure_mesh()
+                .x_labels(5)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .x_desc("epoch")
+                .y_desc("loss")
+                .label_style(("sans-serif", 11))
+                .draw()
+                .map_err(|e| plot_err(path, e))?;
+            for (mi, m) in methods.iter().enumerate() {
+                let Some((_, c)) = s.curves.iter().find(|c| c.0 == *m) else { continue };
+                let colour = COLOURS[mi % COLOURS.len()];
+                for (values, width) in [(&c.validation, 2), (&c.train, 1)] {
+                    let points = values
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, v)| v.is_finite() && **v > 0.0)
+                        .map(|(e, v)| (e as f64, f64::from(*v)));
+                    chart
+                        .draw_series(LineSeries::new(points, colour.stroke_width(width)))
+                        .map_err(|e| plot_err(path, e))?;
+                }
             }
         }
         Ok(())

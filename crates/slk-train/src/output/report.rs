@@ -267,6 +267,73 @@ impl Report {
     /// Findings as a matrix per SNR: each learned method (rows, per d and L5) against each
     /// floor at each depth, and each latent controller against the DMDc-MPC floor; ✓ where it
     /// beats the floor on every system, else how many systems it beats it on, with the margin.
+    /// Score per transmitted bit: each controller of the proposed and individual models beside
+    /// the full-state floor, per SNR, d and L5 weight (mean over systems and seeds), so what
+    /// sending d latents instead of p = 4 states buys is in one table.
+    fn per_bit(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "\n## Score per transmitted bit\n\nThe config's packetised loop (M = {}); mean over systems of the score, the uplink bits an episode spent and the score per uplink kbit; the last column divides the score per kbit by the DMDc-MPC floor's in the same cell (> 1: more control per bit than sending the full state).\n",
+            self.config.control.packet_inputs
+        );
+        let _ = writeln!(
+            s,
+            "| SNR | d | L5 | method / controller | values per uplink packet | uplink kbit / episode | score | score per kbit | per kbit vs floor |\n|---|---|---|---|---|---|---|---|---|"
+        );
+        let m_loop = self.config.control.packet_inputs;
+        let mean_of = |cell: &Cell, m: Method, k: ControllerKind| -> Option<(f64, f64, f64)> {
+            let rows: Vec<&ControlStat> = cell
+                .systems
+                .iter()
+                .filter_map(|sys| {
+                    sys.control
+                        .iter()
+                        .find(|c| c.method == m && c.controller == k && c.packet_inputs == m_loop)
+                })
+                .collect();
+            if rows.len() != cell.systems.len() || rows.is_empty() {
+                return None;
+            }
+            let n = rows.len() as f64;
+            let avg = |f: &dyn Fn(&ControlStat) -> f64| rows.iter().map(|c| f(c)).sum::<f64>() / n;
+            Some((
+                avg(&|c| c.uplink_bits_per_episode.mean / 1e3),
+                avg(&|c| c.score.mean),
+                avg(&|c| c.score_per_kbit.mean),
+            ))
+        };
+        for cell in &self.cells {
+            let floor = mean_of(cell, Method::Dmdc, ControllerKind::DmdcMpc);
+            let rows = [
+                (Method::Proposed, ControllerKind::LatentMpc),
+                (Method::Proposed, ControllerKind::DecodedLqr),
+                (Method::Individual, ControllerKind::LatentMpc),
+                (Method::Individual, ControllerKind::DecodedLqr),
+                (Method::Dmdc, ControllerKind::DmdcMpc),
+            ];
+            for (m, k) in rows {
+                let Some((kbit, score, per)) = mean_of(cell, m, k) else { continue };
+                let width = if m == Method::Dmdc { 4 } else { cell.latent_dim };
+                let vs = match floor {
+                    Some((_, _, f)) if f > 0.0 && m != Method::Dmdc => format!("{:.2}×", per / f),
+                    _ if m == Method::Dmdc => "(floor)".to_string(),
+                    _ => "—".to_string(),
+                };
+                let _ = writeln!(
+                    s,
+                    "| {} dB | {} | {} | {} / {} | {width} | {kbit:.1} | {score:.2} | {per:.4} | {vs} |",
+                    cell.snr_db,
+                    cell.latent_dim,
+                    cell.goal,
+                    m.name(),
+                    controller_name(k)
+                );
+            }
+        }
+        s
+    }
+
     fn findings_matrix(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(
@@ -400,10 +467,20 @@ impl Report {
                 w.snr_db, w.system, w.best, w.best_score, w.floor_score, w.kbit.0, w.kbit.1
             );
         }
-        let _ = writeln!(
-            s,
-            "\nFigures of each cell (with the `plots` feature): `plots/nrmse_<cell>.png` (Fig. 2), `plots/samples_<cell>.png` (Fig. 3), `plots/control_<cell>.png` (Fig. 4), e.g. [d = 2, 15 dB, L5 = 0](plots/nrmse_d2_snr15_goal0.png).\n"
-        );
+        let head = self
+            .cells
+            .iter()
+            .find(|c| c.latent_dim == 2 && c.snr_db == 15.0 && c.goal == 0.0)
+            .or(self.cells.first());
+        if let Some(c) = head {
+            let tag = format!("d{}_snr{}_goal{}", c.latent_dim, c.snr_db, c.goal);
+            let first = crate::experiment::units(&self.config).first().map(|u| u.name()).unwrap_or_default();
+            let _ = writeln!(
+                s,
+                "\nFigures (with the `plots` feature) of the headline cell d = {}, {} dB, L5 = {}: [Fig. 2, NRMSE](plots/nrmse_{tag}.png) (the paper's values dashed), [Fig. 3, samples](plots/samples_{tag}.png), [Fig. 4, scores](plots/control_{tag}.png); of the first unit: [training curves](plots/training_{first}.png) and the episodes `plots/episode_system<id>.png` (e.g. [system 1](plots/episode_system1.png)). Every other cell has its `plots/<figure>_<cell>.png`.\n",
+                c.latent_dim, c.snr_db, c.goal
+            );
+        }
         s
     }
 
@@ -439,6 +516,27 @@ impl Report {
             let _ = writeln!(s, "| {} | {} | {ours} | {} |", h.quantity, h.baseline.name(), paper);
         }
         s += &self.findings_matrix();
+        s += &self.per_bit();
+        s += &self.goal_side_by_side();
+        let _ = writeln!(s, "\n## Interpretations of the paper (docs/protocol.md)\n");
+        for i in &self.interpretations {
+            let _ = writeln!(s, "- {i}");
+        }
+        let _ = writeln!(
+            s,
+            "\n## Details\n\nThe per-cell tables (NRMSE at every depth, samples, every controller with its bits and loop error, the physical check, epochs and latent rules) are in [report-details.md](report-details.md)."
+        );
+        s
+    }
+
+    /// The per-cell tables (the report's appendix, `report-details.md`).
+    pub fn details_markdown(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "# slk-train report: per-cell details\n");
+        let _ = writeln!(
+            s,
+            "The tables behind [report.md](report.md), one section per (d, SNR, L5 weight); mean ± std over seeds."
+        );
         for cell in &self.cells {
             let _ = writeln!(
                 s,
@@ -580,11 +678,6 @@ impl Report {
                 );
             }
         }
-        s += &self.goal_side_by_side();
-        let _ = writeln!(s, "\n## Interpretations of the paper (docs/protocol.md)\n");
-        for i in &self.interpretations {
-            let _ = writeln!(s, "- {i}");
-        }
         s
     }
 }
@@ -656,6 +749,19 @@ impl Report {
             }
         }
         s
+    }
+}
+
+/// The paper's one-step NRMSE (%) of a method at depth d, 15 dB, as read off its Fig. 2
+/// (docs/protocol.md): proposed ≈ 1.5 / 1 (d = 2 / 4), individual ≈ 1 / 0.5, shared ≈ 9 at d = 2.
+pub fn paper_nrmse(method: Method, d: usize) -> Option<f64> {
+    match (method, d) {
+        (Method::Proposed, 2) => Some(1.5),
+        (Method::Proposed, 4) => Some(1.0),
+        (Method::Individual, 2) => Some(1.0),
+        (Method::Individual, 4) => Some(0.5),
+        (Method::Shared, 2) => Some(9.0),
+        _ => None,
     }
 }
 

@@ -6,13 +6,14 @@ use crate::experiment::{Experiment, UnitResult};
 use crate::output::Report;
 use crate::output::write_atomic;
 
-/// Writes report.md, report.json, plots/ (feature `plots`) and episodes.mcap (feature `mcap`)
+/// Writes report.md, report-details.md, report.json, plots/ (feature `plots`) and episodes.mcap (feature `mcap`)
 /// for `results`; returns the report.
 pub fn finish_run(exp: &Experiment, results: &[UnitResult]) -> Result<Report> {
     let report = Report::build(&exp.config, results);
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     write_atomic(&exp.out.join("report.json"), json.as_bytes())?;
     write_atomic(&exp.out.join("report.md"), report.markdown().as_bytes())?;
+    write_atomic(&exp.out.join("report-details.md"), report.details_markdown().as_bytes())?;
     #[cfg(feature = "plots")]
     crate::output::write_plots(&exp.out.join("plots"), &report, results.first())?;
     #[cfg(feature = "mcap")]
