@@ -265,3 +265,56 @@ fn with_rule(plant: &str, rule: &str) -> String {
 fn toml_lenient(text: &str) -> Result<Config, toml::de::Error> {
     toml::from_str(text)
 }
+
+#[test]
+fn the_data_efficiency_curve_is_computed_reported_and_resumed() {
+    let out = temp_dir("efficiency");
+    let cfg = Config { efficiency: vec![0.05, 0.1, 0.5], ..Config::quick() };
+    let exp = Experiment::create(cfg, &out, false).unwrap();
+    let results = exp.run(&|_| {}).unwrap();
+    exp.run_efficiency().unwrap();
+    let report = finish_run(&exp, &results).unwrap();
+    let e = report.efficiency.as_ref().expect("asked for");
+    assert_eq!((e.cell.0, e.cell.1, e.cell.2), (2, 15.0, 0.0));
+    assert_eq!(e.curves.len(), 4, "every target system");
+    let n = exp.config.trajectories as f64;
+    for c in &e.curves {
+        // 5 % of 40 rounds to 2 trajectories, raised to 4 = 10 %: computed once; then 50 %;
+        // then the individual on all data.
+        let shares: Vec<(f64, Method)> = c.rows.iter().map(|r| (r.fraction, r.method)).collect();
+        assert_eq!(
+            shares,
+            [
+                (4.0 / n, Method::Proposed),
+                (4.0 / n, Method::Individual),
+                (0.5, Method::Proposed),
+                (0.5, Method::Individual),
+                (1.0, Method::Individual)
+            ]
+        );
+        assert!(
+            c.rows.iter().all(|r| r.nrmse.is_finite() && r.nrmse > 0.0 && (0.0..=1.0).contains(&r.lqr_score))
+        );
+        assert!(c.rows.windows(2).all(|w| w[0].packets <= w[1].packets), "more data, more packets");
+        assert_eq!(c.rows[4].packets, states_sent(40) as f64);
+        let all = c.rows[4].nrmse;
+        let first =
+            c.rows.iter().find(|r| r.method == Method::Proposed && r.nrmse <= all).map(|r| r.fraction);
+        assert_eq!(c.matching_fraction, first);
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("## Data efficiency (the sample claim)")
+            && md.contains("proposed matches the individual")
+    );
+    assert!(out.join("plots/efficiency.png").exists());
+    // On disk, one file per seed; a second call computes nothing and the report is the same.
+    let file = out.join("efficiency").join("d2_snr15_seed0_goal0.json");
+    let before = std::fs::metadata(&file).unwrap().modified().unwrap();
+    exp.run_efficiency().unwrap();
+    assert_eq!(std::fs::metadata(&file).unwrap().modified().unwrap(), before);
+    assert_eq!(finish_run(&exp, &results).unwrap(), report);
+    // Without the list nothing is computed and the report has no such section.
+    assert!(Report::build(&Config::quick(), &results).efficiency.is_none());
+    std::fs::remove_dir_all(&out).unwrap();
+}

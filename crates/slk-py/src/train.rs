@@ -28,6 +28,7 @@ pub fn train<'py>(
         .detach(|| -> Result<String, slk_train::error::Error> {
             let exp = Experiment::create(cfg, &out, resume)?;
             let results = exp.run(&|_| {})?;
+            exp.run_efficiency()?;
             let report = slk_train::output::finish_run(&exp, &results)?;
             Ok(serde_json::to_string(&report).expect("the report serialises"))
         })

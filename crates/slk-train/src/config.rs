@@ -211,6 +211,10 @@ pub struct Config {
     pub threads: usize,
     /// Which units' episodes are recorded and written as MCAP (default the first unit's).
     pub mcap: McapEpisodes,
+    /// Shares of the target's data for the data-efficiency curve of the headline cell, e.g.
+    /// [0.05, 0.1, 0.2, 0.5] (`--efficiency`), each rounded to whole trajectories (at least
+    /// 4); empty (default) computes none.
+    pub efficiency: Vec<f64>,
     /// Phase 1 and baselines (latent_dim, seed and weights.goal come from the grid).
     pub dsk: DskConfig,
     /// Phase 2 and the logic loss (seed and weights.goal come from the grid).
@@ -237,6 +241,7 @@ impl Default for Config {
             depths: vec![1, 10, 50],
             threads: 0,
             mcap: McapEpisodes::First,
+            efficiency: Vec::new(),
             dsk: DskConfig::default(),
             lsk: LskConfig::default(),
             control: ControlConfig::default(),
@@ -405,6 +410,9 @@ impl Config {
         }
         if self.depths.is_empty() || self.depths.iter().any(|d| !(1..=250).contains(d)) {
             return bad("depths", "must be a non-empty list of values in 1..=250");
+        }
+        if self.efficiency.len() > 20 || self.efficiency.iter().any(|f| !(*f > 0.0 && *f <= 1.0)) {
+            return bad("efficiency", "must be at most 20 shares, each in (0, 1]");
         }
         if self.threads > 256 {
             return bad("threads", "must be <= 256");

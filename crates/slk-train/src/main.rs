@@ -38,7 +38,7 @@ struct Cli {
     out: Option<PathBuf>,
     /// Finish the run in --out DIR: units already on disk are kept, the rest computed, the
     /// report rewritten. The config is the one saved in DIR.
-    #[arg(long, requires = "out", conflicts_with_all = ["config", "quick", "preset", "seeds", "d", "snr", "goal", "mcap"])]
+    #[arg(long, requires = "out", conflicts_with_all = ["config", "quick", "preset", "seeds", "d", "snr", "goal", "mcap", "efficiency"])]
     resume: bool,
     /// Training preset: `converged` (default) or `paper` (50 epochs, patience 10, constant
     /// learning rate); with --config, the file's own `preset` is used instead.
@@ -63,6 +63,10 @@ struct Cli {
     /// unit under mcap/) or `none` (overrides the config).
     #[arg(long, value_name = "WHICH")]
     mcap: Option<String>,
+    /// Also compute the data-efficiency curve of the headline cell (shares 5, 10, 20 and 50 %
+    /// of the target's data, unless the config lists its own `efficiency` shares).
+    #[arg(long)]
+    efficiency: bool,
     /// Print the default config with every field documented, and exit.
     #[arg(long)]
     print_config: bool,
@@ -302,6 +306,9 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(m) = &cli.mcap {
         config.mcap = Config::from_toml(&format!("mcap = {m:?}"), "--mcap")?.mcap;
     }
+    if cli.efficiency && config.efficiency.is_empty() {
+        config.efficiency = vec![0.05, 0.1, 0.2, 0.5];
+    }
     let exp = Experiment::create(config, &out, cli.resume)?;
     eprintln!("slk-train: run folder {}", out.display());
     let start = Instant::now();
@@ -349,6 +356,14 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(b) = &bar {
         b.finish();
     }
+    if !exp.config.efficiency.is_empty() && !cli.quiet {
+        eprintln!(
+            "slk-train: data-efficiency curve ({} shares × {} seeds)",
+            exp.config.efficiency.len(),
+            exp.config.seeds.len()
+        );
+    }
+    exp.run_efficiency()?;
     let report = finish_run(&exp, &results)?;
     eprintln!(
         "slk-train: {} units in {:.1} s; report in {}",

@@ -1,9 +1,11 @@
 //! The paper's experiment as a grid of independent, seeded units, and the runner that
 //! computes them on every core and resumes from their files.
 
+mod efficiency;
 mod steps;
 mod unit;
 
+pub use efficiency::{EfficiencyPoint, EfficiencyResult, EfficiencySystem, efficiency_units, run_efficiency};
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
 pub use unit::{
     ControlCell, Experiment, LossCurve, Method, NrmseCell, Progress, Samples, SystemResult, Unit, UnitResult,

@@ -17,6 +17,7 @@ use crate::config::{Config, McapEpisodes};
 use crate::error::{Error, Result};
 use crate::eval::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
+use crate::experiment::efficiency::{EfficiencyResult, efficiency_units, run_efficiency};
 use crate::model::LossWeights;
 use crate::output::{create_dir, read_text, write_atomic};
 use crate::train::{
@@ -268,7 +269,12 @@ impl Experiment {
             create_dir(out)?;
             write_atomic(&saved, config.to_toml().as_bytes())?;
         }
-        for sub in ["units", "models", "timings"] {
+        let subs: &[&str] = if config.efficiency.is_empty() {
+            &["units", "models", "timings"]
+        } else {
+            &["units", "models", "timings", "efficiency"]
+        };
+        for &sub in subs {
             create_dir(&out.join(sub))?;
             if resume {
                 remove_stale_temporaries(&out.join(sub))?;
@@ -309,6 +315,51 @@ impl Experiment {
                 Self::read_unit(&path, u).map_err(|why| Error::Data(format!("{}: {why}", path.display())))
             })
             .collect()
+    }
+
+    fn efficiency_path(&self, u: &Unit) -> PathBuf {
+        self.out.join("efficiency").join(format!("{}.json", u.name()))
+    }
+
+    /// The data-efficiency curves on disk, one per seed (none when the config asks for none);
+    /// a missing or damaged file is an error naming it.
+    pub fn load_efficiency(&self) -> Result<Vec<EfficiencyResult>> {
+        if self.config.efficiency.is_empty() {
+            return Ok(Vec::new());
+        }
+        efficiency_units(&self.config)
+            .iter()
+            .map(|u| {
+                let path = self.efficiency_path(u);
+                let text = read_text(&path)?;
+                serde_json::from_str(&text)
+                    .map_err(|e| Error::Data(format!("{}: damaged efficiency file ({e})", path.display())))
+            })
+            .collect()
+    }
+
+    /// Computes the data-efficiency curves (the config's `efficiency` shares) not yet on disk,
+    /// on the config's threads, and writes each atomically.
+    pub fn run_efficiency(&self) -> Result<()> {
+        if self.config.efficiency.is_empty() {
+            return Ok(());
+        }
+        let todo: Vec<Unit> = efficiency_units(&self.config)
+            .into_iter()
+            .filter(|u| {
+                let path = self.efficiency_path(u);
+                let ok =
+                    read_text(&path).ok().and_then(|t| serde_json::from_str::<EfficiencyResult>(&t).ok());
+                ok.is_none_or(|r| r.unit != *u)
+            })
+            .collect();
+        par_map(self.config.threads, &todo, |u| {
+            let r = run_efficiency(&self.config, u)
+                .map_err(|e| Error::Unit { unit: u.name(), source: Box::new(e) })?;
+            let json = serde_json::to_string(&r).expect("results serialise");
+            write_atomic(&self.efficiency_path(u), json.as_bytes())
+        })?;
+        Ok(())
     }
 
     /// Whether unit number `index` (in [`units`] order) keeps its episodes for the MCAP log
@@ -420,6 +471,43 @@ impl Experiment {
     }
 }
 
+/// Maps `f` over `jobs` on `threads` workers (0: one per core), in order; the first error
+/// stops the workers and is returned.
+fn par_map<T: Sync, R: Send>(
+    threads: usize,
+    jobs: &[T],
+    f: impl Fn(&T) -> Result<R> + Sync,
+) -> Result<Vec<R>> {
+    let threads = match threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
+    .min(jobs.len().max(1));
+    let slots: Mutex<Vec<Option<Result<R>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
+    let (next, failed) = (AtomicUsize::new(0), AtomicBool::new(false));
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                while !failed.load(Ordering::SeqCst) {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(job) = jobs.get(i) else { break };
+                    let r = f(job);
+                    failed.fetch_or(r.is_err(), Ordering::SeqCst);
+                    slots.lock().expect("no worker panics")[i] = Some(r);
+                }
+            });
+        }
+    });
+    let mut out = Vec::with_capacity(jobs.len());
+    for r in slots.into_inner().expect("no worker panics") {
+        match r {
+            Some(r) => out.push(r?),
+            None => break, // not started after another job failed; that error came first
+        }
+    }
+    Ok(out)
+}
+
 struct SystemData {
     scenario: Scenario,
     /// This system's link (the grid's SNR; a plant may bring its own parameters).
@@ -475,15 +563,16 @@ fn other_reading(n: Normalisation) -> (Normalisation, Method) {
 }
 
 /// The settings one unit trains and controls with (the grid's d, seed and L5 weight applied).
-struct UnitSetup {
+/// A unit's settings of every stage (the grid's values laid over the config's).
+pub(super) struct UnitSetup {
     link: LinkParams,
-    dsk: DskConfig,
-    lsk: LskConfig,
-    control: crate::eval::ControlConfig,
+    pub(super) dsk: DskConfig,
+    pub(super) lsk: LskConfig,
+    pub(super) control: crate::eval::ControlConfig,
 }
 
 impl UnitSetup {
-    fn new(cfg: &Config, unit: &Unit) -> Self {
+    pub(super) fn new(cfg: &Config, unit: &Unit) -> Self {
         let weights = LossWeights { goal: unit.goal, ..cfg.dsk.weights };
         UnitSetup {
             link: LinkParams { mean_snr_db: unit.snr_db, ..cfg.link },

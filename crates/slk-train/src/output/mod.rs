@@ -2,6 +2,7 @@
 //! MCAP log of the closed-loop episodes (features `plots` and `mcap`).
 
 mod claims;
+mod efficiency;
 mod io;
 #[cfg(feature = "mcap")]
 mod mcap_log;
@@ -11,6 +12,7 @@ mod report;
 mod run;
 
 pub use claims::{Claim, Verdict, WorthRow, claims, worth_using};
+pub use efficiency::{EfficiencyCurve, EfficiencyRow, EfficiencySummary};
 pub use io::{create_dir, read_text, write_atomic};
 #[cfg(feature = "mcap")]
 pub use mcap_log::{SCHEMAS, write_episodes};

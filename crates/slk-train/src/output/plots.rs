@@ -362,6 +362,10 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
         )?;
         written.push(name);
     }
+    if let Some(e) = &report.efficiency {
+        efficiency_plot(&dir.join("efficiency.png"), e)?;
+        written.push("efficiency.png".into());
+    }
     if let Some(u) = first {
         let name = format!("training_{}.png", u.unit.name());
         training_plot(&dir.join(&name), u)?;
@@ -466,6 +470,134 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
     })
 }
 
+/// The data-efficiency curve: one-step NRMSE and decoded-LQR score (means over the target
+/// systems) against the share of the target's data, with the individual on all data and
+/// the floors as levels.
+fn efficiency_plot(path: &Path, e: &crate::output::EfficiencySummary) -> Result<()> {
+    let n = e.curves.len().max(1) as f64;
+    let mut shares: Vec<f64> = e
+        .curves
+        .first()
+        .map(|c| c.rows.iter().map(|r| r.fraction).filter(|f| *f < 1.0).collect())
+        .unwrap_or_default();
+    shares.dedup();
+    let mean_at = |m: Method, f: f64, v: &dyn Fn(&crate::output::EfficiencyRow) -> f64| {
+        e.curves
+            .iter()
+            .filter_map(|c| c.rows.iter().find(|r| r.method == m && r.fraction == f).map(v))
+            .sum::<f64>()
+            / n
+    };
+    let all_data = |v: &dyn Fn(&crate::output::EfficiencyRow) -> f64| {
+        e.curves
+            .iter()
+            .filter_map(|c| c.rows.iter().rev().find(|r| r.method == Method::Individual).map(v))
+            .sum::<f64>()
+            / n
+    };
+    let floors = |v: &dyn Fn(&crate::output::EfficiencyCurve) -> f64| e.curves.iter().map(v).sum::<f64>() / n;
+    render(path, |root| {
+        let (plot, side) = root.split_horizontally(W - LEGEND_W);
+        let entries = vec![
+            ("proposed (phase 2 on the share)".to_string(), COLOURS[0], true),
+            ("individual on the share".to_string(), COLOURS[2], true),
+            ("individual on all data".to_string(), COLOURS[3], true),
+            ("persistence (NRMSE)".to_string(), COLOURS[4], true),
+            ("DMDc on all data".to_string(), COLOURS[5], true),
+            ("means over the target systems".to_string(), WHITE, true),
+        ];
+        legend(path, &side, &entries)?;
+        let (left, right) = plot.split_horizontally((W - LEGEND_W) / 2);
+        let x0 = shares.first().copied().unwrap_or(0.01) * 0.8;
+        let title = format!("d = {}, {} dB", e.cell.0, e.cell.1);
+        // NRMSE panel (log-log).
+        let nr = |r: &crate::output::EfficiencyRow| r.nrmse;
+        let p_line: Vec<(f64, f64)> =
+            shares.iter().map(|&f| (f, mean_at(Method::Proposed, f, &nr))).collect();
+        let i_line: Vec<(f64, f64)> =
+            shares.iter().map(|&f| (f, mean_at(Method::Individual, f, &nr))).collect();
+        let levels = [
+            (all_data(&nr), COLOURS[3]),
+            (floors(&|c| c.persistence), COLOURS[4]),
+            (floors(&|c| c.dmdc.0), COLOURS[5]),
+        ];
+        let vals: Vec<f64> = p_line
+            .iter()
+            .chain(&i_line)
+            .map(|p| p.1)
+            .chain(levels.iter().map(|l| l.0))
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .collect();
+        let hi = vals.iter().copied().fold(1e-6, f64::max);
+        let lo = vals.iter().copied().fold(hi, f64::min);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(format!("One-step NRMSE, {title}"), ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(56)
+            .build_cartesian_2d(
+                (x0..1.0).log_scale(),
+                (10f64.powf(lo.log10().floor())..10f64.powf(hi.log10().ceil())).log_scale(),
+            )
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_labels(6)
+            .x_label_formatter(&|x| format!("{:.0} %", 100.0 * x))
+            .x_desc("share of the target's data")
+            .y_desc("NRMSE (%)")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        for (line, c) in [(&p_line, COLOURS[0]), (&i_line, COLOURS[2])] {
+            chart
+                .draw_series(LineSeries::new(line.iter().copied().filter(|p| p.1 > 0.0), c.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
+            chart
+                .draw_series(line.iter().filter(|p| p.1 > 0.0).map(|&p| Circle::new(p, 4, c.filled())))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        for (v, c) in levels.into_iter().filter(|l| l.0 > 0.0) {
+            chart
+                .draw_series(LineSeries::new([(x0, v), (1.0, v)], c.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        // Score panel.
+        let sc = |r: &crate::output::EfficiencyRow| r.lqr_score;
+        let mut chart = ChartBuilder::on(&right)
+            .caption(format!("Score (decoded-state LQR), {title}"), ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(46)
+            .build_cartesian_2d((x0..1.0).log_scale(), 0.0..1.0)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_labels(6)
+            .x_label_formatter(&|x| format!("{:.0} %", 100.0 * x))
+            .x_desc("share of the target's data")
+            .y_desc("score")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        for (m, c) in [(Method::Proposed, COLOURS[0]), (Method::Individual, COLOURS[2])] {
+            let line: Vec<(f64, f64)> = shares.iter().map(|&f| (f, mean_at(m, f, &sc))).collect();
+            chart
+                .draw_series(LineSeries::new(line.clone(), c.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
+            chart
+                .draw_series(line.into_iter().map(|p| Circle::new(p, 4, c.filled())))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        for (v, c) in [(all_data(&sc), COLOURS[3]), (floors(&|c| c.dmdc.1), COLOURS[5])] {
+            chart
+                .draw_series(LineSeries::new([(x0, v), (1.0, v)], c.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        Ok(())
+    })
+}
+
 /// The training curves of the unit's first seed: validation loss (solid) and training loss
 /// (thin) per epoch of every learned method's last phase, one panel per system.
 fn training_plot(path: &Path, u: &UnitResult) -> Result<()> {
@@ -476,11 +608,18 @@ fn training_plot(path: &Path, u: &UnitResult) -> Result<()> {
         .collect();
     render(path, |root| {
         let (plot, side) = root.split_horizontally(W - LEGEND_W);
-        let entries: Vec<(String, RGBColor, bool)> = methods
+        let mut entries: Vec<(String, RGBColor, bool)> = methods
             .iter()
             .enumerate()
             .map(|(i, m)| (m.name().to_string(), COLOURS[i % COLOURS.len()], true))
             .collect();
+        for note in [
+            "thick: validation, thin: training",
+            "(on the reference system the",
+            "proposed curve is phase 1)",
+        ] {
+            entries.push((note.to_string(), WHITE, true));
+        }
         legend(path, &side, &entries)?;
         let n = u.systems.len().max(1);
         let cols = n.min(3);

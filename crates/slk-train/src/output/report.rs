@@ -194,6 +194,9 @@ pub struct Report {
     /// Per SNR and system, the best proposed configuration against the best floor.
     #[serde(default)]
     pub worth_using: Vec<crate::output::WorthRow>,
+    /// The data-efficiency curve of the headline cell, when the config asked for it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub efficiency: Option<crate::output::EfficiencySummary>,
 }
 
 /// The readings of the paper's open points that this experiment implements.
@@ -261,6 +264,7 @@ impl Report {
                 })
                 .collect(),
             worth_using: crate::output::worth_using(units),
+            efficiency: None,
         }
     }
 
@@ -517,6 +521,9 @@ impl Report {
         }
         s += &self.findings_matrix();
         s += &self.per_bit();
+        if let Some(e) = &self.efficiency {
+            s += &e.markdown();
+        }
         s += &self.goal_side_by_side();
         let _ = writeln!(s, "\n## Interpretations of the paper (docs/protocol.md)\n");
         for i in &self.interpretations {

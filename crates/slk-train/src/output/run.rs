@@ -9,7 +9,8 @@ use crate::output::write_atomic;
 /// Writes report.md, report-details.md, report.json, plots/ (feature `plots`) and episodes.mcap (feature `mcap`)
 /// for `results`; returns the report.
 pub fn finish_run(exp: &Experiment, results: &[UnitResult]) -> Result<Report> {
-    let report = Report::build(&exp.config, results);
+    let mut report = Report::build(&exp.config, results);
+    report.efficiency = crate::output::EfficiencySummary::of(&exp.load_efficiency()?);
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     write_atomic(&exp.out.join("report.json"), json.as_bytes())?;
     write_atomic(&exp.out.join("report.md"), report.markdown().as_bytes())?;
