@@ -5,7 +5,7 @@
 
 use slk_channel::LinkParams;
 use slk_sim::Scenario;
-use slk_train::eval::{ControlConfig, Controller, LatentTarget, LatentWeight, run_control};
+use slk_train::eval::{ControlConfig, Controller, LatentTarget, LatentWeight, TerminalCost, run_control};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -42,6 +42,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("N = 50", ControlConfig { horizon: 50, ..base }),
         ("N = 5", ControlConfig { horizon: 5, ..base }),
         ("Gauss-Newton target", ControlConfig { latent_target: LatentTarget::GaussNewton, ..base }),
+        ("stage terminal", ControlConfig { terminal: TerminalCost::Stage, ..base }),
+        ("stage terminal, N = 10", ControlConfig { terminal: TerminalCost::Stage, horizon: 10, ..base }),
+        ("stage terminal, N = 30", ControlConfig { terminal: TerminalCost::Stage, horizon: 30, ..base }),
+        ("stage terminal, N = 50", ControlConfig { terminal: TerminalCost::Stage, horizon: 50, ..base }),
         ("encoder weight", ControlConfig { latent_weight: LatentWeight::Encoder, ..base }),
     ];
     let link = LinkParams::with_snr_db(15.0);
