@@ -1,6 +1,6 @@
 //! slk-sim through its public API: physics, integration order, LQR, scores, data.
 
-use slk_sim::dynamics::{energy, momentum};
+use slk_sim::physics::dynamics::{energy, momentum};
 use slk_sim::{
     CartPole, CartPoleParams, Dataset, DatasetConfig, Scenario, SimConfig, State, System, stream_rng,
 };

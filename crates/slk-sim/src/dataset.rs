@@ -4,8 +4,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::State;
 use crate::error::{Error, Result};
+use crate::physics::dynamics::State;
 use crate::rng::{stream_rng, trajectory_stream};
 use crate::scenario::Scenario;
 

@@ -10,25 +10,21 @@
 //! ```
 
 pub mod dataset;
-pub mod dynamics;
 pub mod error;
 pub mod io;
 pub mod lqr;
-pub mod params;
-pub mod plant;
-pub mod rk4;
+pub mod physics;
 pub mod rng;
 pub mod scenario;
 pub mod score;
 pub mod system;
-pub mod trig;
 
 pub use dataset::{Dataset, DatasetConfig, Trajectory};
-pub use dynamics::State;
 pub use error::{Error, Result};
 pub use lqr::{Lqr, LqrConfig};
-pub use params::{CartPoleParams, CartPoleParamsSpec};
-pub use plant::{CartPole, SimConfig};
+pub use physics::dynamics::State;
+pub use physics::params::{CartPoleParams, CartPoleParamsSpec};
+pub use physics::plant::{CartPole, SimConfig};
 pub use rng::{SimRng, Stream, stream_rng};
 pub use scenario::{InitialStateBox, RuleFollower, Scenario};
 pub use score::ScoreConfig;

@@ -3,9 +3,9 @@
 use nalgebra::{Matrix4, RowVector4, Vector4};
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::State;
 use crate::error::{Error, Result, non_negative, positive};
-use crate::plant::CartPole;
+use crate::physics::dynamics::State;
+use crate::physics::plant::CartPole;
 
 /// LQR weights and solver settings (docs/plant.md defaults).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -138,8 +138,8 @@ fn riccati_step(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::CartPoleParams;
-    use crate::plant::SimConfig;
+    use crate::physics::params::CartPoleParams;
+    use crate::physics::plant::SimConfig;
 
     #[test]
     fn solution_satisfies_the_dare() {

@@ -5,10 +5,10 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Trajectory;
-use crate::dynamics::State;
 use crate::error::{Error, Result, finite, non_negative};
 use crate::lqr::{Lqr, LqrConfig};
-use crate::plant::{CartPole, SimConfig};
+use crate::physics::dynamics::State;
+use crate::physics::plant::{CartPole, SimConfig};
 use crate::score::ScoreConfig;
 use crate::system::System;
 

@@ -2,8 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::State;
 use crate::error::{Error, Result, positive};
+use crate::physics::dynamics::State;
 
 /// Window and tolerances of the score (docs/control.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

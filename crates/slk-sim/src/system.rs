@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::params::CartPoleParams;
+use crate::physics::params::CartPoleParams;
 
 /// One plant with its rule target: parameters and the position β it must hold.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

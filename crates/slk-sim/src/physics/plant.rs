@@ -5,10 +5,10 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::{Coefficients, Forced, State, upright_jacobian};
 use crate::error::{Error, Result, non_negative, positive};
-use crate::params::CartPoleParams;
-use crate::rk4::rk4_step;
+use crate::physics::dynamics::{Coefficients, Forced, State, upright_jacobian};
+use crate::physics::params::CartPoleParams;
+use crate::physics::rk4::rk4_step;
 
 /// How the plant is sampled and disturbed (docs/plant.md); every field has the paper's default.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -157,7 +157,7 @@ impl CartPole {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::{energy, momentum};
+    use crate::physics::dynamics::{energy, momentum};
 
     fn plant(substeps: u32) -> CartPole {
         let p = CartPoleParams::new(1.0, 5.0, 0.2).unwrap();

@@ -1,8 +1,8 @@
 //! The cart-pole's continuous-time equations of motion and conserved quantities (docs/plant.md).
 
-use crate::params::CartPoleParams;
-use crate::rk4::VectorField;
-use crate::trig::sin_cos;
+use crate::physics::params::CartPoleParams;
+use crate::physics::rk4::VectorField;
+use crate::physics::trig::sin_cos;
 
 /// Cart-pole state `[p, v, θ, ω]`: position (m), velocity (m/s), angle from upright (rad), rate (rad/s).
 pub type State = [f64; 4];
