@@ -272,7 +272,9 @@ fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64], m: usize) {
 impl Condensed {
     /// The condensed unconstrained problem of `(A, B)` with stage weight `q_z`, terminal
     /// weight `q_n`, horizon n; None when its Hessian is not positive definite (r = 0 with a
-    /// degenerate B, say), in which case every step goes to the QP.
+    /// degenerate B, say), in which case every step goes to the QP. (Over 80 lines on purpose:
+    /// the prediction matrices, the Hessian and its Cholesky factor, built in the order the
+    /// condensed problem is written in docs/control.md.)
     #[allow(clippy::too_many_arguments)] // the problem's data, as Mpc::new receives it
     fn new(
         a: &[f64],
@@ -532,6 +534,9 @@ fn solve(s: &mut [f64], g: &mut [f64], q: usize, d: usize) -> Option<Vec<f64>> {
 impl Mpc {
     /// An MPC for the latent model `z' = A z + B u` (A d×d, B d×q, row-major) with state weight
     /// `q_z` (d×d, symmetric positive semi-definite) and target z* = 0 until [`Mpc::set_target`].
+    /// (Over 80 lines on purpose: validation, then the sparse QP's blocks in the order
+    /// the `QpLayout` lays them out, then the solver; splitting it would pass the same dozen
+    /// arrays between pieces.)
     pub fn new(
         a: &[f64],
         b: &[f64],

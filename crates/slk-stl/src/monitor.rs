@@ -219,6 +219,7 @@ impl Monitor {
     }
 
     /// Advances every node as far as its inputs allow; `None` flushes at the end of the stream.
+    /// (Over 80 lines on purpose: one arm per operator, as the offline evaluator has.)
     fn step(&mut self, sample: Option<&[f64]>) {
         let end = sample.is_none();
         let n_total = self.samples; // valid when flushing

@@ -61,6 +61,8 @@ impl Tok {
     }
 }
 
+/// The tokens of `text` with their byte offsets. (Over 80 lines on purpose: one arm per
+/// token kind.)
 fn lex(text: &str) -> Result<Vec<(usize, Tok)>> {
     let b = text.as_bytes();
     let mut out = Vec::new();

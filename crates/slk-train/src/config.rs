@@ -351,7 +351,8 @@ impl Config {
         ((self.adapt_fraction * self.trajectories as f64).round() as usize).max(3)
     }
 
-    /// Checks every field; the error names the first bad one.
+    /// Checks every field; the error names the first bad one. (Over 80 lines on purpose: one
+    /// check per field, in the order the fields are declared.)
     pub fn validate(&self) -> Result<()> {
         let bad = |field, reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
         if self.systems.is_empty() && self.plants.is_empty() {

@@ -264,6 +264,8 @@ fn report(dir: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
+/// The experiment from the command line: config, run folder, progress, units, report. (Over
+/// 80 lines on purpose: one flow from arguments to files, each step a few lines.)
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(utc_timestamp()));
     let config = if cli.resume {

@@ -342,7 +342,8 @@ impl<T: Real> Tape<T> {
     }
 
     /// Fills every gradient by reverse accumulation from `out` (seeded with 1 everywhere, so
-    /// a 1×1 loss gives its gradient).
+    /// a 1×1 loss gives its gradient). (Over 80 lines on purpose: one arm per operation, each
+    /// calling its kernel.)
     pub fn backward(&mut self, out: Var) {
         self.grads.clear();
         self.grads.resize(self.used, T::ZERO);

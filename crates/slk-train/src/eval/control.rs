@@ -488,7 +488,8 @@ pub const LOOP_DEPTHS: [usize; 2] = [10, 20];
 
 /// [`run_control`], keeping the first episode step by step in the summary when `record`.
 /// Episode e draws its initial state and noise from [`Stream::Episode`] and its link from
-/// [`Stream::EpisodeLink`], never from a data or training stream.
+/// [`Stream::EpisodeLink`], never from a data or training stream. (Over 80 lines on purpose:
+/// the controller's set-up, the episodes, then the summary's sums and means.)
 pub fn run_control_recorded(
     scenario: &Scenario,
     controller: Controller<'_>,

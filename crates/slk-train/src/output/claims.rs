@@ -101,7 +101,8 @@ fn stat(v: &[f64]) -> Option<Stat> {
 }
 
 /// The claims, read in the cell d = `d`, `snr` dB, L5 = 0 of `units` (`reference` the
-/// phase-1 system, left out of the sample count as the paper does).
+/// phase-1 system, left out of the sample count as the paper does). (Over 80 lines on
+/// purpose: the three claims one after another, each with its verdict and reason.)
 pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_inputs: usize) -> Vec<Claim> {
     let cell: Vec<&UnitResult> = units
         .iter()

@@ -250,117 +250,9 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
     for cell in &report.cells {
         let tag = format!("d{}_snr{}_goal{}", cell.latent_dim, cell.snr_db, cell.goal);
         let groups: Vec<String> = cell.systems.iter().map(|s| format!("system {}", s.system)).collect();
-        // Fig. 2: one-step NRMSE per method.
-        let series: Vec<(String, Vec<Option<f64>>)> = Method::ALL
-            .iter()
-            .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == **m))
-            .map(|&m| {
-                let v = cell
-                    .systems
-                    .iter()
-                    .map(|s| s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[0].mean))
-                    .collect();
-                (m.name().to_string(), v)
-            })
-            .collect();
-        let name = format!("nrmse_{tag}.png");
-        let methods: Vec<Method> = Method::ALL
-            .iter()
-            .copied()
-            .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == *m))
-            .collect();
-        let marks: Vec<(usize, f64)> = if cell.snr_db == 15.0 {
-            methods
-                .iter()
-                .enumerate()
-                .filter_map(|(i, &m)| Some((i, paper_nrmse(m, cell.latent_dim)?)))
-                .collect()
-        } else {
-            Vec::new()
-        };
-        grouped_bars(
-            &dir.join(&name),
-            &format!(
-                "Fig. 2: one-step NRMSE, d = {}, {} dB, L5 = {}",
-                cell.latent_dim, cell.snr_db, cell.goal
-            ),
-            "NRMSE (%), log scale",
-            &groups,
-            &series,
-            Scale::Log,
-            &marks,
-        )?;
-        written.push(name);
-        // Fig. 3: training samples.
-        let series: Vec<(String, Vec<Option<f64>>)> = [Method::Proposed, Method::Individual, Method::Shared]
-            .iter()
-            .filter(|m| cell.systems[0].samples.iter().any(|x| x.method == **m))
-            .map(|&m| {
-                let v = cell
-                    .systems
-                    .iter()
-                    .map(|s| s.samples.iter().find(|x| x.method == m).map(|x| x.attempted.mean))
-                    .collect();
-                (m.name().to_string(), v)
-            })
-            .collect();
-        let name = format!("samples_{tag}.png");
-        grouped_bars(
-            &dir.join(&name),
-            &format!(
-                "Fig. 3: training state packets on the uplink, d = {}, {} dB",
-                cell.latent_dim, cell.snr_db
-            ),
-            "packets sent",
-            &groups,
-            &series,
-            Scale::Linear,
-            &[],
-        )?;
-        written.push(name);
-        // Fig. 4: control scores, the config's packetised loop (the M = 1 variants are in the
-        // report's tables).
-        let m_loop = report.config.control.packet_inputs;
-        let combos: Vec<_> = cell.systems[0]
-            .control
-            .iter()
-            .filter(|c| c.packet_inputs == m_loop)
-            .map(|c| (c.method, c.controller))
-            .collect();
-        let mut series: Vec<(String, Vec<Option<f64>>)> = combos
-            .iter()
-            .map(|&(m, k)| {
-                let v = cell
-                    .systems
-                    .iter()
-                    .map(|s| {
-                        s.control
-                            .iter()
-                            .find(|c| c.method == m && c.controller == k && c.packet_inputs == m_loop)
-                            .map(|c| c.score.mean)
-                    })
-                    .collect();
-                (format!("{} / {}", m.name(), controller_name(k)), v)
-            })
-            .collect();
-        series.push((
-            "reference".into(),
-            cell.systems.iter().map(|s| s.control.first().map(|c| c.reference.mean)).collect(),
-        ));
-        let name = format!("control_{tag}.png");
-        grouped_bars(
-            &dir.join(&name),
-            &format!(
-                "Fig. 4: closed-loop score, d = {}, {} dB, L5 = {}, M = {m_loop}",
-                cell.latent_dim, cell.snr_db, cell.goal
-            ),
-            "score (fraction of the window near the target)",
-            &groups,
-            &series,
-            Scale::Unit,
-            &[],
-        )?;
-        written.push(name);
+        written.push(fig2(dir, cell, &tag, &groups)?);
+        written.push(fig3(dir, cell, &tag, &groups)?);
+        written.push(fig4(dir, report, cell, &tag, &groups)?);
     }
     if let Some(e) = &report.efficiency {
         efficiency_plot(&dir.join("efficiency.png"), e)?;
@@ -379,6 +271,127 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
     Ok(written)
 }
 
+/// Fig. 2: one-step NRMSE per method and system, the paper's values dashed (15 dB only).
+fn fig2(dir: &Path, cell: &crate::output::Cell, tag: &str, groups: &[String]) -> Result<String> {
+    // Fig. 2: one-step NRMSE per method.
+    let series: Vec<(String, Vec<Option<f64>>)> = Method::ALL
+        .iter()
+        .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == **m))
+        .map(|&m| {
+            let v = cell
+                .systems
+                .iter()
+                .map(|s| s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[0].mean))
+                .collect();
+            (m.name().to_string(), v)
+        })
+        .collect();
+    let name = format!("nrmse_{tag}.png");
+    let methods: Vec<Method> = Method::ALL
+        .iter()
+        .copied()
+        .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == *m))
+        .collect();
+    let marks: Vec<(usize, f64)> = if cell.snr_db == 15.0 {
+        methods.iter().enumerate().filter_map(|(i, &m)| Some((i, paper_nrmse(m, cell.latent_dim)?))).collect()
+    } else {
+        Vec::new()
+    };
+    grouped_bars(
+        &dir.join(&name),
+        &format!("Fig. 2: one-step NRMSE, d = {}, {} dB, L5 = {}", cell.latent_dim, cell.snr_db, cell.goal),
+        "NRMSE (%), log scale",
+        groups,
+        &series,
+        Scale::Log,
+        &marks,
+    )?;
+    Ok(name)
+}
+
+/// Fig. 3: training state packets per method and system.
+fn fig3(dir: &Path, cell: &crate::output::Cell, tag: &str, groups: &[String]) -> Result<String> {
+    // Fig. 3: training samples.
+    let series: Vec<(String, Vec<Option<f64>>)> = [Method::Proposed, Method::Individual, Method::Shared]
+        .iter()
+        .filter(|m| cell.systems[0].samples.iter().any(|x| x.method == **m))
+        .map(|&m| {
+            let v = cell
+                .systems
+                .iter()
+                .map(|s| s.samples.iter().find(|x| x.method == m).map(|x| x.attempted.mean))
+                .collect();
+            (m.name().to_string(), v)
+        })
+        .collect();
+    let name = format!("samples_{tag}.png");
+    grouped_bars(
+        &dir.join(&name),
+        &format!("Fig. 3: training state packets on the uplink, d = {}, {} dB", cell.latent_dim, cell.snr_db),
+        "packets sent",
+        groups,
+        &series,
+        Scale::Linear,
+        &[],
+    )?;
+    Ok(name)
+}
+
+/// Fig. 4: closed-loop scores on [0, 1] of the config's loop, the reference beside them.
+fn fig4(
+    dir: &Path,
+    report: &Report,
+    cell: &crate::output::Cell,
+    tag: &str,
+    groups: &[String],
+) -> Result<String> {
+    // Fig. 4: control scores, the config's packetised loop (the M = 1 variants are in the
+    // report's tables).
+    let m_loop = report.config.control.packet_inputs;
+    let combos: Vec<_> = cell.systems[0]
+        .control
+        .iter()
+        .filter(|c| c.packet_inputs == m_loop)
+        .map(|c| (c.method, c.controller))
+        .collect();
+    let mut series: Vec<(String, Vec<Option<f64>>)> = combos
+        .iter()
+        .map(|&(m, k)| {
+            let v = cell
+                .systems
+                .iter()
+                .map(|s| {
+                    s.control
+                        .iter()
+                        .find(|c| c.method == m && c.controller == k && c.packet_inputs == m_loop)
+                        .map(|c| c.score.mean)
+                })
+                .collect();
+            (format!("{} / {}", m.name(), controller_name(k)), v)
+        })
+        .collect();
+    series.push((
+        "reference".into(),
+        cell.systems.iter().map(|s| s.control.first().map(|c| c.reference.mean)).collect(),
+    ));
+    let name = format!("control_{tag}.png");
+    grouped_bars(
+        &dir.join(&name),
+        &format!(
+            "Fig. 4: closed-loop score, d = {}, {} dB, L5 = {}, M = {m_loop}",
+            cell.latent_dim, cell.snr_db, cell.goal
+        ),
+        "score (fraction of the window near the target)",
+        groups,
+        &series,
+        Scale::Unit,
+        &[],
+    )?;
+    Ok(name)
+}
+
+/// One recorded episode per system: position and angle of each controller with the rule band.
+/// (Over 80 lines on purpose: drawing code, panel by panel, in the order it is drawn.)
 fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult) -> Result<()> {
     let beta = s.beta;
     // Every system scores over the same window (the plants of a config keep the default).
@@ -472,7 +485,7 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
 
 /// The data-efficiency curve: one-step NRMSE and decoded-LQR score (means over the target
 /// systems) against the share of the target's data, with the individual on all data and
-/// the floors as levels.
+/// the floors as levels. (Over 80 lines on purpose: drawing code, panel by panel.)
 fn efficiency_plot(path: &Path, e: &crate::output::EfficiencySummary) -> Result<()> {
     let n = e.curves.len().max(1) as f64;
     let mut shares: Vec<f64> = e

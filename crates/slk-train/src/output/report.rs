@@ -338,6 +338,8 @@ impl Report {
         s
     }
 
+    /// The findings matrix: each method against each floor per SNR. (Over 80 lines on purpose:
+    /// the prediction columns, then the control columns, of one table.)
     fn findings_matrix(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(
@@ -550,143 +552,165 @@ impl Report {
                 "\n## d = {}, {} dB, L5 weight {} (seeds {:?})\n",
                 cell.latent_dim, cell.snr_db, cell.goal, cell.seeds
             );
-            let methods: Vec<Method> = Method::ALL
-                .iter()
-                .copied()
-                .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == *m))
-                .collect();
-            for (di, depth) in self.depths.iter().enumerate() {
-                let _ = writeln!(s, "### Prediction NRMSE (%), depth {depth} (Fig. 2)\n");
-                let _ = write!(s, "| system |");
-                for m in &methods {
-                    let _ = write!(s, " {} |", m.name());
-                }
-                let _ = writeln!(s, "\n|---|{}", "---|".repeat(methods.len()));
-                for sys in &cell.systems {
-                    let _ = write!(s, "| {} |", sys.system);
-                    for m in &methods {
-                        let v = sys.nrmse.iter().find(|n| n.method == *m).map(|n| n.values[di]);
-                        let _ = write!(s, " {} |", v.map_or("—".into(), |v| v.md(3)));
-                    }
-                    let _ = writeln!(s);
-                }
-                if *depth == 1 {
-                    let _ = writeln!(
-                        s,
-                        "\nPaper (15 dB, read off Fig. 2): proposed ≈ 1 % (d = 4) / 1.5 % (d = 2), reference system ≈ 0.2 %; individual ≈ 0.5 % / 1 %; shared ≈ 9 % at d = 2; at 5 dB slightly worse.\n"
-                    );
-                } else {
-                    let _ = writeln!(s);
-                }
+            s += &self.cell_nrmse(cell);
+            s += &cell_samples(cell);
+            s += &cell_control(cell);
+            s += &cell_physics_and_rules(cell);
+        }
+        s
+    }
+
+    /// A cell's NRMSE tables, one per depth (Fig. 2).
+    fn cell_nrmse(&self, cell: &Cell) -> String {
+        let mut s = String::new();
+        let methods: Vec<Method> = Method::ALL
+            .iter()
+            .copied()
+            .filter(|m| cell.systems[0].nrmse.iter().any(|n| n.method == *m))
+            .collect();
+        for (di, depth) in self.depths.iter().enumerate() {
+            let _ = writeln!(s, "### Prediction NRMSE (%), depth {depth} (Fig. 2)\n");
+            let _ = write!(s, "| system |");
+            for m in &methods {
+                let _ = write!(s, " {} |", m.name());
             }
-            let _ = writeln!(s, "### Training samples over the uplink (Fig. 3): packets sent (delivered)\n");
-            let smethods = [Method::Proposed, Method::Individual, Method::Shared, Method::Dmdc];
-            // (proposed-per-system uses the proposed method's data; persistence needs none.)
-            let _ = writeln!(
-                s,
-                "| system | proposed | individual | shared | dmdc | reduction vs individual | reduction vs shared |\n|---|---|---|---|---|---|---|"
-            );
+            let _ = writeln!(s, "\n|---|{}", "---|".repeat(methods.len()));
             for sys in &cell.systems {
                 let _ = write!(s, "| {} |", sys.system);
-                let get = |m: Method| sys.samples.iter().find(|x| x.method == m);
-                for m in smethods {
-                    let _ = write!(
-                        s,
-                        " {} |",
-                        get(m).map_or("—".into(), |x| format!(
-                            "{:.0} ({:.0})",
-                            x.attempted.mean, x.delivered.mean
-                        ))
-                    );
-                }
-                for b in [Method::Individual, Method::Shared] {
-                    let r = match (get(Method::Proposed), get(b)) {
-                        (Some(p), Some(q)) => {
-                            format!("{:.2} %", 100.0 * (1.0 - p.attempted.mean / q.attempted.mean))
-                        }
-                        _ => "—".into(),
-                    };
-                    let _ = write!(s, " {r} |");
+                for m in &methods {
+                    let v = sys.nrmse.iter().find(|n| n.method == *m).map(|n| n.values[di]);
+                    let _ = write!(s, " {} |", v.map_or("—".into(), |v| v.md(3)));
                 }
                 let _ = writeln!(s);
             }
-            let _ =
-                writeln!(s, "\n### Closed-loop score (Fig. 4), reference score and score per uplink kbit\n");
-            let _ = writeln!(
-                s,
-                "M is the planned inputs per downlink packet (1: the actuator holds on a loss), ack the uplink acknowledgement bit; the loop error is the controller's own prediction 10 / 20 steps ahead along the episodes (% of the state range).\n"
-            );
-            let _ = writeln!(
-                s,
-                "| system | method | controller | M, ack | score | reference | uplink kbit / episode | downlink kbit / episode | score per uplink kbit | loop error 10 / 20 | solver fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|"
-            );
-            for sys in &cell.systems {
-                for cs in &sys.control {
-                    let kbit = |x: &Stat| Stat { mean: x.mean / 1e3, std: x.std / 1e3, ..*x }.md(2);
-                    let loop_err = cs
-                        .loop_prediction_error
-                        .iter()
-                        .map(|e| e.map_or("—".to_string(), |e| format!("{:.2}", e.mean)))
-                        .collect::<Vec<_>>()
-                        .join(" / ");
-                    let _ = writeln!(
-                        s,
-                        "| {} | {} | {} | {}{} | {} | {} | {} | {} | {} | {} | {} |",
-                        sys.system,
-                        cs.method.name(),
-                        controller_name(cs.controller),
-                        cs.packet_inputs,
-                        if cs.ack { ", ack" } else { "" },
-                        cs.score.md(3),
-                        cs.reference.md(3),
-                        kbit(&cs.uplink_bits_per_episode),
-                        kbit(&cs.downlink_bits_per_episode),
-                        cs.score_per_kbit.md(4),
-                        loop_err,
-                        cs.solver_failures
-                    );
-                }
-            }
-            if cell.systems.iter().any(|s| !s.physics.is_empty()) {
+            if *depth == 1 {
                 let _ = writeln!(
                     s,
-                    "\n### Physical check: the latent pair against the plant's linearisation\n\nρ(K_A) / ρ(A_d) (1: the model's unstable pole is the plant's), the latent MPC's local loop on the true plant ρ(A_d + B_d K_x) (< 1: stable near the target), and ‖K_B‖ / ‖J_Ψ B_d‖ (1: the input acts as on the plant).\n"
+                    "\nPaper (15 dB, read off Fig. 2): proposed ≈ 1 % (d = 4) / 1.5 % (d = 2), reference system ≈ 0.2 %; individual ≈ 0.5 % / 1 %; shared ≈ 9 % at d = 2; at 5 dB slightly worse.\n"
                 );
-                let _ = writeln!(
-                    s,
-                    "| system | method | ρ(K_A) / ρ(A_d) | latent-MPC local ρ | ‖K_B‖ / ‖J_Ψ B_d‖ |\n|---|---|---|---|---|"
-                );
-                for sys in &cell.systems {
-                    for ph in &sys.physics {
-                        let _ = writeln!(
-                            s,
-                            "| {} | {} | {} | {} | {} |",
-                            sys.system,
-                            ph.method.name(),
-                            ph.radius_ratio.md(3),
-                            ph.latent_mpc_radius.md(3),
-                            ph.input_gain_ratio.md(2)
-                        );
-                    }
-                }
-            }
-            let rules: Vec<String> = cell
-                .systems
-                .iter()
-                .filter_map(|sys| {
-                    sys.latent_rule_robustness.map(|r| format!("system {}: {}", sys.system, r.md(4)))
-                })
-                .collect();
-            if !rules.is_empty() {
-                let _ = writeln!(
-                    s,
-                    "\nLatent rule robustness of the proposed models on the test data: {}.",
-                    rules.join(", ")
-                );
+            } else {
+                let _ = writeln!(s);
             }
         }
         s
     }
+}
+
+/// A cell's training samples (Fig. 3) and their reduction against the baselines.
+fn cell_samples(cell: &Cell) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "### Training samples over the uplink (Fig. 3): packets sent (delivered)\n");
+    let smethods = [Method::Proposed, Method::Individual, Method::Shared, Method::Dmdc];
+    // (proposed-per-system uses the proposed method's data; persistence needs none.)
+    let _ = writeln!(
+        s,
+        "| system | proposed | individual | shared | dmdc | reduction vs individual | reduction vs shared |\n|---|---|---|---|---|---|---|"
+    );
+    for sys in &cell.systems {
+        let _ = write!(s, "| {} |", sys.system);
+        let get = |m: Method| sys.samples.iter().find(|x| x.method == m);
+        for m in smethods {
+            let _ = write!(
+                s,
+                " {} |",
+                get(m).map_or("—".into(), |x| format!("{:.0} ({:.0})", x.attempted.mean, x.delivered.mean))
+            );
+        }
+        for b in [Method::Individual, Method::Shared] {
+            let r = match (get(Method::Proposed), get(b)) {
+                (Some(p), Some(q)) => {
+                    format!("{:.2} %", 100.0 * (1.0 - p.attempted.mean / q.attempted.mean))
+                }
+                _ => "—".into(),
+            };
+            let _ = write!(s, " {r} |");
+        }
+        let _ = writeln!(s);
+    }
+    s
+}
+
+/// A cell's closed-loop table (Fig. 4): every controller with its bits and loop error.
+fn cell_control(cell: &Cell) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "\n### Closed-loop score (Fig. 4), reference score and score per uplink kbit\n");
+    let _ = writeln!(
+        s,
+        "M is the planned inputs per downlink packet (1: the actuator holds on a loss), ack the uplink acknowledgement bit; the loop error is the controller's own prediction 10 / 20 steps ahead along the episodes (% of the state range).\n"
+    );
+    let _ = writeln!(
+        s,
+        "| system | method | controller | M, ack | score | reference | uplink kbit / episode | downlink kbit / episode | score per uplink kbit | loop error 10 / 20 | solver fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    for sys in &cell.systems {
+        for cs in &sys.control {
+            let kbit = |x: &Stat| Stat { mean: x.mean / 1e3, std: x.std / 1e3, ..*x }.md(2);
+            let loop_err = cs
+                .loop_prediction_error
+                .iter()
+                .map(|e| e.map_or("—".to_string(), |e| format!("{:.2}", e.mean)))
+                .collect::<Vec<_>>()
+                .join(" / ");
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {}{} | {} | {} | {} | {} | {} | {} | {} |",
+                sys.system,
+                cs.method.name(),
+                controller_name(cs.controller),
+                cs.packet_inputs,
+                if cs.ack { ", ack" } else { "" },
+                cs.score.md(3),
+                cs.reference.md(3),
+                kbit(&cs.uplink_bits_per_episode),
+                kbit(&cs.downlink_bits_per_episode),
+                cs.score_per_kbit.md(4),
+                loop_err,
+                cs.solver_failures
+            );
+        }
+    }
+    s
+}
+
+/// A cell's physical check and the mined latent rules' robustness.
+fn cell_physics_and_rules(cell: &Cell) -> String {
+    let mut s = String::new();
+    if cell.systems.iter().any(|s| !s.physics.is_empty()) {
+        let _ = writeln!(
+            s,
+            "\n### Physical check: the latent pair against the plant's linearisation\n\nρ(K_A) / ρ(A_d) (1: the model's unstable pole is the plant's), the latent MPC's local loop on the true plant ρ(A_d + B_d K_x) (< 1: stable near the target), and ‖K_B‖ / ‖J_Ψ B_d‖ (1: the input acts as on the plant).\n"
+        );
+        let _ = writeln!(
+            s,
+            "| system | method | ρ(K_A) / ρ(A_d) | latent-MPC local ρ | ‖K_B‖ / ‖J_Ψ B_d‖ |\n|---|---|---|---|---|"
+        );
+        for sys in &cell.systems {
+            for ph in &sys.physics {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | {} |",
+                    sys.system,
+                    ph.method.name(),
+                    ph.radius_ratio.md(3),
+                    ph.latent_mpc_radius.md(3),
+                    ph.input_gain_ratio.md(2)
+                );
+            }
+        }
+    }
+    let rules: Vec<String> = cell
+        .systems
+        .iter()
+        .filter_map(|sys| sys.latent_rule_robustness.map(|r| format!("system {}: {}", sys.system, r.md(4))))
+        .collect();
+    if !rules.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nLatent rule robustness of the proposed models on the test data: {}.",
+            rules.join(", ")
+        );
+    }
+    s
 }
 
 impl Report {
@@ -781,6 +805,8 @@ pub fn controller_name(c: ControllerKind) -> &'static str {
     }
 }
 
+/// One cell of the report from its units (one per seed): every table's mean ± std. (Over 80
+/// lines on purpose: NRMSE, samples, control, physics, in the order of the tables.)
 fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -> Cell {
     let mut systems = Vec::new();
     for (si, id) in config.system_ids().into_iter().enumerate() {
