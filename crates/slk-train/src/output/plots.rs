@@ -483,6 +483,62 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
     })
 }
 
+/// One panel of the data-efficiency figure: the share of the target's data on a log axis.
+struct Panel<'a> {
+    path: &'a Path,
+    x0: f64,
+    caption: String,
+    y_desc: &'static str,
+}
+
+impl Panel<'_> {
+    /// Lines with their points and horizontal levels over the shares, on the value axis `y`.
+    fn draw<Y>(
+        &self,
+        area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+        y: Y,
+        lines: &[(Vec<(f64, f64)>, RGBColor)],
+        levels: &[(f64, RGBColor)],
+    ) -> Result<()>
+    where
+        Y: plotters::coord::ranged1d::AsRangedCoord<Value = f64>,
+        Y::CoordDescType: plotters::coord::ranged1d::ValueFormatter<f64>,
+    {
+        let path = self.path;
+        let mut chart = ChartBuilder::on(area)
+            .caption(&self.caption, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(56)
+            .build_cartesian_2d((self.x0..1.0).log_scale(), y)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_labels(6)
+            .x_label_formatter(&|x| format!("{:.0} %", 100.0 * x))
+            .x_desc("share of the target's data")
+            .y_desc(self.y_desc)
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        for (line, c) in lines {
+            let pts: Vec<(f64, f64)> = line.iter().copied().filter(|p| p.1.is_finite()).collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
+            chart
+                .draw_series(pts.into_iter().map(|p| Circle::new(p, 4, c.filled())))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        for &(v, c) in levels.iter().filter(|l| l.0.is_finite()) {
+            chart
+                .draw_series(LineSeries::new([(self.x0, v), (1.0, v)], c.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        Ok(())
+    }
+}
+
 /// The data-efficiency curve: one-step NRMSE and decoded-LQR score (means over the target
 /// systems) against the share of the target's data, with the individual on all data and
 /// the floors as levels. (Over 80 lines on purpose: drawing code, panel by panel.)
@@ -543,71 +599,23 @@ fn efficiency_plot(path: &Path, e: &crate::output::EfficiencySummary) -> Result<
             .collect();
         let hi = vals.iter().copied().fold(1e-6, f64::max);
         let lo = vals.iter().copied().fold(hi, f64::min);
-        let mut chart = ChartBuilder::on(&left)
-            .caption(format!("One-step NRMSE, {title}"), ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(56)
-            .build_cartesian_2d(
-                (x0..1.0).log_scale(),
-                (10f64.powf(lo.log10().floor())..10f64.powf(hi.log10().ceil())).log_scale(),
-            )
-            .map_err(|e| plot_err(path, e))?;
-        chart
-            .configure_mesh()
-            .x_labels(6)
-            .x_label_formatter(&|x| format!("{:.0} %", 100.0 * x))
-            .x_desc("share of the target's data")
-            .y_desc("NRMSE (%)")
-            .label_style(("sans-serif", 12))
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
-        for (line, c) in [(&p_line, COLOURS[0]), (&i_line, COLOURS[2])] {
-            chart
-                .draw_series(LineSeries::new(line.iter().copied().filter(|p| p.1 > 0.0), c.stroke_width(2)))
-                .map_err(|e| plot_err(path, e))?;
-            chart
-                .draw_series(line.iter().filter(|p| p.1 > 0.0).map(|&p| Circle::new(p, 4, c.filled())))
-                .map_err(|e| plot_err(path, e))?;
-        }
-        for (v, c) in levels.into_iter().filter(|l| l.0 > 0.0) {
-            chart
-                .draw_series(LineSeries::new([(x0, v), (1.0, v)], c.stroke_width(2)))
-                .map_err(|e| plot_err(path, e))?;
-        }
-        // Score panel.
+        let panel = Panel { path, x0, caption: format!("One-step NRMSE, {title}"), y_desc: "NRMSE (%)" };
+        let y = (10f64.powf(lo.log10().floor())..10f64.powf(hi.log10().ceil())).log_scale();
+        panel.draw(&left, y, &[(p_line, COLOURS[0]), (i_line, COLOURS[2])], &levels)?;
         let sc = |r: &crate::output::EfficiencyRow| r.lqr_score;
-        let mut chart = ChartBuilder::on(&right)
-            .caption(format!("Score (decoded-state LQR), {title}"), ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(46)
-            .build_cartesian_2d((x0..1.0).log_scale(), 0.0..1.0)
-            .map_err(|e| plot_err(path, e))?;
-        chart
-            .configure_mesh()
-            .x_labels(6)
-            .x_label_formatter(&|x| format!("{:.0} %", 100.0 * x))
-            .x_desc("share of the target's data")
-            .y_desc("score")
-            .label_style(("sans-serif", 12))
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
-        for (m, c) in [(Method::Proposed, COLOURS[0]), (Method::Individual, COLOURS[2])] {
-            let line: Vec<(f64, f64)> = shares.iter().map(|&f| (f, mean_at(m, f, &sc))).collect();
-            chart
-                .draw_series(LineSeries::new(line.clone(), c.stroke_width(2)))
-                .map_err(|e| plot_err(path, e))?;
-            chart
-                .draw_series(line.into_iter().map(|p| Circle::new(p, 4, c.filled())))
-                .map_err(|e| plot_err(path, e))?;
-        }
-        for (v, c) in [(all_data(&sc), COLOURS[3]), (floors(&|c| c.dmdc.1), COLOURS[5])] {
-            chart
-                .draw_series(LineSeries::new([(x0, v), (1.0, v)], c.stroke_width(2)))
-                .map_err(|e| plot_err(path, e))?;
-        }
-        Ok(())
+        let lines: Vec<(Vec<(f64, f64)>, RGBColor)> =
+            [(Method::Proposed, COLOURS[0]), (Method::Individual, COLOURS[2])]
+                .into_iter()
+                .map(|(m, c)| (shares.iter().map(|&f| (f, mean_at(m, f, &sc))).collect(), c))
+                .collect();
+        let panel =
+            Panel { path, x0, caption: format!("Score (decoded-state LQR), {title}"), y_desc: "score" };
+        panel.draw(
+            &right,
+            0.0..1.0,
+            &lines,
+            &[(all_data(&sc), COLOURS[3]), (floors(&|c| c.dmdc.1), COLOURS[5])],
+        )
     })
 }
 
