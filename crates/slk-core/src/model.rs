@@ -263,6 +263,67 @@ impl Model {
         Ok(())
     }
 
+    /// [`Model::predict`] for many rows at once: row r of `z` (rows × d) and of `u` (rows × q),
+    /// in float64 as callers hold them, gives row r of `out` (rows × d); the model computes in
+    /// float32 as [`Model::predict`] does, with the same bits. Lengths and finiteness are checked
+    /// once for the whole batch (the error's index is the flat index).
+    pub fn predict_rows(&self, z: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), ModelError> {
+        let Dims { q, d, .. } = self.dims;
+        let rows = z.len() / d;
+        check_len("z", z.len(), rows * d)?;
+        check_len("u", u.len(), rows * q)?;
+        check_len("out", out.len(), rows * d)?;
+        for (what, v) in [("z", z), ("u", u)] {
+            if let Some(index) = v.iter().position(|x| !(*x as f32).is_finite()) {
+                return Err(ModelError::NonFiniteInput { what, index });
+            }
+        }
+        match (d, q) {
+            (1, 1) => self.rows_fixed::<1, 1>(z, u, out),
+            (2, 1) => self.rows_fixed::<2, 1>(z, u, out),
+            (3, 1) => self.rows_fixed::<3, 1>(z, u, out),
+            (4, 1) => self.rows_fixed::<4, 1>(z, u, out),
+            _ => {
+                let (mut zi, mut ui, mut o) = ([0f32; MAX_D], [0f32; crate::layout::MAX_Q], [0f32; MAX_D]);
+                for ((zr, ur), or) in z.chunks_exact(d).zip(u.chunks_exact(q)).zip(out.chunks_exact_mut(d)) {
+                    zi[..d].iter_mut().zip(zr).for_each(|(a, &b)| *a = b as f32);
+                    ui[..q].iter_mut().zip(ur).for_each(|(a, &b)| *a = b as f32);
+                    self.step_unchecked(&zi[..d], &ui[..q], &mut o[..d]);
+                    or.iter_mut().zip(&o[..d]).for_each(|(a, &b)| *a = f64::from(b));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Model::predict_rows`] for fixed (d, q): the pair held in locals and every row's
+    /// arithmetic written out, the same operations in the same order as
+    /// [`Model::step_fixed`], so the compiler can run several rows at once.
+    fn rows_fixed<const D: usize, const Q: usize>(&self, z: &[f64], u: &[f64], out: &mut [f64]) {
+        let mut ka = [[0f32; D]; D];
+        let mut kb = [[0f32; Q]; D];
+        for i in 0..D {
+            for j in 0..D {
+                ka[i][j] = self.k_a[i * D + j];
+            }
+            for j in 0..Q {
+                kb[i][j] = self.k_b[i * Q + j];
+            }
+        }
+        for ((zr, ur), or) in z.chunks_exact(D).zip(u.chunks_exact(Q)).zip(out.chunks_exact_mut(D)) {
+            for i in 0..D {
+                let mut acc = 0f32;
+                for j in 0..D {
+                    acc += ka[i][j] * zr[j] as f32;
+                }
+                for j in 0..Q {
+                    acc += kb[i][j] * ur[j] as f32;
+                }
+                or[i] = f64::from(acc);
+            }
+        }
+    }
+
     /// The rollout `z̃_{t+1} = K_A z̃_t + K_B u_t` from `z0` for `us.len() / q` steps into `out`
     /// (steps × d, row-major).
     pub fn predict_n(&self, z0: &[f32], us: &[f32], out: &mut [f32]) -> Result<(), ModelError> {
@@ -465,6 +526,33 @@ mod tests {
         let r = encode_f64(&m, &x.map(f64::from));
         for j in 0..4 {
             assert!((f64::from(z[j]) - r[j]).abs() < 1e-6, "z[{j}] {} vs {}", z[j], r[j]);
+        }
+    }
+
+    #[test]
+    fn predict_rows_equals_predict_row_by_row_and_checks_the_batch() {
+        for (d, q) in [(2, 1), (4, 1), (4, 2), (7, 1)] {
+            let m = random_model(Dims { p: 4, q, d, h1: 8 }, true, 5);
+            let rows = 9;
+            let z: Vec<f64> = (0..rows * d).map(|i| (i as f64 * 0.37).sin()).collect();
+            let u: Vec<f64> = (0..rows * q).map(|i| (i as f64 * 0.91).cos()).collect();
+            let mut out = vec![0.0; rows * d];
+            m.predict_rows(&z, &u, &mut out).unwrap();
+            for r in 0..rows {
+                let zi: Vec<f32> = z[r * d..(r + 1) * d].iter().map(|&v| v as f32).collect();
+                let ui: Vec<f32> = u[r * q..(r + 1) * q].iter().map(|&v| v as f32).collect();
+                let mut o = vec![0f32; d];
+                m.predict(&zi, &ui, &mut o).unwrap();
+                let want: Vec<f64> = o.iter().map(|&v| f64::from(v)).collect();
+                assert_eq!(&out[r * d..(r + 1) * d], &want[..], "d = {d}, row {r}");
+            }
+            let mut bad = z.clone();
+            bad[d + 1] = f64::NAN;
+            assert!(
+                matches!(m.predict_rows(&bad, &u, &mut out), Err(ModelError::NonFiniteInput { what: "z", index }) if index == d + 1)
+            );
+            assert!(m.predict_rows(&z[..d * rows - 1], &u, &mut out).is_err(), "a partial row");
+            assert!(m.predict_rows(&z, &u[..q * (rows - 1)], &mut out).is_err(), "too few inputs");
         }
     }
 

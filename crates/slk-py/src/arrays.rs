@@ -35,6 +35,37 @@ pub fn floats(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Floats> {
     Ok(Floats { data, shape })
 }
 
+/// `obj` as float64 rows of width `n`, borrowed (no copy when it already is a C-contiguous
+/// float64 array), finiteness checked: calls `f(values, rows, batch)`, `batch` false for
+/// shape `(n,)`.
+pub fn with_rows<R>(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    n: usize,
+    f: impl FnOnce(&[f64], usize, bool) -> PyResult<R>,
+) -> PyResult<R> {
+    let py = obj.py();
+    let kwargs = pyo3::types::PyDict::new(py);
+    kwargs.set_item("dtype", "float64")?;
+    let arr = py
+        .import("numpy")?
+        .call_method("ascontiguousarray", (obj,), Some(&kwargs))
+        .map_err(|e| invalid(format!("`{name}` must be an array of numbers: {e}")))?
+        .cast_into::<PyArrayDyn<f64>>()
+        .map_err(|_| invalid(format!("`{name}` must be a float64 array")))?;
+    let ro = arr.readonly();
+    let (m, batch) = match ro.shape() {
+        [k] if *k == n => (1, false),
+        [m, k] if *k == n => (*m, true),
+        s => return Err(invalid(format!("`{name}` must have shape ({n},) or (m, {n}), got {s:?}"))),
+    };
+    let data = ro.as_slice().map_err(|e| invalid(format!("`{name}`: {e}")))?;
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(invalid(format!("`{name}` has a non-finite value ({}) at flat index {i}", data[i])));
+    }
+    f(data, m, batch)
+}
+
 /// `obj` as a vector of length `n` (shape `(n,)`).
 pub fn vector(obj: &Bound<'_, PyAny>, name: &str, n: usize) -> PyResult<Vec<f64>> {
     let f = floats(obj, name)?;

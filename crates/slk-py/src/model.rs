@@ -2,7 +2,7 @@
 //! batch) and `slk.Mpc` (latent MPC on Clarabel).
 
 use numpy::ndarray::{Array1, Array2};
-use numpy::{IntoPyArray, PyArray1, PyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 use slk_core::ModelError;
@@ -182,24 +182,22 @@ impl Model {
         u: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let dims = self.inner.dims();
-        let (zd, m, batch) = rows(z, "z", dims.d)?;
-        let (ud, mu, _) = rows(u, "u", dims.q)?;
-        if mu != m {
-            return Err(invalid(format!("`z` has {m} rows but `u` has {mu}")));
-        }
         let (d, q) = (dims.d, dims.q);
-        let r = py.detach(|| -> PyResult<Vec<f64>> {
-            let (mut zi, mut ui, mut o) = (vec![0f32; d], vec![0f32; q], vec![0f32; d]);
-            let mut res = Vec::with_capacity(m * d);
-            for r in 0..m {
-                zi.iter_mut().zip(&zd[r * d..(r + 1) * d]).for_each(|(a, &b)| *a = b as f32);
-                ui.iter_mut().zip(&ud[r * q..(r + 1) * q]).for_each(|(a, &b)| *a = b as f32);
-                self.inner.predict(&zi, &ui, &mut o).map_err(|e| invalid(format!("row {r}: {e}")))?;
-                res.extend(o.iter().map(|&v| f64::from(v)));
-            }
-            Ok(res)
-        })?;
-        Ok(out(py, r, m, d, batch))
+        crate::arrays::with_rows(z, "z", d, |zd, m, batch| {
+            crate::arrays::with_rows(u, "u", q, |ud, mu, _| {
+                if mu != m {
+                    return Err(invalid(format!("`z` has {m} rows but `u` has {mu}")));
+                }
+                // Written straight into the result array, in one call without the GIL.
+                let res = numpy::PyArray1::<f64>::zeros(py, m * d, false);
+                {
+                    let mut w = res.readwrite();
+                    let o = w.as_slice_mut().map_err(|e| invalid(format!("predict: {e}")))?;
+                    py.detach(|| self.inner.predict_rows(zd, ud, o)).map_err(value("predict"))?;
+                }
+                if batch { Ok(res.reshape([m, d])?.into_any()) } else { Ok(res.into_any()) }
+            })
+        })
     }
 
     /// predict_state(x, u): the decoded one-step prediction Ψ⁻¹(K_A Ψ(x) + K_B u) for a state
