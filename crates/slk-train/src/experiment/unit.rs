@@ -730,6 +730,7 @@ fn close_loops(
 
 /// Runs one unit: every method on every system. `record` keeps the first closed-loop
 /// episode of each controller; `models`, when given, receives the trained `.slk` files.
+/// (Over 80 lines on purpose: the unit's stages in order, each a call and a timer lap.)
 pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) -> Result<UnitResult> {
     cfg.validate()?;
     let t0 = Instant::now();
