@@ -273,7 +273,8 @@ impl Config {
         match preset {
             Preset::Converged => Config::default(),
             Preset::Paper => {
-                Config { preset, dsk: DskConfig::paper(), lsk: LskConfig::paper(), ..Config::default() }
+                let dsk = DskConfig { restarts: 1, ..DskConfig::paper() };
+                Config { preset, dsk, lsk: LskConfig::paper(), ..Config::default() }
             }
         }
     }

@@ -11,4 +11,5 @@ pub use control::{
     loop_prediction_errors, run_control, run_control_recorded,
 };
 pub use nrmse::{Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, nrmse, state_range};
+pub(crate) use physics::latent_mpc_gain;
 pub use physics::{LinearCheck, encoder_jacobian, encoder_weight, least_squares_koopman, linear_check};

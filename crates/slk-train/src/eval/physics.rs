@@ -99,7 +99,13 @@ pub fn linear_check(model: &Model, scenario: &Scenario, control: &ControlConfig)
 
 /// The state-feedback gain of the latent MPC of `control` near the target, by differences of
 /// its unconstrained first input (the input bound lifted so that the local law shows).
-fn latent_mpc_gain(model: &Model, scenario: &Scenario, control: &ControlConfig) -> Result<[f64; 4]> {
+/// The latent MPC's local state feedback du/dx at the set-point (finite differences through
+/// the encoder); it needs the model and the controller's weights only.
+pub(crate) fn latent_mpc_gain(
+    model: &Model,
+    scenario: &Scenario,
+    control: &ControlConfig,
+) -> Result<[f64; 4]> {
     let xs = scenario.setpoint();
     let cfg = MpcConfig {
         horizon: control.horizon,

@@ -13,7 +13,7 @@ use crate::eval::{
     Controller, ControllerKind, Dmdc, latent_predict, nrmse, run_control_recorded, state_range,
 };
 use crate::experiment::unit::{Method, Unit, UnitSetup};
-use crate::train::{LinkedData, collect_over_link, train_dsk, train_individual_linked, train_lsk_linked};
+use crate::train::{LinkedData, collect_over_link, train_individual_linked, train_lsk_linked};
 
 /// One method trained on one share of one system's data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -74,7 +74,11 @@ pub fn run_efficiency(cfg: &Config, unit: &Unit) -> Result<EfficiencyResult> {
         unit.seed,
     )?;
     let ref_link = cfg.link_of(cfg.reference, unit.snr_db);
-    let dsk = train_dsk(&setup.dsk, &collect_over_link(&ref_data, &ref_link, 0)?.dataset)?;
+    let dsk = crate::experiment::unit::phase1(
+        &setup,
+        &reference,
+        &collect_over_link(&ref_data, &ref_link, 0)?.dataset,
+    )?;
     let mut systems = Vec::new();
     for id in cfg.system_ids().into_iter().filter(|&id| id != cfg.reference) {
         let scenario = cfg.scenario(id)?;

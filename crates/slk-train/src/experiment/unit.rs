@@ -728,6 +728,33 @@ fn close_loops(
     Ok(control)
 }
 
+/// Phase 1 on the reference system; with `restarts` > 1, the fit whose latent MPC's local
+/// gain is closest to the data controller's LQR gain (the largest |ln(k_mpc / k_lqr)| over
+/// the four states; a sign change is infinitely far; ties keep the earlier restart). Both
+/// gains are known without the true plant: the model's, and the controller that collected
+/// the data (docs/method.md#restarts).
+pub(super) fn phase1(setup: &UnitSetup, scenario: &Scenario, data: &Dataset) -> Result<DskOutcome> {
+    if setup.dsk.restarts <= 1 {
+        return train_dsk(&setup.dsk, data);
+    }
+    let lqr = scenario.rule_follower()?.lqr.gain();
+    let mut best: Option<(f64, DskOutcome)> = None;
+    for r in 0..setup.dsk.restarts {
+        let fit = crate::train::train_dsk_restart(&setup.dsk, data, r as u8)?;
+        let k = crate::eval::latent_mpc_gain(&fit.model, scenario, &setup.control)?;
+        let miss = (0..4)
+            .map(|j| {
+                let want = -lqr[j]; // u = −K (x − x*): du/dx = −K
+                if k[j] * want > 0.0 { (k[j] / want).ln().abs() } else { f64::INFINITY }
+            })
+            .fold(0.0, f64::max);
+        if best.as_ref().is_none_or(|(m, _)| miss < *m) {
+            best = Some((miss, fit));
+        }
+    }
+    Ok(best.expect("restarts >= 1").1)
+}
+
 /// Runs one unit: every method on every system. `record` keeps the first closed-loop
 /// episode of each controller; `models`, when given, receives the trained `.slk` files.
 /// (Over 80 lines on purpose: the unit's stages in order, each a call and a timer lap.)
@@ -742,7 +769,7 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         .iter()
         .find(|s| s.scenario.system.id == cfg.reference)
         .ok_or(Error::InvalidConfig { field: "reference", reason: "must be one of `systems`".into() })?;
-    let dsk = train_dsk(&setup.dsk, &reference.full.dataset)?;
+    let dsk = phase1(&setup, &reference.scenario, &reference.full.dataset)?;
     stages.lap("phase 1");
     let shared = if unit.goal == 0.0 {
         let pooled: Vec<Dataset> = data.iter().map(|s| s.full.dataset.clone()).collect();

@@ -41,6 +41,11 @@ pub struct DskConfig {
     pub koopman_refit: bool,
     /// Seed of initialisation and shuffling (default 0).
     pub seed: u64,
+    /// Phase-1 fits from different initialisations; the experiment keeps the one whose latent
+    /// MPC's local gain is closest to the data controller's (default 3, measured: the latent
+    /// MPC then holds every plant on every seed at d = 4; the paper's preset 1;
+    /// docs/method.md#restarts).
+    pub restarts: usize,
 }
 
 impl Default for DskConfig {
@@ -59,6 +64,7 @@ impl Default for DskConfig {
             schedule: b.schedule,
             koopman_refit: b.koopman_refit,
             seed: 0,
+            restarts: 3,
         }
     }
 }
@@ -71,6 +77,9 @@ impl DskConfig {
         let bad = |field, reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
         if !(1..=slk_core::layout::MAX_D).contains(&self.latent_dim) {
             return bad("latent_dim", "must be in 1..=16");
+        }
+        if !(1..=16).contains(&self.restarts) {
+            return bad("restarts", "must be in 1..=16");
         }
         if !(1..=slk_core::layout::MAX_H1).contains(&self.hidden) {
             return bad("hidden", "must be in 1..=128");
@@ -177,7 +186,13 @@ impl DskOutcome {
 
 /// Trains the DSK model on `data` (train split; validation split for early stopping).
 pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
-    Ok(train(cfg, data, None)?.0)
+    Ok(train(cfg, data, None, 0)?.0)
+}
+
+/// [`train_dsk`] from restart `restart`'s initialisation and shuffling streams (0 is
+/// [`train_dsk`]'s; restart r ≥ 1 draws from the phase streams 16 + r).
+pub fn train_dsk_restart(cfg: &DskConfig, data: &Dataset, restart: u8) -> Result<DskOutcome> {
+    Ok(train(cfg, data, None, restart)?.0)
 }
 
 /// Baseline 1 of docs/method.md (individual): the phase-1 procedure on one system's data plus the
@@ -190,7 +205,7 @@ pub fn train_individual(
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     logic.validate()?;
     let (train_r, val_r) = (complete(&data.train), complete(&data.validation));
-    train(cfg, data, Some((logic, LogicData { train: &train_r, validation: &val_r })))
+    train(cfg, data, Some((logic, LogicData { train: &train_r, validation: &val_r })), 0)
 }
 
 /// Baseline 1 on data received over the link (the logic loss on the original time axis, lost
@@ -202,13 +217,14 @@ pub fn train_individual_linked(
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     logic.validate()?;
     let logic_data = LogicData { train: &data.received_train, validation: &data.received_validation };
-    train(cfg, &data.dataset, Some((logic, logic_data)))
+    train(cfg, &data.dataset, Some((logic, logic_data)), 0)
 }
 
 fn train(
     cfg: &DskConfig,
     data: &Dataset,
     logic: Option<(&LskConfig, LogicData<'_>)>,
+    restart: u8,
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     cfg.validate()?;
     let norm = Normaliser::fit(&data.train)?;
@@ -221,8 +237,9 @@ fn train(
         return Err(Error::Data("the validation split is empty: early stopping needs it".into()));
     }
     let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
-    let mut init_rng = Stream::Init { phase: 0 }.rng(cfg.seed);
-    let mut shuffle_rng = Stream::Shuffle { phase: 1 }.rng(cfg.seed);
+    let (init, shuffle) = if restart == 0 { (0, 1) } else { (16 + restart, 16 + restart) };
+    let mut init_rng = Stream::Init { phase: init }.rng(cfg.seed);
+    let mut shuffle_rng = Stream::Shuffle { phase: shuffle }.rng(cfg.seed);
     let (mut store, ids) = NetIds::init(dims, &mut init_rng);
     let goal =
         if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };

@@ -10,7 +10,8 @@ mod refit;
 mod windows;
 
 pub use dsk::{
-    DskConfig, DskOutcome, train_dsk, train_epoch, train_individual, train_individual_linked, train_shared,
+    DskConfig, DskOutcome, train_dsk, train_dsk_restart, train_epoch, train_individual,
+    train_individual_linked, train_shared,
 };
 pub use fit::{EpochLog, EpochScratch};
 pub use link_data::{LinkedData, Received, collect_over_link};
