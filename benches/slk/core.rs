@@ -4,7 +4,7 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use slk_core::Dims;
-use slk_core::mpc::{Mpc, MpcConfig};
+use slk_core::mpc::{Mpc, MpcConfig, QpForm};
 use slk_core::testing::random_model;
 use slk_sim::{Scenario, stream_rng};
 
@@ -41,27 +41,54 @@ pub fn bench(c: &mut Criterion) {
         for n in [10usize, 20, 50] {
             let MpcProblem { a, b, q_z, u_max, states } = mpc_problem(d);
             let cfg = MpcConfig { horizon: n, r: 1e-3, u_max, ..Default::default() };
-            // The interior-point solve on every step (the previous code path) and the default,
-            // whose exact fast path serves the steps where the bound does not bind.
-            let mut qp = Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { fast_path: false, ..cfg.clone() }).unwrap();
-            let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, cfg).unwrap();
+            // Each form's interior-point solve on every step; the fast path of sessions 4–5
+            // (the unconstrained optimum only) before the sparse QP; the default (with the
+            // active-set search).
+            let with = |fast_path, active_set_rounds, form| {
+                Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { fast_path, active_set_rounds, form, ..cfg.clone() })
+            };
+            let mut qp = with(false, 0, QpForm::Sparse).unwrap();
+            let mut cqp = with(false, 0, QpForm::Condensed).unwrap();
+            let mut plain = with(true, 0, QpForm::Sparse).unwrap();
+            let mut mpc = with(true, cfg.active_set_rounds, QpForm::Sparse).unwrap();
             // Share of the benchmark's states whose first input sits on the bound, the fast
-            // path's share, and its agreement with the QP.
-            let mut worst = 0.0f64;
+            // path's share, and the agreement of the default and the condensed QP with the
+            // sparse QP (where both solved).
+            let (mut worst, mut worst_c, mut condensed_failed, mut sparse_failed) = (0.0f64, 0.0f64, 0, 0);
             let active = states
                 .iter()
                 .filter(|z| {
-                    let (u, v) = (mpc.step(z, &[0.0]).unwrap().u[0], qp.step(z, &[0.0]).unwrap().u[0]);
-                    worst = worst.max((u - v).abs());
+                    let s = qp.step(z, &[0.0]).unwrap();
+                    let v = s.u[0];
+                    plain.step(z, &[0.0]).unwrap();
+                    let u = mpc.step(z, &[0.0]).unwrap().u[0];
+                    if s.status.is_ok() {
+                        worst = worst.max((u - v).abs());
+                    } else {
+                        sparse_failed += 1;
+                    }
+                    let c = cqp.step(z, &[0.0]).unwrap();
+                    if c.status.is_ok() && s.status.is_ok() {
+                        worst_c = worst_c.max((c.u[0] - v).abs());
+                    } else {
+                        condensed_failed += 1;
+                    }
                     v.abs() >= u_max - 1e-6
                 })
                 .count();
             eprintln!(
-                "mpc d={d} N={n}: |u| bound active in {active} of {} steps; fast path served {}; max |Δu| vs QP {worst:.1e}",
+                "mpc d={d} N={n}: |u| bound active in {active} of {} steps; fast path served {} (unconstrained only: {}; with some inputs on the bound: {}); max |Δu| vs sparse QP: default {worst:.1e}, condensed QP {worst_c:.1e} (solves failed: sparse {sparse_failed}, condensed {condensed_failed})",
                 states.len(),
-                mpc.fast_steps()
+                mpc.fast_steps(),
+                plain.fast_steps(),
+                mpc.active_set_steps(),
             );
-            for (name, m) in [("step_qp", &mut qp), ("step", &mut mpc)] {
+            for (name, m) in [
+                ("step_qp", &mut qp),
+                ("step_condensed_qp", &mut cqp),
+                ("step_unconstrained_fast", &mut plain),
+                ("step", &mut mpc),
+            ] {
                 let mut k = 0;
                 g.bench_function(BenchmarkId::new(format!("{name}_d{d}"), n), |bch| {
                     bch.iter(|| {
@@ -98,8 +125,10 @@ fn mpc_problem(d: usize) -> MpcProblem {
     let q_z: Vec<f64> =
         idx.iter().flat_map(|&i| idx.iter().map(move |&j| if i == j { q_x[i] } else { 0.0 })).collect();
     let u_max = 10.0;
-    let mut mpc =
-        Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { horizon: 20, u_max, ..Default::default() }).unwrap();
+    // The state set of sessions 4–5: the unconstrained fast path before the sparse QP.
+    let cfg =
+        MpcConfig { horizon: 20, u_max, active_set_rounds: 0, form: QpForm::Sparse, ..Default::default() };
+    let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, cfg).unwrap();
     let mut states = Vec::new();
     for e in 0..25 {
         let mut rng = stream_rng(3, e);
