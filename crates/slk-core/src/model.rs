@@ -213,6 +213,17 @@ impl Model {
         check_len("x", x.len(), p)?;
         check_len("z", z.len(), d)?;
         check_finite("x", x)?;
+        // The common hidden width gets a buffer of its own size (no 128-float scratch to clear).
+        match h1 {
+            32 => self.encode_in::<32>(x, z, p, h1),
+            _ => self.encode_in::<MAX_H1>(x, z, p, h1),
+        }
+        Ok(())
+    }
+
+    /// [`Model::encode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
+    #[inline(always)]
+    fn encode_in<const H: usize>(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
         let (mean, w1, b1, w2, b2) = (
             self.section(Section::XMean),
             self.section(Section::EncW1),
@@ -224,14 +235,13 @@ impl Model {
         for i in 0..p {
             xn[i] = (x[i] - mean[i]) * self.inv_std[i];
         }
-        let mut h = [0f32; MAX_H1];
+        let mut h = [0f32; H];
         dense(w1, b1, &xn[..p], &mut h[..h1]);
         relu(&mut h[..h1]);
         dense(w2, b2, &h[..h1], z);
         for v in z.iter_mut() {
             *v = sigmoid(*v);
         }
-        Ok(())
     }
 
     /// Ψ⁻¹: latent `z` (d) to state `x` (p) in physical units.
@@ -240,7 +250,17 @@ impl Model {
         check_len("z", z.len(), d)?;
         check_len("x", x.len(), p)?;
         check_finite("z", z)?;
-        let mut h = [0f32; MAX_H1];
+        match h1 {
+            32 => self.decode_in::<32>(z, x, p, h1),
+            _ => self.decode_in::<MAX_H1>(z, x, p, h1),
+        }
+        Ok(())
+    }
+
+    /// [`Model::decode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
+    #[inline(always)]
+    fn decode_in<const H: usize>(&self, z: &[f32], x: &mut [f32], p: usize, h1: usize) {
+        let mut h = [0f32; H];
         dense(self.section(Section::DecW1), self.section(Section::DecB1), z, &mut h[..h1]);
         relu(&mut h[..h1]);
         dense(self.section(Section::DecW2), self.section(Section::DecB2), &h[..h1], x);
@@ -248,7 +268,6 @@ impl Model {
         for i in 0..p {
             x[i] = x[i] * std[i] + mean[i];
         }
-        Ok(())
     }
 
     /// One latent step `z_next = K_A z + K_B u` (u in physical units).
