@@ -8,7 +8,7 @@ use std::sync::Mutex;
 
 use slk_sim::DatasetConfig;
 use slk_train::config::Config;
-use slk_train::experiment::{Experiment, Method, Progress};
+use slk_train::experiment::{Experiment, Method, Progress, run_unit, units};
 use slk_train::output::Report;
 use slk_train::output::finish_run;
 use slk_train::train::Normalisation;
@@ -31,6 +31,23 @@ fn quick_run_report_is_complete_sane_and_resumable() {
     let cfg = Config::quick();
     let exp = Experiment::create(cfg.clone(), &out, false).unwrap();
     let results = exp.run(&|_: &Progress| {}).unwrap();
+    // The units of one (system, SNR, seed) shared the floor: one per system, not one per unit.
+    assert_eq!(
+        cfg.latent_dims.len() * cfg.goal_weights.len(),
+        2,
+        "the quick grid has two units a floor serves"
+    );
+    assert_eq!(exp.floors_computed(), 5);
+    // And each unit computed alone, with nothing shared, gives the same file.
+    for (i, (u, r)) in units(&cfg).iter().zip(&results).enumerate() {
+        let alone = run_unit(&cfg, u, Experiment::records(&cfg, i), None).unwrap();
+        assert_eq!(
+            serde_json::to_string(&alone).unwrap(),
+            serde_json::to_string(r).unwrap(),
+            "unit {}",
+            u.name()
+        );
+    }
     let report = finish_run(&exp, &results).unwrap();
     for f in ["report.md", "report.json", "config.toml", "episodes.mcap", "plots/episode_system1.png"] {
         assert!(out.join(f).is_file(), "{f} missing");

@@ -2,12 +2,14 @@
 //! computes them on every core and resumes from their files.
 
 mod efficiency;
+mod floors;
 mod steps;
 mod unit;
 
 pub use efficiency::{EfficiencyPoint, EfficiencyResult, EfficiencySystem, efficiency_units, run_efficiency};
+pub use floors::FloorCache;
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
 pub use unit::{
     ControlCell, Experiment, LossCurve, Method, NrmseCell, Progress, Samples, SystemResult, Unit, UnitResult,
-    run_unit, units,
+    run_unit, run_unit_with, units,
 };

@@ -18,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::eval::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
 use crate::experiment::efficiency::{EfficiencyResult, efficiency_units, run_efficiency};
+use crate::experiment::floors::{Floor, FloorCache};
 use crate::model::LossWeights;
 use crate::output::{create_dir, read_text, write_atomic};
 use crate::train::{
@@ -235,6 +236,8 @@ pub struct Experiment {
     pub config: Config,
     /// The run folder.
     pub out: PathBuf,
+    /// The floors the run's units share (docs/protocol.md); clones share it.
+    floors: std::sync::Arc<FloorCache>,
 }
 
 /// What a progress callback is told.
@@ -280,7 +283,7 @@ impl Experiment {
                 remove_stale_temporaries(&out.join(sub))?;
             }
         }
-        Ok(Experiment { config, out: out.to_path_buf() })
+        Ok(Experiment { config, out: out.to_path_buf(), floors: Default::default() })
     }
 
     fn unit_path(&self, u: &Unit) -> PathBuf {
@@ -302,7 +305,7 @@ impl Experiment {
     pub fn open(out: &Path) -> Result<Experiment> {
         let saved = out.join("config.toml");
         let config = Config::from_toml(&read_text(&saved)?, &saved.display().to_string())?;
-        Ok(Experiment { config, out: out.to_path_buf() })
+        Ok(Experiment { config, out: out.to_path_buf(), floors: Default::default() })
     }
 
     /// Every unit's result from its file, in order; a missing or damaged file is an error
@@ -396,7 +399,12 @@ impl Experiment {
     /// without writing its result.
     pub fn compute(&self, index: usize, unit: &Unit) -> Result<UnitResult> {
         let record = Self::records(&self.config, index);
-        run_unit(&self.config, unit, record, Some(&self.out.join("models")))
+        run_unit_with(&self.config, unit, record, Some(&self.out.join("models")), Some(&self.floors))
+    }
+
+    /// How many floors (per system, SNR and seed) this run has computed for its units to share.
+    pub fn floors_computed(&self) -> usize {
+        self.floors.len()
     }
 
     /// Writes a unit's result atomically into `units/` (and, when it was measured, its
@@ -565,7 +573,6 @@ fn other_reading(n: Normalisation) -> (Normalisation, Method) {
 /// The settings one unit trains and controls with (the grid's d, seed and L5 weight applied).
 /// A unit's settings of every stage (the grid's values laid over the config's).
 pub(super) struct UnitSetup {
-    link: LinkParams,
     pub(super) dsk: DskConfig,
     pub(super) lsk: LskConfig,
     pub(super) control: crate::eval::ControlConfig,
@@ -575,7 +582,6 @@ impl UnitSetup {
     pub(super) fn new(cfg: &Config, unit: &Unit) -> Self {
         let weights = LossWeights { goal: unit.goal, ..cfg.dsk.weights };
         UnitSetup {
-            link: LinkParams { mean_snr_db: unit.snr_db, ..cfg.link },
             dsk: DskConfig { latent_dim: unit.latent_dim, seed: unit.seed, weights, ..cfg.dsk },
             lsk: LskConfig {
                 seed: unit.seed,
@@ -687,19 +693,32 @@ fn nrmse_cells(cfg: &Config, sd: &SystemData, learned: &[Trained], dmdc: &Dmdc) 
     cells
 }
 
+/// The full-state floor's closed loops, one per control variant (on the system's own link,
+/// as the learned controllers), the first variant's first episode recorded.
+fn floor_loops(setup: &UnitSetup, sd: &SystemData, dmdc: &Dmdc) -> Result<Vec<ControlSummary>> {
+    let variants = setup.control_variants();
+    variants
+        .iter()
+        .map(|ccfg| {
+            let record = ccfg == &variants[0];
+            run_control_recorded(&sd.scenario, Controller::DmdcMpc(dmdc), &sd.link, ccfg, record)
+        })
+        .collect()
+}
+
 /// Both latent controllers on every learned model, then the floor, for every control variant.
 fn close_loops(
     cfg: &Config,
     setup: &UnitSetup,
     sd: &SystemData,
     learned: &[Trained],
-    dmdc: &Dmdc,
+    floor: &[ControlSummary],
     record: bool,
 ) -> Result<Vec<ControlCell>> {
     let other_method = other_reading(cfg.lsk.normalisation).1;
     let variants = setup.control_variants();
     let mut control: Vec<ControlCell> = Vec::new();
-    for ccfg in &variants {
+    for (ccfg, floor) in variants.iter().zip(floor) {
         let record = record && ccfg == &variants[0];
         for t in learned {
             for controller in [Controller::LatentMpc(&t.model), Controller::DecodedLqr(&t.model)] {
@@ -721,9 +740,7 @@ fn close_loops(
                 control.push(ControlCell { method: t.method, summary });
             }
         }
-        let summary =
-            run_control_recorded(&sd.scenario, Controller::DmdcMpc(dmdc), &setup.link, ccfg, record)?;
-        control.push(ControlCell { method: Method::Dmdc, summary });
+        control.push(ControlCell { method: Method::Dmdc, summary: floor.clone() });
     }
     Ok(control)
 }
@@ -757,8 +774,20 @@ pub(super) fn phase1(setup: &UnitSetup, scenario: &Scenario, data: &Dataset) -> 
 
 /// Runs one unit: every method on every system. `record` keeps the first closed-loop
 /// episode of each controller; `models`, when given, receives the trained `.slk` files.
-/// (Over 80 lines on purpose: the unit's stages in order, each a call and a timer lap.)
 pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) -> Result<UnitResult> {
+    run_unit_with(cfg, unit, record, models, None)
+}
+
+/// [`run_unit`] taking the floors from `floors` where another unit of the same (system, SNR,
+/// seed) computed them; the result is the same either way. (Over 80 lines on purpose: the
+/// unit's stages in order, each a call and a timer lap.)
+pub fn run_unit_with(
+    cfg: &Config,
+    unit: &Unit,
+    record: bool,
+    models: Option<&Path>,
+    floors: Option<&FloorCache>,
+) -> Result<UnitResult> {
     cfg.validate()?;
     let t0 = Instant::now();
     let mut stages = Stages { mark: t0, seconds: Vec::new() };
@@ -798,12 +827,25 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
         for t in learned.iter().filter(|t| t.method != Method::Shared) {
             save(format!("{}_system{id}.slk", t.method.name()), &t.model)?;
         }
-        let dmdc = Dmdc::fit(&sd.full.dataset.train)?;
-        let nrmse = nrmse_cells(cfg, sd, &learned, &dmdc);
+        let make = || -> Result<Floor> {
+            let dmdc = Dmdc::fit(&sd.full.dataset.train)?;
+            let control = floor_loops(&setup, sd, &dmdc)?;
+            Ok(Floor { dmdc, control })
+        };
+        let floor = match floors {
+            Some(c) => c.get(id, unit.snr_db, unit.seed, make)?,
+            None => std::sync::Arc::new(make()?),
+        };
+        let floor_control: Vec<ControlSummary> = floor
+            .control
+            .iter()
+            .map(|c| ControlSummary { episode: if record { c.episode.clone() } else { None }, ..c.clone() })
+            .collect();
+        let nrmse = nrmse_cells(cfg, sd, &learned, &floor.dmdc);
         let mut samples: Vec<(Method, Samples)> = learned.iter().map(|t| (t.method, t.samples)).collect();
         samples.push((Method::Dmdc, ledger_of(&sd.full)));
         stages.lap("evaluation");
-        let control = close_loops(cfg, &setup, sd, &learned, &dmdc, record)?;
+        let control = close_loops(cfg, &setup, sd, &learned, &floor_control, record)?;
         stages.lap("control");
         let latent_rule_robustness = match &rule {
             Some(r) => {
