@@ -98,22 +98,26 @@ fn quick_run_report_is_complete_sane_and_resumable() {
                 assert_eq!(x.bits.mean, x.attempted.mean * 128.0);
             }
             // Control: every learned method with both controllers, plus the floor, with the
-            // packetised loop of the config and again without it.
+            // config's loop (buffer, ack, tracking), without tracking, and without either.
             let learned = if cell.goal == 0.0 { 4 } else { 3 };
-            assert_eq!(s.control.len(), 2 * (2 * learned + 1));
-            assert!(s.control.iter().any(|c| c.packet_inputs == cfg.control.packet_inputs && c.ack));
-            assert!(s.control.iter().any(|c| c.packet_inputs == 1 && !c.ack));
+            assert_eq!(s.control.len(), 3 * (2 * learned + 1));
+            let m = cfg.control.packet_inputs;
+            assert!(s.control.iter().any(|c| c.packet_inputs == m && c.ack && c.tracking));
+            assert!(s.control.iter().any(|c| c.packet_inputs == m && c.ack && !c.tracking));
+            assert!(s.control.iter().any(|c| c.packet_inputs == 1 && !c.ack && !c.tracking));
             for c in &s.control {
                 for v in [c.score.mean, c.reference.mean] {
                     assert!((0.0..=1.0).contains(&v), "{:?} {:?}: {v}", c.method, c.controller);
                 }
                 assert!(c.reference.mean > 0.9, "the true-model LQR scores near 1: {}", c.reference.mean);
                 // One uplink packet per step (251 per episode) of d values (latent) or 4 (floor),
-                // 32 bits each, and the ack bit when on; downlink M values of 32 bits at most.
+                // 32 bits each, and the ack bit when on; downlink M values of 32 bits at most,
+                // and with tracking the plan's start estimate (as many values as the uplink's).
                 let values = if c.method == Method::Dmdc { 4.0 } else { cell.latent_dim as f64 };
                 let ack = if c.ack { 251.0 } else { 0.0 };
                 assert_eq!(c.uplink_bits_per_episode.mean, 251.0 * values * 32.0 + ack);
-                assert!(c.downlink_bits_per_episode.mean <= 251.0 * c.packet_inputs as f64 * 32.0);
+                let down = c.packet_inputs as f64 + if c.tracking { values } else { 0.0 };
+                assert!(c.downlink_bits_per_episode.mean <= 251.0 * down * 32.0);
                 assert!(c.downlink_bits_per_episode.mean >= 251.0 * 32.0);
             }
         }

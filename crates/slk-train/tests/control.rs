@@ -6,9 +6,9 @@ use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::eval::{ControlConfig, Controller, Dmdc, episode_start, run_control, run_control_recorded};
 use slk_train::train::{DskConfig, train_dsk};
 
-/// The loop without packetised control: one input per packet, no ack bit.
+/// The loop without packetised control: one input per packet, no ack bit, no tracking.
 fn plain() -> ControlConfig {
-    ControlConfig { packet_inputs: 1, ack: false, ..Default::default() }
+    ControlConfig { packet_inputs: 1, ack: false, tracking: false, ..Default::default() }
 }
 
 fn perfect() -> LinkParams {
@@ -110,6 +110,36 @@ fn through_downlink_losses_the_actuator_plays_the_buffered_plan_value_by_value()
     // its first state arrives (a plan of one zero).
     let values: u64 = log.packets.iter().map(|p| p.len() as u64).sum();
     assert_eq!(out.downlink_bits, values * 32);
+}
+
+#[test]
+fn tracking_sends_the_reference_corrects_the_plan_and_holds_system_1_at_5_db() {
+    let (s, dmdc) = dmdc_of(1);
+    let buffered = ControlConfig { episodes: 6, packet_inputs: 10, ack: true, ..plain() };
+    let tracked = ControlConfig { tracking: true, ..buffered };
+    // Perfect link: the reference is the state the plant measured, up to the link's
+    // quantisation, so the corrections are tiny; every packet carries 4 more values.
+    let a = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &buffered, true).unwrap();
+    let b = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &tracked, true).unwrap();
+    assert!(b.tracking && !a.tracking);
+    let (la, lb) = (a.episode.as_ref().unwrap(), b.episode.as_ref().unwrap());
+    let worst = la.applied.iter().zip(&lb.applied).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(worst > 0.0 && worst < 1e-2, "max |Δu| {worst}");
+    assert!(lb.packets.iter().all(|p| p.len() == 4 + 10), "{:?}", lb.packets[0].len());
+    assert_eq!(b.solver_failures, 0);
+    assert_eq!(b.downlink_bits, b.downlink_packets * (4 + 10) * 32);
+    assert_eq!(a.downlink_bits, a.downlink_packets * 10 * 32);
+    // 5 dB: the floor's score on the most unstable plant rises with tracking (its model from
+    // the default data set, ten episodes).
+    let data = Dataset::generate(&s, &DatasetConfig::default(), 0).unwrap();
+    let dmdc = Dmdc::fit(&data.train).unwrap();
+    let lossy = LinkParams::with_snr_db(5.0);
+    let (buffered, tracked) =
+        (ControlConfig { episodes: 10, ..buffered }, ControlConfig { episodes: 10, ..tracked });
+    let a = run_control(&s, Controller::DmdcMpc(&dmdc), &lossy, &buffered).unwrap();
+    let b = run_control(&s, Controller::DmdcMpc(&dmdc), &lossy, &tracked).unwrap();
+    let (ra, rb) = (a.score / a.reference_score, b.score / b.reference_score);
+    assert!(rb > ra + 0.05 && rb >= 0.8, "tracking {rb:.3} vs buffer alone {ra:.3}");
 }
 
 #[test]

@@ -222,6 +222,8 @@ pub struct Mpc {
     fast: Option<FastPath>,
     fast_steps: u64,
     active_set_steps: u64,
+    /// The model's infinite-horizon LQR gain (q × d, u = −K z), when it exists.
+    lqr_gain: Option<Vec<f64>>,
     /// The inputs of the last plan on their bounds, shifted by one period (index into U, sign):
     /// the active-set search's first guess.
     bound_inputs: Vec<(usize, f64)>,
@@ -313,6 +315,7 @@ impl Mpc {
             .ok()
             .and_then(|p| lqr_gain(a, b, &p, cfg.r, d, q))
             .filter(|k| k.iter().all(|v| v.is_finite()));
+        let lqr_gain = gain.clone();
         let gain = gain.unwrap_or_else(|| vec![0.0; q * d]);
         let settings = CondensedQp::settings(&cfg)?;
         let want_fast = cfg.fast_path && cfg.latent_box.is_none();
@@ -340,6 +343,7 @@ impl Mpc {
             fast,
             fast_steps: 0,
             active_set_steps: 0,
+            lqr_gain,
             bound_inputs: Vec::new(),
             plan: None,
         })
@@ -391,6 +395,13 @@ impl Mpc {
     /// Steps the fast path served (no interior-point solve).
     pub fn fast_steps(&self) -> u64 {
         self.fast_steps
+    }
+
+    /// The model's own infinite-horizon LQR gain for Q_z and r (q × d, row-major; the law
+    /// `u = −K z`), which the unconstrained MPC with the Riccati terminal weight applies; None
+    /// when the Riccati iteration does not settle.
+    pub fn lqr_gain(&self) -> Option<&[f64]> {
+        self.lqr_gain.as_deref()
     }
 
     /// Of the fast steps, those certified with some inputs on their bounds.

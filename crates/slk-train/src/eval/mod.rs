@@ -4,6 +4,7 @@
 mod control;
 mod nrmse;
 mod physics;
+mod tracking;
 
 pub use control::{
     Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, LOOP_DEPTHS,
@@ -13,3 +14,4 @@ pub use control::{
 pub use nrmse::{Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, nrmse, state_range};
 pub(crate) use physics::latent_mpc_gain;
 pub use physics::{LinearCheck, encoder_jacobian, encoder_weight, least_squares_koopman, linear_check};
+pub use tracking::{TrackLaw, Tracker};

@@ -592,11 +592,19 @@ impl UnitSetup {
         }
     }
 
-    /// The closed-loop settings to run: the config's, and without packetised control when
-    /// the config's has it (so the report shows both).
+    /// The closed-loop settings to run: the config's, then without plant-side tracking, then
+    /// without packetised control either (the loop of one input per packet), each only when it
+    /// differs from the ones before (so the report shows every mechanism's share).
     fn control_variants(&self) -> Vec<crate::eval::ControlConfig> {
-        let plain = crate::eval::ControlConfig { packet_inputs: 1, ack: false, ..self.control };
-        if plain == self.control { vec![self.control] } else { vec![self.control, plain] }
+        let untracked = crate::eval::ControlConfig { tracking: false, ..self.control };
+        let plain = crate::eval::ControlConfig { packet_inputs: 1, ack: false, ..untracked };
+        let mut out = vec![self.control];
+        for v in [untracked, plain] {
+            if !out.contains(&v) {
+                out.push(v);
+            }
+        }
+        out
     }
 }
 
@@ -730,6 +738,7 @@ fn close_loops(
                                 && c.summary.controller == controller.kind()
                                 && c.summary.packet_inputs == ccfg.packet_inputs
                                 && c.summary.ack == ccfg.ack
+                                && c.summary.tracking == ccfg.tracking
                         })
                     })
                     .flatten();

@@ -90,6 +90,7 @@ fn mean_score(sys: &[SystemResult], m: Method, k: ControllerKind, packet_inputs:
                 .find(|c| {
                     c.method == m && c.summary.controller == k && c.summary.packet_inputs == packet_inputs
                 })
+                // (the first such cell: the config's variant, run first)
                 .map(|c| rel(&c.summary))
         })
         .collect();
@@ -217,14 +218,14 @@ pub fn worth_using(units: &[UnitResult]) -> Vec<WorthRow> {
         for &id in &systems {
             // (label, scores over seeds, kbit)
             let mut options: std::collections::BTreeMap<String, (Vec<f64>, f64)> = Default::default();
-            let mut floor: std::collections::BTreeMap<usize, (Vec<f64>, f64)> = Default::default();
+            let mut floor: std::collections::BTreeMap<(usize, bool), (Vec<f64>, f64)> = Default::default();
             for u in units.iter().filter(|u| u.unit.snr_db == snr) {
                 let Some(s) = u.systems.iter().find(|s| s.system == id) else { continue };
                 for c in &s.control {
                     let eps = c.summary.uplink_packets.max(1) as f64 / 251.0;
                     let kbit = c.summary.uplink_bits as f64 / eps / 1e3;
                     if c.method == Method::Dmdc {
-                        let e = floor.entry(c.summary.packet_inputs).or_default();
+                        let e = floor.entry((c.summary.packet_inputs, c.summary.tracking)).or_default();
                         e.0.push(rel(&c.summary));
                         e.1 = kbit;
                     } else if matches!(
@@ -232,12 +233,13 @@ pub fn worth_using(units: &[UnitResult]) -> Vec<WorthRow> {
                         Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference
                     ) {
                         let label = format!(
-                            "d = {}, L5 = {}, {}, {}, M = {}",
+                            "d = {}, L5 = {}, {}, {}, M = {}{}",
                             u.unit.latent_dim,
                             u.unit.goal,
                             c.method.name(),
                             controller_name(c.summary.controller),
-                            c.summary.packet_inputs
+                            c.summary.packet_inputs,
+                            if c.summary.tracking { ", tracking" } else { "" }
                         );
                         let e = options.entry(label).or_default();
                         e.0.push(rel(&c.summary));

@@ -347,11 +347,11 @@ fn fig4(
 ) -> Result<String> {
     // Fig. 4: control scores, the config's packetised loop (the M = 1 variants are in the
     // report's tables).
-    let m_loop = report.config.control.packet_inputs;
+    let (m_loop, track) = (report.config.control.packet_inputs, report.config.control.tracking);
     let combos: Vec<_> = cell.systems[0]
         .control
         .iter()
-        .filter(|c| c.packet_inputs == m_loop)
+        .filter(|c| c.packet_inputs == m_loop && c.tracking == track)
         .map(|c| (c.method, c.controller))
         .collect();
     let mut series: Vec<(String, Vec<Option<f64>>)> = combos
@@ -363,7 +363,12 @@ fn fig4(
                 .map(|s| {
                     s.control
                         .iter()
-                        .find(|c| c.method == m && c.controller == k && c.packet_inputs == m_loop)
+                        .find(|c| {
+                            c.method == m
+                                && c.controller == k
+                                && c.packet_inputs == m_loop
+                                && c.tracking == track
+                        })
                         .map(|c| c.score.mean)
                 })
                 .collect();

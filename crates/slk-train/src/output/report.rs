@@ -97,6 +97,9 @@ pub struct ControlStat {
     /// Whether uplink packets carried the acknowledgement bit.
     #[serde(default)]
     pub ack: bool,
+    /// Whether the actuator tracked the plan.
+    #[serde(default)]
+    pub tracking: bool,
     /// Downlink bits per episode.
     #[serde(default)]
     pub downlink_bits_per_episode: Stat,
@@ -285,15 +288,15 @@ impl Report {
             s,
             "| SNR | d | L5 | method / controller | values per uplink packet | uplink kbit / episode | score | score per kbit | per kbit vs floor |\n|---|---|---|---|---|---|---|---|---|"
         );
-        let m_loop = self.config.control.packet_inputs;
+        let (m_loop, track) = (self.config.control.packet_inputs, self.config.control.tracking);
         let mean_of = |cell: &Cell, m: Method, k: ControllerKind| -> Option<(f64, f64, f64)> {
             let rows: Vec<&ControlStat> = cell
                 .systems
                 .iter()
                 .filter_map(|sys| {
-                    sys.control
-                        .iter()
-                        .find(|c| c.method == m && c.controller == k && c.packet_inputs == m_loop)
+                    sys.control.iter().find(|c| {
+                        c.method == m && c.controller == k && c.packet_inputs == m_loop && c.tracking == track
+                    })
                 })
                 .collect();
             if rows.len() != cell.systems.len() || rows.is_empty() {
@@ -349,7 +352,8 @@ impl Report {
         let mut snrs: Vec<f64> = self.cells.iter().map(|c| c.snr_db).collect();
         snrs.sort_by(f64::total_cmp);
         snrs.dedup();
-        let (m_in, ack) = (self.config.control.packet_inputs, self.config.control.ack);
+        let (m_in, ack, track) =
+            (self.config.control.packet_inputs, self.config.control.ack, self.config.control.tracking);
         for snr in snrs {
             let _ = writeln!(s, "### {snr} dB\n");
             let _ = write!(s, "| d | L5 | method |");
@@ -411,6 +415,7 @@ impl Report {
                                             && c.controller == k
                                             && c.packet_inputs == m_in
                                             && c.ack == ack
+                                            && c.tracking == track
                                     })
                                 };
                                 let (a, f) = (find(m, kind)?, find(Method::Dmdc, ControllerKind::DmdcMpc)?);
@@ -658,7 +663,12 @@ fn cell_control(cell: &Cell) -> String {
                 cs.method.name(),
                 controller_name(cs.controller),
                 cs.packet_inputs,
-                if cs.ack { ", ack" } else { "" },
+                match (cs.ack, cs.tracking) {
+                    (true, true) => ", ack, track",
+                    (true, false) => ", ack",
+                    (false, true) => ", track",
+                    (false, false) => "",
+                },
                 cs.score.md(3),
                 cs.reference.md(3),
                 kbit(&cs.uplink_bits_per_episode),
@@ -853,6 +863,7 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
                                 && c.summary.controller == c0.summary.controller
                                 && c.summary.packet_inputs == c0.summary.packet_inputs
                                 && c.summary.ack == c0.summary.ack
+                                && c.summary.tracking == c0.summary.tracking
                         })
                         .cloned()
                 };
@@ -870,6 +881,7 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
                     solver_failures: cells.iter().map(|c| c.summary.solver_failures).sum(),
                     packet_inputs: c0.summary.packet_inputs,
                     ack: c0.summary.ack,
+                    tracking: c0.summary.tracking,
                     downlink_bits_per_episode: stat_of(&cells, |c| {
                         Some(c.summary.downlink_bits as f64 / eps)
                     }),
