@@ -47,6 +47,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("stage terminal, N = 30", ControlConfig { terminal: TerminalCost::Stage, horizon: 30, ..base }),
         ("stage terminal, N = 50", ControlConfig { terminal: TerminalCost::Stage, horizon: 50, ..base }),
         ("encoder weight", ControlConfig { latent_weight: LatentWeight::Encoder, ..base }),
+        ("position weight 3, data weights", ControlConfig { q_x: [3.0, 1.0, 10.0, 1.0], ..base }),
+        ("position weight 10, data weights", ControlConfig { q_x: [10.0, 1.0, 10.0, 1.0], ..base }),
+        ("data weights, r = 0.001", ControlConfig { r: 0.001, ..base }),
+        ("data weights, N = 50", ControlConfig { horizon: 50, ..base }),
     ];
     let link = LinkParams::with_snr_db(15.0);
     print!("| variant |");
