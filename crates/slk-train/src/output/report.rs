@@ -532,6 +532,7 @@ impl Report {
             s += &e.markdown();
         }
         s += &self.goal_side_by_side();
+        s += &self.latent_mpc_against_decoded();
         let _ = writeln!(s, "\n## Interpretations of the paper (docs/protocol.md)\n");
         for i in &self.interpretations {
             let _ = writeln!(s, "- {i}");
@@ -788,6 +789,55 @@ impl Report {
                 }
                 let _ = writeln!(s);
             }
+        }
+        s
+    }
+}
+
+impl Report {
+    /// The proposed models' latent MPC beside the decoded-state LQR on the same models, with
+    /// the latent MPC's local loop on the true plant: where the MPC misses and why.
+    fn latent_mpc_against_decoded(&self) -> String {
+        let mut s = String::new();
+        let ctl = &self.config.control;
+        let _ = writeln!(
+            s,
+            "\n## Latent MPC against the decoded LQR on the same models\n\nThe proposed method, the config's loop (M = {}, ack {}, tracking {}); per system the latent MPC's score / the decoded LQR's (fractions of the reference) / the latent MPC's local loop on the true plant ρ(A_d + B_d K_x) (the physical check; < 1 stable, near 1 slow: the cart drifts to its band too late for the score window). A cell where the MPC scores under 0.90 while the decoded LQR holds is marked ✗ (docs/control.md explains the measured causes).\n",
+            ctl.packet_inputs, ctl.ack, ctl.tracking
+        );
+        let systems: Vec<u8> =
+            self.cells.first().map(|c| c.systems.iter().map(|s| s.system).collect()).unwrap_or_default();
+        let _ = write!(s, "| d | SNR | L5 |");
+        for id in &systems {
+            let _ = write!(s, " system {id} |");
+        }
+        let _ = writeln!(s, "\n|---|---|---|{}", "---|".repeat(systems.len()));
+        for cell in &self.cells {
+            let _ = write!(s, "| {} | {} dB | {} |", cell.latent_dim, cell.snr_db, cell.goal);
+            for sys in &cell.systems {
+                let rel = |k: ControllerKind| {
+                    sys.control
+                        .iter()
+                        .find(|c| {
+                            c.method == Method::Proposed
+                                && c.controller == k
+                                && c.packet_inputs == ctl.packet_inputs
+                                && c.ack == ctl.ack
+                                && c.tracking == ctl.tracking
+                        })
+                        .map(|c| if c.reference.mean > 0.0 { c.score.mean / c.reference.mean } else { 0.0 })
+                };
+                let rho = sys
+                    .physics
+                    .iter()
+                    .find(|p| p.method == Method::Proposed)
+                    .map(|p| p.latent_mpc_radius.mean);
+                let (m, l) = (rel(ControllerKind::LatentMpc), rel(ControllerKind::DecodedLqr));
+                let f = |v: Option<f64>| v.map_or("—".into(), |v| format!("{v:.2}"));
+                let miss = matches!((m, l), (Some(m), Some(l)) if m < 0.9 && l >= 0.95);
+                let _ = write!(s, " {} / {} / {}{} |", f(m), f(l), f(rho), if miss { " ✗" } else { "" });
+            }
+            let _ = writeln!(s);
         }
         s
     }
