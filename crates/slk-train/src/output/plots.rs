@@ -383,8 +383,11 @@ fn fig4(
     grouped_bars(
         &dir.join(&name),
         &format!(
-            "Fig. 4: closed-loop score, d = {}, {} dB, L5 = {}, M = {m_loop}",
-            cell.latent_dim, cell.snr_db, cell.goal
+            "Fig. 4: closed-loop score, d = {}, {} dB, L5 = {}, M = {m_loop}{}",
+            cell.latent_dim,
+            cell.snr_db,
+            cell.goal,
+            if track { ", tracking" } else { "" }
         ),
         "score (fraction of the window near the target)",
         groups,
