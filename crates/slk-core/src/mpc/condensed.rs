@@ -244,8 +244,10 @@ impl FastPath {
     /// `U = U* + M_{:,A} μ` with `M_AA μ = b_A − U*_A`, and by convexity it is the QP's solution
     /// when every free input is within its bound and every held one's gradient `μ_i` pushes
     /// outwards. The first set is `guess` (the previous step's bound inputs, shifted by one
-    /// period) with every input the unconstrained optimum puts outside its bound. None after
-    /// `max_rounds` rounds, or a set seen before, without a certificate.
+    /// period) with every input the unconstrained optimum puts outside its bound; when that
+    /// search ends (`max_rounds` rounds, a set seen before, or its work budget) without a
+    /// certificate, a second starts from the bound inputs of a few sweeps of dual coordinate
+    /// ascent. None when neither certifies.
     pub(super) fn solve_box(
         &self,
         u: &mut [f64],
@@ -254,7 +256,6 @@ impl FastPath {
         guess: &[(usize, f64)],
     ) -> Option<Shortcut> {
         let nu = u.len();
-        let slack = u_max * 1e-12;
         if u.iter().all(|v| v.abs() <= u_max) {
             return Some(Shortcut::Unconstrained);
         }
@@ -268,19 +269,52 @@ impl FastPath {
                 }
             }
         }
-        held.sort_unstable_by_key(|&(i, _)| i);
         let unconstrained = u.to_vec();
+        if self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK) {
+            return Some(Shortcut::ActiveSet);
+        }
+        if max_rounds == 0 {
+            return None;
+        }
+        let held = self.dual_guess(&unconstrained, u_max, DUAL_SWEEPS);
+        u.copy_from_slice(&unconstrained);
+        self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK).then_some(Shortcut::ActiveSet)
+    }
+
+    /// The active-set search from `held`; true (and `u` the solution) on a certificate. It
+    /// stops after `max_rounds` rounds, at a set seen before, or once its factorisations and
+    /// products have cost `work` multiply-adds.
+    fn search(
+        &self,
+        u: &mut [f64],
+        unconstrained: &[f64],
+        u_max: f64,
+        max_rounds: usize,
+        mut held: Vec<(usize, f64)>,
+        work: usize,
+    ) -> bool {
+        let mut spent = 0usize;
+        let nu = u.len();
+        let slack = u_max * 1e-12;
+        held.sort_unstable_by_key(|&(i, _)| i);
         let mut seen = vec![fingerprint(&held)];
         let mut mu = Vec::with_capacity(nu);
         let mut sub = Vec::with_capacity(nu * nu);
         for _ in 0..max_rounds {
+            if held.is_empty() {
+                return false;
+            }
             let k = held.len();
+            spent = spent.saturating_add(k * k * k / 6 + k * k + nu * k);
+            if spent > work {
+                return false;
+            }
             // M_AA μ = b_A − U*_A.
             sub.clear();
             for &(i, _) in &held {
                 sub.extend(held.iter().map(|&(j, _)| self.m[i * nu + j]));
             }
-            let l = cholesky(&sub, k)?;
+            let Some(l) = cholesky(&sub, k) else { return false };
             mu.clear();
             mu.extend(held.iter().map(|&(i, s)| s * u_max - unconstrained[i]));
             cholesky_solve(&l, k, &mut mu, 1);
@@ -301,7 +335,7 @@ impl FastPath {
                 for &(i, s) in &held {
                     u[i] = s * u_max;
                 }
-                return Some(Shortcut::ActiveSet);
+                return true;
             }
             // Free every held input whose gradient points into the box, hold every free one
             // outside its bound (the primal–dual active-set rule); stop when a set repeats.
@@ -310,14 +344,61 @@ impl FastPath {
             held.extend(outside);
             held.sort_unstable_by_key(|&(i, _)| i);
             let print = fingerprint(&held);
-            if held.is_empty() || seen.contains(&print) {
-                return None;
+            if seen.contains(&print) {
+                return false;
             }
             seen.push(print);
         }
-        None
+        false
+    }
+
+    /// The inputs on their bounds after `sweeps` sweeps of dual coordinate ascent (Hildreth's
+    /// method) from the unconstrained optimum: `U = U* − M ν`, each ν_i in turn set to the
+    /// value that puts U_i on its bound with the sign of a multiplier (ν_i > 0: upper), or 0.
+    fn dual_guess(&self, unconstrained: &[f64], u_max: f64, sweeps: usize) -> Vec<(usize, f64)> {
+        let nu = unconstrained.len();
+        let mut u = unconstrained.to_vec();
+        let mut nu_ = vec![0.0; nu];
+        for _ in 0..sweeps {
+            let mut change = 0.0f64;
+            for i in 0..nu {
+                let mii = self.m[i * nu + i];
+                if mii.is_nan() || mii <= 0.0 {
+                    continue;
+                }
+                let (up, lo) = (nu_[i] + (u[i] - u_max) / mii, nu_[i] + (u[i] + u_max) / mii);
+                let new = if up > 0.0 {
+                    up
+                } else if lo < 0.0 {
+                    lo
+                } else {
+                    0.0
+                };
+                let delta = new - nu_[i];
+                if delta != 0.0 {
+                    for (r, ur) in u.iter_mut().enumerate() {
+                        *ur -= self.m[r * nu + i] * delta;
+                    }
+                    nu_[i] = new;
+                    change = change.max((delta * mii).abs());
+                }
+            }
+            if change <= u_max * 1e-9 {
+                break;
+            }
+        }
+        nu_.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(i, v)| (i, v.signum())).collect()
     }
 }
+
+/// Sweeps of dual coordinate ascent behind the fast path's second start.
+const DUAL_SWEEPS: usize = 50;
+
+/// Work (multiply-adds) each active-set search may spend: twenty rounds of twenty held inputs,
+/// about the cost of a few interior-point iterations at d = 4, N = 20; at N = 50, where a round
+/// factors up to 50 held inputs, a search gives up after two or three rounds (measured: without
+/// the budget the searches cost more at N = 50 than the solves they save).
+const SEARCH_WORK: usize = 20 * (20 * 20 * 20 / 6 + 20 * 20 + 20 * 20);
 
 /// A hash of a set of held inputs and their signs (FNV-1a), to notice a search that cycles.
 fn fingerprint(held: &[(usize, f64)]) -> u64 {
