@@ -642,11 +642,11 @@ fn cell_control(cell: &Cell) -> String {
     let _ = writeln!(s, "\n### Closed-loop score (Fig. 4), reference score and score per uplink kbit\n");
     let _ = writeln!(
         s,
-        "M is the planned inputs per downlink packet (1: the actuator holds on a loss), ack the uplink acknowledgement bit; the loop error is the controller's own prediction 10 / 20 steps ahead along the episodes (% of the state range).\n"
+        "M is the planned inputs per downlink packet (1: the actuator holds on a loss), ack the uplink acknowledgement bit, track the plant-side tracking of the plan (docs/control.md#tracking); the loop error is the controller's own prediction 10 / 20 steps ahead along the episodes (% of the state range).\n"
     );
     let _ = writeln!(
         s,
-        "| system | method | controller | M, ack | score | reference | uplink kbit / episode | downlink kbit / episode | score per uplink kbit | loop error 10 / 20 | solver fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|"
+        "| system | method | controller | M, ack, track | score | reference | uplink kbit / episode | downlink kbit / episode | score per uplink kbit | loop error 10 / 20 | solver fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for sys in &cell.systems {
         for cs in &sys.control {
