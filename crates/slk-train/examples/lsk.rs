@@ -1,15 +1,26 @@
-//! Phase 2 on the paper's systems 2–5: the reference DSK model (system 1, 100 trajectories)
-//! adapted per system with LSK on 10 % of the data (7 training + 2 validation trajectories),
-//! beside the unadapted reference model, an individual DSK model trained on 100 % of the
-//! system's data (baseline 1 without its logic loss), and the persistence and DMDc floors.
-//! Every method is scored on the same 15 test trajectories of each system.
+//! Phase 2 on the paper's systems 2–5 beside both baselines, on a perfect link: the reference
+//! DSK model (system 1, 100 trajectories) adapted per system with LSK on 10 % of the data (the
+//! first 7 training and 2 validation trajectories), the individual DSK model trained on 100 % of
+//! the system's data (baseline 1), the shared model on the pooled data of systems 1–5
+//! (baseline 2), and the persistence and DMDc floors. Every method is scored on the same 15 test
+//! trajectories of each system (one-step NRMSE, %).
 //!
-//! `cargo run --release -p slk-train --example lsk [-- --seed 0 --d 2 --per-system]`
-//! (`--per-system` refits the normalisation on each system's 10 %; default: the reference's)
+//! `cargo run --release -p slk-train --example lsk [-- --seed 0 --d 2 --preset paper
+//! --logic 0 --reference-norm --out DIR]`
+//!
+//! `--preset paper` trains with the paper's preset (default the converged one); `--logic W`
+//! sets the phase-2 logic weight (default 0.1; the PyTorch side-by-side uses 0, as its script
+//! has no logic loss), and the individual baseline carries the same weight; `--reference-norm`
+//! keeps the reference's normalisation in phase 2 (default: refitted per system); `--out DIR`
+//! writes each system's data set as `DIR/sys<k>_seed<seed>.json`, which
+//! `scripts/pytorch_check/pipeline.py` trains on.
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
+use slk_train::config::{Config, Preset};
 use slk_train::eval::NrmseTable;
-use slk_train::train::{DskConfig, LskConfig, train_dsk, train_lsk};
+use slk_train::train::{
+    DskConfig, LskConfig, Normalisation, train_dsk, train_individual, train_lsk, train_shared,
+};
 
 fn main() {
     if let Err(e) = run() {
@@ -19,55 +30,73 @@ fn main() {
 }
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
-    let (mut seed, mut d) = (0u64, 2usize);
-    let mut normalisation = slk_train::train::Normalisation::Reference;
+    let (mut seed, mut d, mut preset, mut logic) = (0u64, 2usize, Preset::Converged, 0.1f64);
+    let mut normalisation = Normalisation::PerSystem;
+    let mut out = None::<std::path::PathBuf>;
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
         match flag.as_str() {
             "--seed" => seed = value()?.parse()?,
             "--d" => d = value()?.parse()?,
-            "--per-system" => normalisation = slk_train::train::Normalisation::PerSystem,
+            "--preset" => {
+                preset = match value()?.as_str() {
+                    "paper" => Preset::Paper,
+                    "converged" => Preset::Converged,
+                    other => return Err(format!("unknown preset `{other}`").into()),
+                }
+            }
+            "--logic" => logic = value()?.parse()?,
+            "--reference-norm" => normalisation = Normalisation::Reference,
+            "--out" => out = Some(value()?.into()),
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
-    let reference = Dataset::generate(&Scenario::paper(1)?, &DatasetConfig::default(), seed)?;
-    let dsk = train_dsk(&DskConfig { latent_dim: d, seed, ..Default::default() }, &reference)?;
+    let base = Config::preset(preset);
+    let dsk_cfg = DskConfig { latent_dim: d, seed, ..base.dsk };
+    let lsk_cfg = LskConfig { seed, normalisation, logic_weight: logic, ..base.lsk };
+    let data: Vec<Dataset> = (1..=5u8)
+        .map(|id| Dataset::generate(&Scenario::paper(id)?, &DatasetConfig::default(), seed))
+        .collect::<Result<_, _>>()?;
+    if let Some(dir) = &out {
+        std::fs::create_dir_all(dir)?;
+        for (k, set) in data.iter().enumerate() {
+            set.save(&dir.join(format!("sys{}_seed{seed}.json", k + 1)))?;
+        }
+    }
+    let dsk = train_dsk(&dsk_cfg, &data[0])?;
+    let shared = train_shared(&dsk_cfg, &data)?;
     println!(
-        "d = {d}, seed {seed}, normalisation {normalisation:?}; one-step NRMSE on each system's 15 test trajectories\n"
+        "d = {d}, seed {seed}, preset {}, logic weight {logic}, normalisation {normalisation:?}; \
+         one-step NRMSE (%) on each system's 15 test trajectories\n",
+        preset.name()
     );
     println!(
-        "| system | persistence | DMDc (100 %) | reference DSK, unadapted | LSK (10 %) | individual DSK (100 %) | LSK rule ρ̃ on test (mean) |"
+        "| system | persistence | DMDc (100 %) | reference, unadapted | proposed (LSK, 10 %) | individual (100 %) | shared |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for id in 2..=5u8 {
-        let full = Dataset::generate(&Scenario::paper(id)?, &DatasetConfig::default(), seed)?;
-        let small = Dataset {
-            train: full.train[..7].to_vec(),
-            validation: full.validation[..2].to_vec(),
-            test: full.test.clone(),
-            ..full.clone()
-        };
+    for (k, full) in data.iter().enumerate() {
         let mut table = NrmseTable::floors(&full.train, &full.test, &[1])?;
         table.add_model("reference", &dsk.model, &full.test);
-        let lsk = train_lsk(&dsk, &small, &LskConfig { seed, normalisation, ..Default::default() })?;
-        table.add_model("LSK", &lsk.model, &full.test);
-        let individual = train_dsk(&DskConfig { latent_dim: d, seed, ..Default::default() }, &full)?;
-        table.add_model("individual", &individual.model, &full.test);
-        let rho = match &lsk.rule {
-            Some(rule) => {
-                let r: Result<Vec<f64>, _> = full
-                    .test
-                    .iter()
-                    .map(|t| slk_train::train::rule_robustness(&lsk.model, rule, t))
-                    .collect();
-                let r = r?;
-                format!("{:.4} ({})", r.iter().sum::<f64>() / r.len() as f64, rule.text)
-            }
-            None => "no rule".into(),
+        if k == 0 {
+            table.add_model("proposed", &dsk.model, &full.test);
+        } else {
+            let small = Dataset {
+                train: full.train[..7].to_vec(),
+                validation: full.validation[..2].to_vec(),
+                ..full.clone()
+            };
+            table.add_model("proposed", &train_lsk(&dsk, &small, &lsk_cfg)?.model, &full.test);
+        }
+        let individual = if logic > 0.0 {
+            train_individual(&dsk_cfg, &lsk_cfg, full)?.0
+        } else {
+            train_dsk(&dsk_cfg, full)?
         };
-        let v: Vec<String> = table.rows.iter().map(|r| format!("{:.3} %", r.values[0])).collect();
-        println!("| {id} | {} | {} | {} | {} | {} | {rho} |", v[0], v[1], v[2], v[3], v[4]);
+        table.add_model("individual", &individual.model, &full.test);
+        table.add_model("shared", &shared.model, &full.test);
+        let v: Vec<String> = table.rows.iter().map(|r| format!("{:.3}", r.values[0])).collect();
+        println!("| {} | {} |", k + 1, v.join(" | "));
     }
     Ok(())
 }

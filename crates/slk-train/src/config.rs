@@ -477,10 +477,16 @@ mod tests {
         assert_eq!(p.dsk.schedule, crate::optim::Schedule::Constant);
         assert_eq!(p.dsk.min_delta, 0.0);
         assert!(!p.dsk.koopman_refit && !p.lsk.koopman_refit);
+        use crate::model::StateScale;
+        assert_eq!((p.dsk.state_scale, p.lsk.state_scale), (StateScale::PerState, StateScale::PerState));
         let q = Config::from_toml("preset = \"paper\"\n[dsk]\nmax_epochs = 7", "p").unwrap();
         assert_eq!((q.dsk.max_epochs, q.dsk.patience, q.lsk.max_epochs), (7, 10, 50));
         let c = Config::default();
         assert!(c.dsk.max_epochs > 50 && c.lsk.max_epochs > 50);
+        assert_eq!((c.dsk.state_scale, c.lsk.state_scale), (StateScale::Auto, StateScale::Auto));
+        assert_eq!(StateScale::Auto.resolve(0.0), StateScale::Common);
+        assert_eq!(StateScale::Auto.resolve(10.0), StateScale::PerState);
+        assert_eq!(StateScale::Common.resolve(10.0), StateScale::Common);
         assert!(Config::from_toml("preset = \"fast\"", "p").unwrap_err().to_string().contains("preset"));
     }
 

@@ -77,10 +77,14 @@ fn per_system_normalisation_is_refitted_and_stored() {
         ..Default::default()
     };
     let out = train_lsk(&dsk, &target, &cfg).unwrap();
-    let refit = slk_train::model::Normaliser::fit(&target.train).unwrap();
+    let refit = slk_train::model::Normaliser::fit(&target.train, cfg.state_scale).unwrap();
     assert_eq!(
         out.model.section(Section::XMean),
         refit.x_mean.iter().map(|&v| v as f32).collect::<Vec<_>>().as_slice()
+    );
+    assert_eq!(
+        out.model.section(Section::XStd),
+        refit.x_std.iter().map(|&v| v as f32).collect::<Vec<_>>().as_slice()
     );
     assert_ne!(out.model.section(Section::XMean), dsk.model.section(Section::XMean));
     let kept = train_lsk(

@@ -367,6 +367,11 @@ impl Mpc {
         Ok(mpc)
     }
 
+    /// The settings this controller was built with.
+    pub fn config(&self) -> &MpcConfig {
+        &self.cfg
+    }
+
     /// The latent weight Q_z in use (d × d).
     pub fn weight(&self) -> &[f64] {
         &self.q_z

@@ -252,6 +252,10 @@ pub struct ControlSummary {
     pub loop_prediction_error: [Option<f64>; 2],
     /// Controller solves that fell back to the previous input.
     pub solver_failures: u64,
+    /// Whether the latent MPC planned with the stage weight as its terminal weight because
+    /// the model has no stabilising Riccati solution (asked for the Riccati terminal weight).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub terminal_fallback: bool,
     /// MPC steps the exact fast path served without an interior-point solve.
     #[serde(default)]
     pub mpc_fast_steps: u64,
@@ -472,7 +476,25 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 }
 
 /// The latent MPC of `model` towards `x_star` with the weight `cfg.latent_weight` asks for.
+/// A model without a stabilising Riccati solution (a learned pair that cannot be stabilised)
+/// gets the stage weight as its terminal weight instead of an error; `Mpc::config` tells.
 pub fn latent_mpc(model: &Model, x_star: &State, cfg: &ControlConfig, mpc_cfg: MpcConfig) -> Result<Mpc> {
+    let riccati = mpc_cfg.terminal == slk_core::mpc::Terminal::Riccati;
+    match latent_mpc_as_asked(model, x_star, cfg, mpc_cfg.clone()) {
+        Err(Error::Mpc(slk_core::mpc::MpcError::InvalidConfig { field: "terminal", .. })) if riccati => {
+            let stage = MpcConfig { terminal: slk_core::mpc::Terminal::Stage, ..mpc_cfg };
+            latent_mpc_as_asked(model, x_star, cfg, stage)
+        }
+        built => built,
+    }
+}
+
+fn latent_mpc_as_asked(
+    model: &Model,
+    x_star: &State,
+    cfg: &ControlConfig,
+    mpc_cfg: MpcConfig,
+) -> Result<Mpc> {
     match cfg.latent_weight {
         LatentWeight::Decoder => Ok(Mpc::for_model(model, &x_star.map(|v| v as f32), &cfg.q_x, mpc_cfg)?),
         LatentWeight::Encoder => {
@@ -528,8 +550,9 @@ pub fn run_control_recorded(
         },
         ..Default::default()
     };
+    let asked_terminal = mpc_cfg.terminal;
     let mut mpc = match controller {
-        Controller::LatentMpc(m) => Some(latent_mpc(m, &xs, cfg, mpc_cfg)?),
+        Controller::LatentMpc(m) => Some(latent_mpc(m, &xs, cfg, mpc_cfg.clone())?),
         Controller::DmdcMpc(m) => {
             let a: Vec<f64> = m.a.iter().flatten().copied().collect();
             let q: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { cfg.q_x[k / 5] } else { 0.0 }).collect();
@@ -556,6 +579,7 @@ pub fn run_control_recorded(
         tracking: cfg.tracking,
         loop_prediction_error: [None, None],
         solver_failures: 0,
+        terminal_fallback: mpc.as_ref().is_some_and(|m| m.config().terminal != asked_terminal),
         mpc_fast_steps: 0,
         mpc_steps: 0,
         episode: None,

@@ -331,6 +331,34 @@ pub fn phase1_loss<T: Real>(
     LossVars { total, l1, l2, l3 }
 }
 
+/// How the states are scaled before training (docs/method.md#state-scale).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum StateScale {
+    /// [`StateScale::Common`] for a fit without the goal-oriented loss (L5 = 0: the
+    /// prediction task), [`StateScale::PerState`] with it (L5 > 0: the control task); the
+    /// default, measured (docs/method.md#state-scale).
+    #[default]
+    Auto,
+    /// One scale for all four states, the root of their mean variance: the losses weigh the
+    /// states as the NRMSE does (cart position and speed first).
+    Common,
+    /// Each state by its own standard deviation (a z-score; the paper's preset): the pole's
+    /// angle weighs as much as the cart's position.
+    PerState,
+}
+
+impl StateScale {
+    /// The scale a fit with goal-loss weight `goal` uses ([`StateScale::Auto`] resolved).
+    pub fn resolve(self, goal: f64) -> StateScale {
+        match self {
+            StateScale::Auto if goal > 0.0 => StateScale::PerState,
+            StateScale::Auto => StateScale::Common,
+            s => s,
+        }
+    }
+}
+
 /// Normalisation stored with the model: `x_n = (x − mean) / std`, `u_n = u / u_scale`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normaliser {

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Stream};
 
 use crate::error::{Error, Result};
-use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore};
+use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore, StateScale};
 use crate::optim::{Adam, AdamConfig, Schedule};
 use crate::train::fit::{EpochLog, EpochScratch, Fitted, Net, epoch, fit};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
@@ -39,6 +39,9 @@ pub struct DskConfig {
     /// After the fit, replace the latent pair by the least-squares pair over the trained
     /// encoder's coordinates of the training data (default true; paper false).
     pub koopman_refit: bool,
+    /// How the states are scaled (default by the task: one common scale without L5, each its
+    /// own with it; paper each its own).
+    pub state_scale: StateScale,
     /// Seed of initialisation and shuffling (default 0).
     pub seed: u64,
     /// Phase-1 fits from different initialisations; the experiment keeps the one whose latent
@@ -63,6 +66,7 @@ impl Default for DskConfig {
             min_delta: b.min_delta,
             schedule: b.schedule,
             koopman_refit: b.koopman_refit,
+            state_scale: b.state_scale,
             seed: 0,
             restarts: 3,
         }
@@ -227,7 +231,7 @@ fn train(
     restart: u8,
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     cfg.validate()?;
-    let norm = Normaliser::fit(&data.train)?;
+    let norm = Normaliser::fit(&data.train, cfg.state_scale.resolve(cfg.weights.goal))?;
     let train = Windows::new(&data.train, &norm, cfg.horizon);
     let val = Windows::new(&data.validation, &norm, cfg.horizon);
     if train.is_empty() {

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::{LossWeights, LskIds, NetDims, NetIds, NetVars, Normaliser, ParamStore, phase1_loss};
+use crate::model::{
+    LossWeights, LskIds, NetDims, NetIds, NetVars, Normaliser, ParamStore, StateScale, phase1_loss,
+};
 use crate::optim::{Adam, AdamConfig, Decision, Plateau, Schedule};
 use crate::train::{LogicLoss, Windows};
 
@@ -87,24 +89,29 @@ pub(crate) struct Budget {
     pub min_delta: f64,
     pub schedule: Schedule,
     pub koopman_refit: bool,
+    pub state_scale: StateScale,
 }
 
 impl Budget {
-    /// The default: until the validation loss has plateaued, then the least-squares refit.
+    /// The default: until the validation loss has plateaued, then the least-squares refit;
+    /// the state scale by the fit's task ([`StateScale::Auto`]).
     pub const CONVERGED: Budget = Budget {
         max_epochs: 400,
         patience: 20,
         min_delta: 1e-3,
         schedule: Schedule::PLATEAU,
         koopman_refit: true,
+        state_scale: StateScale::Auto,
     };
-    /// The paper's literal training: 50 epochs, patience 10, constant learning rate, no refit.
+    /// The paper's literal training: 50 epochs, patience 10, constant learning rate, no refit,
+    /// each state scaled by its own standard deviation.
     pub const PAPER: Budget = Budget {
         max_epochs: 50,
         patience: 10,
         min_delta: 0.0,
         schedule: Schedule::Constant,
         koopman_refit: false,
+        state_scale: StateScale::PerState,
     };
 }
 
@@ -126,6 +133,7 @@ macro_rules! fit_fields {
                     min_delta: b.min_delta,
                     schedule: b.schedule,
                     koopman_refit: b.koopman_refit,
+                    state_scale: b.state_scale,
                     ..self
                 }
             }

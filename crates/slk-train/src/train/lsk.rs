@@ -15,7 +15,9 @@ use slk_stl::{Formula, Params, Ties, Trace};
 
 use crate::autodiff::{Real, Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::{LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, encode, koopman_step};
+use crate::model::{
+    LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, StateScale, encode, koopman_step,
+};
 use crate::optim::{AdamConfig, Schedule};
 use crate::train::fit::{EpochLog, Fitted, Net, fit};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
@@ -41,8 +43,9 @@ pub enum Normalisation {
     /// The reference system's, as phase 1 fitted them.
     Reference,
     /// Refitted on the target system's training data and stored in its model (default;
-    /// measured at d = 4, 15 dB: one-step NRMSE 0.37–0.40 % on systems 2–5 against 1.0–2.2 %
-    /// with the reference's; at d = 2 the reference's predicts better, 1.4–2.4 % against 6 %).
+    /// measured on the default grid, 15 dB, L5 = 0, systems 2–5, one-step NRMSE: d = 4
+    /// 0.49–0.54 % against 0.98–2.44 % with the reference's, d = 2 1.05–1.84 % against
+    /// 1.82–2.89 %).
     #[default]
     PerSystem,
 }
@@ -86,6 +89,9 @@ pub struct LskConfig {
     pub seed: u64,
     /// Normalisation statistics (default refitted per system).
     pub normalisation: Normalisation,
+    /// How the per-system reading scales the target's states (default by the task, as in
+    /// phase 1; paper each its own; the reference reading keeps phase 1's).
+    pub state_scale: StateScale,
 }
 
 impl Default for LskConfig {
@@ -108,6 +114,7 @@ impl Default for LskConfig {
             koopman_refit: b.koopman_refit,
             seed: 0,
             normalisation: Normalisation::PerSystem,
+            state_scale: b.state_scale,
         }
     }
 }
@@ -407,7 +414,7 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
     let dims = dsk.dims;
     let norm = match cfg.normalisation {
         Normalisation::Reference => dsk.norm.clone(),
-        Normalisation::PerSystem => Normaliser::fit(&data.train)?,
+        Normalisation::PerSystem => Normaliser::fit(&data.train, cfg.state_scale.resolve(cfg.weights.goal))?,
     };
     let mut store = dsk.store.clone();
     let ids = dsk.ids;
@@ -482,7 +489,7 @@ mod tests {
             1,
         )
         .unwrap();
-        let norm = Normaliser::fit(&data.train).unwrap();
+        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
         let tr = normalise(&Received::complete(&data.train[0]), &norm);
         let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
         let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(5));

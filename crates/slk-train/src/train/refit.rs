@@ -94,7 +94,7 @@ mod tests {
             3,
         )
         .unwrap();
-        let norm = Normaliser::fit(&data.train).unwrap();
+        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
         let dims = NetDims { p: 4, q: 1, d: 3, h1: 8 };
         for with_lsk in [false, true] {
             let (mut store, ids) = NetIds::init(dims, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));

@@ -6,12 +6,13 @@ use slk_sim::Trajectory;
 use crate::autodiff::Real;
 use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::Normaliser;
+use crate::model::{Normaliser, StateScale};
 
 impl Normaliser {
-    /// z-score statistics of the states and the scale (standard deviation) of the inputs over
+    /// State means and scales (each state's standard deviation, or one common scale, as
+    /// `scale` says; `Auto` is taken as common) and the input scale (standard deviation) over
     /// `trajs`; a zero spread becomes 1.
-    pub fn fit(trajs: &[Trajectory]) -> Result<Normaliser> {
+    pub fn fit(trajs: &[Trajectory], scale: StateScale) -> Result<Normaliser> {
         let n: usize = trajs.iter().map(|t| t.states.len()).sum();
         let m: usize = trajs.iter().map(|t| t.inputs.len()).sum();
         if n == 0 || m == 0 {
@@ -33,11 +34,11 @@ impl Normaliser {
         let u_var: f64 =
             trajs.iter().flat_map(|t| &t.inputs).map(|u| (u - u_mean).powi(2)).sum::<f64>() / m as f64;
         let spread = |v: f64| if v > 0.0 && v.is_finite() { v.sqrt() } else { 1.0 };
-        Ok(Normaliser {
-            x_mean: mean.to_vec(),
-            x_std: var.iter().map(|&v| spread(v)).collect(),
-            u_scale: vec![spread(u_var)],
-        })
+        let x_std = match scale {
+            StateScale::PerState => var.iter().map(|&v| spread(v)).collect(),
+            StateScale::Common | StateScale::Auto => vec![spread(var.iter().sum::<f64>() / 4.0); 4],
+        };
+        Ok(Normaliser { x_mean: mean.to_vec(), x_std, u_scale: vec![spread(u_var)] })
     }
 }
 
