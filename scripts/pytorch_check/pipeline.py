@@ -20,7 +20,8 @@ not written here: run slk with `--logic 0` beside it. Presets:
   own standard deviation;
 - `converged`: 400 epochs, patience 20 on a 0.1 % relative improvement, the learning rate
   halved after 5 flat epochs down to 1e-5, one common state scale (the root of the states'
-  mean variance), and the Koopman refit after the fit (ridge least squares of z_{k+1} on
+  mean variance) for d < 4 and each state's own for d = 4 (slk's `auto` without L5), and the
+  Koopman refit after the fit (ridge least squares of z_{k+1} on
   (z_k, u_k) over the training transitions, as D_A, D_B in phase 1 and as L_A, L_B in phase 2).
 PyTorch's own, not slk's: layer initialisation (nn.Linear defaults; D_A, D_B as nn.Linear's),
 the shuffling, float32 kernels.
@@ -48,7 +49,8 @@ def load(path):
 
 
 class Norm:
-    def __init__(self, train, common):
+    def __init__(self, train, common, d):
+        common = d < 4 if common == "auto" else common
         x = np.concatenate(train[0])
         self.mean = x.mean(0)
         var = x.var(0)
@@ -101,7 +103,8 @@ class Net(nn.Module):
 
 PRESETS = {
     "paper": dict(epochs=50, patience=10, min_delta=0.0, plateau=False, refit=False, common=False),
-    "converged": dict(epochs=400, patience=20, min_delta=1e-3, plateau=True, refit=True, common=True),
+    # "auto": one common scale when the latent is narrower than the state (d < 4), else per-state
+    "converged": dict(epochs=400, patience=20, min_delta=1e-3, plateau=True, refit=True, common="auto"),
 }
 
 
@@ -176,7 +179,7 @@ def nrmse(net, norm, test):
 def phase1(d, seed, preset, train, val, test):
     """The fit, and the test NRMSE of its test split before the refit (None without one)."""
     torch.manual_seed(seed)
-    norm = Norm(train, PRESETS[preset]["common"])
+    norm = Norm(train, PRESETS[preset]["common"], d)
     net = Net(d)
     fit(net, norm.pairs(train), norm.pairs(val), preset, seed)
     before = None
@@ -217,7 +220,7 @@ def main():
             net = Net(d)
             net.load_state_dict(ref.state_dict())
             net.adapt()
-            norm = Norm(small["train"], PRESETS[preset]["common"])
+            norm = Norm(small["train"], PRESETS[preset]["common"], d)
             fit(net, norm.pairs(small["train"]), norm.pairs(small["validation"]), preset, seed + 2)
             if PRESETS[preset]["refit"]:
                 proposed_before = nrmse(net, norm, s["test"])

@@ -6,12 +6,13 @@
 //! trajectories of each system (one-step NRMSE, %).
 //!
 //! `cargo run --release -p slk-train --example lsk [-- --seed 0 --d 2 --preset paper
-//! --logic 0 --reference-norm --out DIR]`
+//! --logic 0 --reference-norm --no-refit --out DIR]`
 //!
 //! `--preset paper` trains with the paper's preset (default the converged one); `--logic W`
 //! sets the phase-2 logic weight (default 0.1; the PyTorch side-by-side uses 0, as its script
 //! has no logic loss), and the individual baseline carries the same weight; `--reference-norm`
-//! keeps the reference's normalisation in phase 2 (default: refitted per system); `--out DIR`
+//! keeps the reference's normalisation in phase 2 (default: refitted per system);
+//! `--no-refit` leaves the Koopman refit out of every fit; `--out DIR`
 //! writes each system's data set as `DIR/sys<k>_seed<seed>.json`, which
 //! `scripts/pytorch_check/pipeline.py` trains on.
 
@@ -33,6 +34,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let (mut seed, mut d, mut preset, mut logic) = (0u64, 2usize, Preset::Converged, 0.1f64);
     let mut normalisation = Normalisation::PerSystem;
     let mut out = None::<std::path::PathBuf>;
+    let mut refit = true;
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
@@ -48,13 +50,21 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             }
             "--logic" => logic = value()?.parse()?,
             "--reference-norm" => normalisation = Normalisation::Reference,
+            "--no-refit" => refit = false,
             "--out" => out = Some(value()?.into()),
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
     let base = Config::preset(preset);
-    let dsk_cfg = DskConfig { latent_dim: d, seed, ..base.dsk };
-    let lsk_cfg = LskConfig { seed, normalisation, logic_weight: logic, ..base.lsk };
+    let dsk_cfg =
+        DskConfig { latent_dim: d, seed, koopman_refit: refit && base.dsk.koopman_refit, ..base.dsk };
+    let lsk_cfg = LskConfig {
+        seed,
+        normalisation,
+        logic_weight: logic,
+        koopman_refit: refit && base.lsk.koopman_refit,
+        ..base.lsk
+    };
     let data: Vec<Dataset> = (1..=5u8)
         .map(|id| Dataset::generate(&Scenario::paper(id)?, &DatasetConfig::default(), seed))
         .collect::<Result<_, _>>()?;
@@ -67,9 +77,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let dsk = train_dsk(&dsk_cfg, &data[0])?;
     let shared = train_shared(&dsk_cfg, &data)?;
     println!(
-        "d = {d}, seed {seed}, preset {}, logic weight {logic}, normalisation {normalisation:?}; \
-         one-step NRMSE (%) on each system's 15 test trajectories\n",
-        preset.name()
+        "d = {d}, seed {seed}, preset {}, logic weight {logic}, normalisation {normalisation:?}, \
+         Koopman refit {}; one-step NRMSE (%) on each system's 15 test trajectories\n",
+        preset.name(),
+        dsk_cfg.koopman_refit
     );
     println!(
         "| system | persistence | DMDc (100 %) | reference, unadapted | proposed (LSK, 10 %) | individual (100 %) | shared |"

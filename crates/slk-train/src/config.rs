@@ -484,9 +484,10 @@ mod tests {
         let c = Config::default();
         assert!(c.dsk.max_epochs > 50 && c.lsk.max_epochs > 50);
         assert_eq!((c.dsk.state_scale, c.lsk.state_scale), (StateScale::Auto, StateScale::Auto));
-        assert_eq!(StateScale::Auto.resolve(0.0), StateScale::Common);
-        assert_eq!(StateScale::Auto.resolve(10.0), StateScale::PerState);
-        assert_eq!(StateScale::Common.resolve(10.0), StateScale::Common);
+        assert_eq!(StateScale::Auto.resolve(0.0, 2, 4), StateScale::Common);
+        assert_eq!(StateScale::Auto.resolve(10.0, 2, 4), StateScale::PerState);
+        assert_eq!(StateScale::Auto.resolve(0.0, 4, 4), StateScale::PerState);
+        assert_eq!(StateScale::Common.resolve(10.0, 4, 4), StateScale::Common);
         assert!(Config::from_toml("preset = \"fast\"", "p").unwrap_err().to_string().contains("preset"));
     }
 

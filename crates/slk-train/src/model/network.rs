@@ -335,9 +335,9 @@ pub fn phase1_loss<T: Real>(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum StateScale {
-    /// [`StateScale::Common`] for a fit without the goal-oriented loss (L5 = 0: the
-    /// prediction task), [`StateScale::PerState`] with it (L5 > 0: the control task); the
-    /// default, measured (docs/method.md#state-scale).
+    /// [`StateScale::Common`] for a fit whose latent is narrower than the state (d < 4) and
+    /// has no goal-oriented loss (L5 = 0: the prediction task), [`StateScale::PerState`]
+    /// otherwise; the default, measured (docs/method.md#state-scale).
     #[default]
     Auto,
     /// One scale for all four states, the root of their mean variance: the losses weigh the
@@ -349,11 +349,12 @@ pub enum StateScale {
 }
 
 impl StateScale {
-    /// The scale a fit with goal-loss weight `goal` uses ([`StateScale::Auto`] resolved).
-    pub fn resolve(self, goal: f64) -> StateScale {
+    /// The scale a fit with goal-loss weight `goal`, latent dimension `d` and state
+    /// dimension `p` uses ([`StateScale::Auto`] resolved).
+    pub fn resolve(self, goal: f64, d: usize, p: usize) -> StateScale {
         match self {
-            StateScale::Auto if goal > 0.0 => StateScale::PerState,
-            StateScale::Auto => StateScale::Common,
+            StateScale::Auto if goal == 0.0 && d < p => StateScale::Common,
+            StateScale::Auto => StateScale::PerState,
             s => s,
         }
     }

@@ -39,8 +39,8 @@ pub struct DskConfig {
     /// After the fit, replace the latent pair by the least-squares pair over the trained
     /// encoder's coordinates of the training data (default true; paper false).
     pub koopman_refit: bool,
-    /// How the states are scaled (default by the task: one common scale without L5, each its
-    /// own with it; paper each its own).
+    /// How the states are scaled (default by the task: one common scale for d < 4 without
+    /// L5, else each its own; paper each its own).
     pub state_scale: StateScale,
     /// Seed of initialisation and shuffling (default 0).
     pub seed: u64,
@@ -231,7 +231,7 @@ fn train(
     restart: u8,
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     cfg.validate()?;
-    let norm = Normaliser::fit(&data.train, cfg.state_scale.resolve(cfg.weights.goal))?;
+    let norm = Normaliser::fit(&data.train, cfg.state_scale.resolve(cfg.weights.goal, cfg.latent_dim, 4))?;
     let train = Windows::new(&data.train, &norm, cfg.horizon);
     let val = Windows::new(&data.validation, &norm, cfg.horizon);
     if train.is_empty() {

@@ -414,7 +414,9 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
     let dims = dsk.dims;
     let norm = match cfg.normalisation {
         Normalisation::Reference => dsk.norm.clone(),
-        Normalisation::PerSystem => Normaliser::fit(&data.train, cfg.state_scale.resolve(cfg.weights.goal))?,
+        Normalisation::PerSystem => {
+            Normaliser::fit(&data.train, cfg.state_scale.resolve(cfg.weights.goal, dims.d, dims.p))?
+        }
     };
     let mut store = dsk.store.clone();
     let ids = dsk.ids;
