@@ -832,6 +832,49 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_model_without_a_stabilising_riccati_solution_gets_the_stage_terminal_weight() {
+        use slk_core::layout::{Dims, Section};
+        let dims = Dims { p: 4, q: 1, d: 2, h1: 8 };
+        let m = slk_core::testing::random_model(dims, false, 7);
+        // Unstable A and no input: (A, B) cannot be stabilised.
+        let (d_a, d_b) = ([1.5f32, 0.0, 0.0, 1.2], [0f32; 2]);
+        let parts = slk_core::ModelParts {
+            dims,
+            x_mean: m.section(Section::XMean),
+            x_std: m.section(Section::XStd),
+            u_scale: m.section(Section::UScale),
+            enc_w1: m.section(Section::EncW1),
+            enc_b1: m.section(Section::EncB1),
+            enc_w2: m.section(Section::EncW2),
+            enc_b2: m.section(Section::EncB2),
+            dec_w1: m.section(Section::DecW1),
+            dec_b1: m.section(Section::DecB1),
+            dec_w2: m.section(Section::DecW2),
+            dec_b2: m.section(Section::DecB2),
+            d_a: &d_a,
+            d_b: &d_b,
+            lsk: None,
+        };
+        let model = Model::from_parts(&parts).unwrap();
+        let cfg = ControlConfig { latent_weight: LatentWeight::Decoder, ..ControlConfig::default() };
+        let riccati =
+            MpcConfig { terminal: slk_core::mpc::Terminal::Riccati, u_max: 10.0, ..Default::default() };
+        let x_star = [0.0; 4];
+        // As asked, the Riccati terminal weight does not exist ...
+        assert!(latent_mpc_as_asked(&model, &x_star, &cfg, riccati.clone()).is_err());
+        // ... so the controller plans with the stage weight and says so.
+        let mpc = latent_mpc(&model, &x_star, &cfg, riccati).unwrap();
+        assert_eq!(mpc.config().terminal, slk_core::mpc::Terminal::Stage);
+        assert_eq!(mpc.terminal_weight(), mpc.weight());
+        // A stabilisable model keeps the Riccati weight.
+        let good = slk_core::testing::random_model(dims, false, 7);
+        let riccati =
+            MpcConfig { terminal: slk_core::mpc::Terminal::Riccati, u_max: 10.0, ..Default::default() };
+        let mpc = latent_mpc(&good, &x_star, &cfg, riccati).unwrap();
+        assert_eq!(mpc.config().terminal, slk_core::mpc::Terminal::Riccati);
+    }
+
+    #[test]
     fn the_actuator_plays_its_buffer_through_losses_then_holds_or_zeroes() {
         let mut a = Actuator::new(OnLoss::Hold);
         assert_eq!(a.receive(None), 0.0);

@@ -91,6 +91,10 @@ pub struct ControlStat {
     pub score_per_kbit: Stat,
     /// Solver fallbacks summed over seeds.
     pub solver_failures: u64,
+    /// Seeds whose latent MPC planned with the stage terminal weight, the model having no
+    /// stabilising Riccati solution.
+    #[serde(default)]
+    pub terminal_fallbacks: usize,
     /// Planned inputs per downlink packet (1: no buffer).
     #[serde(default = "one")]
     pub packet_inputs: usize,
@@ -647,7 +651,7 @@ fn cell_control(cell: &Cell) -> String {
     );
     let _ = writeln!(
         s,
-        "| system | method | controller | M, ack, track | score | reference | uplink kbit / episode | downlink kbit / episode | score per uplink kbit | loop error 10 / 20 | solver fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|"
+        "| system | method | controller | M, ack, track | score | reference | uplink kbit / episode | downlink kbit / episode | score per uplink kbit | loop error 10 / 20 | solver fallbacks (seeds on the stage terminal weight) |\n|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for sys in &cell.systems {
         for cs in &sys.control {
@@ -677,7 +681,11 @@ fn cell_control(cell: &Cell) -> String {
                 kbit(&cs.downlink_bits_per_episode),
                 cs.score_per_kbit.md(4),
                 loop_err,
-                cs.solver_failures
+                if cs.terminal_fallbacks > 0 {
+                    format!("{} ({})", cs.solver_failures, cs.terminal_fallbacks)
+                } else {
+                    cs.solver_failures.to_string()
+                }
             );
         }
     }
@@ -930,6 +938,7 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
                         Some(c.summary.score / (c.summary.uplink_bits as f64 / eps / 1e3))
                     }),
                     solver_failures: cells.iter().map(|c| c.summary.solver_failures).sum(),
+                    terminal_fallbacks: cells.iter().filter(|c| c.summary.terminal_fallback).count(),
                     packet_inputs: c0.summary.packet_inputs,
                     ack: c0.summary.ack,
                     tracking: c0.summary.tracking,
