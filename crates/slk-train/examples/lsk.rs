@@ -6,13 +6,14 @@
 //! trajectories of each system (one-step NRMSE, %).
 //!
 //! `cargo run --release -p slk-train --example lsk [-- --seed 0 --d 2 --preset paper
-//! --logic 0 --reference-norm --no-refit --out DIR]`
+//! --logic 0 --reference-norm --no-refit --polish N --out DIR]`
 //!
 //! `--preset paper` trains with the paper's preset (default the converged one); `--logic W`
 //! sets the phase-2 logic weight (default 0.1; the PyTorch side-by-side uses 0, as its script
 //! has no logic loss), and the individual baseline carries the same weight; `--reference-norm`
 //! keeps the reference's normalisation in phase 2 (default: refitted per system);
-//! `--no-refit` leaves the Koopman refit out of every fit; `--out DIR`
+//! `--no-refit` leaves the Koopman refit out of every fit, `--polish N` sets the epochs of
+//! the polish after it (the PyTorch script has none: `--polish 0` beside it); `--out DIR`
 //! writes each system's data set as `DIR/sys<k>_seed<seed>.json`, which
 //! `scripts/pytorch_check/pipeline.py` trains on.
 
@@ -35,6 +36,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut normalisation = Normalisation::PerSystem;
     let mut out = None::<std::path::PathBuf>;
     let mut refit = true;
+    let mut polish = None::<usize>;
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
@@ -51,11 +53,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             "--logic" => logic = value()?.parse()?,
             "--reference-norm" => normalisation = Normalisation::Reference,
             "--no-refit" => refit = false,
+            "--polish" => polish = Some(value()?.parse()?),
             "--out" => out = Some(value()?.into()),
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
-    let base = Config::preset(preset);
+    let mut base = Config::preset(preset);
+    if let Some(n) = polish {
+        (base.dsk.polish_epochs, base.lsk.polish_epochs) = (n, n);
+    }
     let dsk_cfg =
         DskConfig { latent_dim: d, seed, koopman_refit: refit && base.dsk.koopman_refit, ..base.dsk };
     let lsk_cfg = LskConfig {
@@ -78,9 +84,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let shared = train_shared(&dsk_cfg, &data)?;
     println!(
         "d = {d}, seed {seed}, preset {}, logic weight {logic}, normalisation {normalisation:?}, \
-         Koopman refit {}; one-step NRMSE (%) on each system's 15 test trajectories\n",
+         Koopman refit {}, polish {}; one-step NRMSE (%) on each system's 15 test trajectories\n",
         preset.name(),
-        dsk_cfg.koopman_refit
+        dsk_cfg.koopman_refit,
+        dsk_cfg.polish_epochs
     );
     println!(
         "| system | persistence | DMDc (100 %) | reference, unadapted | proposed (LSK, 10 %) | individual (100 %) | shared |"

@@ -477,6 +477,7 @@ mod tests {
         assert_eq!(p.dsk.schedule, crate::optim::Schedule::Constant);
         assert_eq!(p.dsk.min_delta, 0.0);
         assert!(!p.dsk.koopman_refit && !p.lsk.koopman_refit);
+        assert_eq!((p.dsk.polish_epochs, p.lsk.polish_epochs), (0, 0));
         use crate::model::StateScale;
         assert_eq!((p.dsk.state_scale, p.lsk.state_scale), (StateScale::PerState, StateScale::PerState));
         let q = Config::from_toml("preset = \"paper\"\n[dsk]\nmax_epochs = 7", "p").unwrap();

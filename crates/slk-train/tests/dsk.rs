@@ -169,3 +169,26 @@ fn the_individual_baseline_adds_the_logic_loss_and_without_it_is_phase_one() {
     assert!(none.is_none());
     assert_eq!(bits(&same.model), bits(&plain.model));
 }
+
+#[test]
+fn the_polish_after_the_refit_keeps_the_refitted_pair_and_trains_the_networks() {
+    use slk_core::Section;
+    let data = small_data();
+    let cfg =
+        |polish_epochs| DskConfig { latent_dim: 2, max_epochs: 15, polish_epochs, ..Default::default() };
+    let (plain, polished) = (train_dsk(&cfg(0), &data).unwrap(), train_dsk(&cfg(6), &data).unwrap());
+    let bits = |m: &Model, s: Section| m.section(s).iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    // The latent pair is the refit's in both: the polish holds it.
+    for s in [Section::DA, Section::DB] {
+        assert_eq!(bits(&plain.model, s), bits(&polished.model, s));
+    }
+    // The polish's epochs follow the fit's in the history, numbered on.
+    assert_eq!(polished.history.len(), plain.history.len() + 6);
+    assert_eq!(polished.history[plain.history.len()].epoch, plain.history.len());
+    // Kept only if it lowered the validation loss: then the networks moved, else they did not.
+    let polish_best =
+        polished.history[plain.history.len()..].iter().map(|h| h.val_loss).fold(f64::INFINITY, f64::min);
+    let moved = bits(&plain.model, Section::DecW2) != bits(&polished.model, Section::DecW2);
+    assert!(polish_best.is_finite());
+    assert!(moved, "on this data the polish lowers the validation loss and is kept");
+}

@@ -6,7 +6,7 @@ use slk_sim::{Dataset, Stream};
 use crate::error::{Error, Result};
 use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore, StateScale};
 use crate::optim::{Adam, AdamConfig, Schedule};
-use crate::train::fit::{EpochLog, EpochScratch, Fitted, Net, epoch, fit};
+use crate::train::fit::{EpochLog, EpochScratch, Fitted, Net, epoch, fit, polish};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{LatentRule, LinkedData, LogicData, LogicLoss, LskConfig, Windows, complete};
 
@@ -39,6 +39,9 @@ pub struct DskConfig {
     /// After the fit, replace the latent pair by the least-squares pair over the trained
     /// encoder's coordinates of the training data (default true; paper false).
     pub koopman_refit: bool,
+    /// Epochs of the networks after the refit with the refitted pair held, kept if they lower
+    /// the validation loss (default 10; paper 0; docs/method.md#koopman-refit).
+    pub polish_epochs: usize,
     /// How the states are scaled (default by the task: one common scale for d < 4 without
     /// L5, else each its own; paper each its own).
     pub state_scale: StateScale,
@@ -66,6 +69,7 @@ impl Default for DskConfig {
             min_delta: b.min_delta,
             schedule: b.schedule,
             koopman_refit: b.koopman_refit,
+            polish_epochs: b.polish_epochs,
             state_scale: b.state_scale,
             seed: 0,
             restarts: 3,
@@ -249,13 +253,28 @@ fn train(
         if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
     let net = Net { ids: &ids, lsk: None, dims, norm: &norm, goal };
     let mut logic = logic.and_then(|(l, d)| LogicLoss::new(l, d, &norm));
-    let fitted = fit(&cfg.fit_settings(), &net, &mut store, (&train, &val), &mut logic, &mut shuffle_rng)?;
+    let settings = cfg.fit_settings();
+    let Fitted { mut history, best_epoch } =
+        fit(&settings, &net, &mut store, (&train, &val), &mut logic, &mut shuffle_rng)?;
     if cfg.koopman_refit {
         refit_koopman(&mut store, &ids, None, dims, &norm, &data.train, REFIT_RIDGE)?;
+        let (epochs, first) = (cfg.polish_epochs, history.len());
+        let frozen = [ids.a, ids.b];
+        let data = (&train, &val);
+        history.extend(polish(
+            &settings,
+            epochs,
+            &frozen,
+            &net,
+            &mut store,
+            data,
+            &mut logic,
+            &mut shuffle_rng,
+            first,
+        )?);
     }
     let model = net.export(&store)?;
     let rule = logic.and_then(LogicLoss::into_rule);
-    let Fitted { history, best_epoch } = fitted;
     Ok((DskOutcome { model, store, ids, dims, norm, history, best_epoch }, rule))
 }
 

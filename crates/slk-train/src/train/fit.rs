@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
 use crate::model::{
-    LossWeights, LskIds, NetDims, NetIds, NetVars, Normaliser, ParamStore, StateScale, phase1_loss,
+    LossWeights, LskIds, NetDims, NetIds, NetVars, Normaliser, ParamId, ParamStore, StateScale, phase1_loss,
 };
 use crate::optim::{Adam, AdamConfig, Decision, Plateau, Schedule};
 use crate::train::{LogicLoss, Windows};
@@ -89,11 +89,13 @@ pub(crate) struct Budget {
     pub min_delta: f64,
     pub schedule: Schedule,
     pub koopman_refit: bool,
+    pub polish_epochs: usize,
     pub state_scale: StateScale,
 }
 
 impl Budget {
-    /// The default: until the validation loss has plateaued, then the least-squares refit;
+    /// The default: until the validation loss has plateaued, then the least-squares refit and
+    /// 10 epochs of polish;
     /// the state scale by the fit's task ([`StateScale::Auto`]).
     pub const CONVERGED: Budget = Budget {
         max_epochs: 400,
@@ -101,6 +103,7 @@ impl Budget {
         min_delta: 1e-3,
         schedule: Schedule::PLATEAU,
         koopman_refit: true,
+        polish_epochs: 10,
         state_scale: StateScale::Auto,
     };
     /// The paper's literal training: 50 epochs, patience 10, constant learning rate, no refit,
@@ -111,6 +114,7 @@ impl Budget {
         min_delta: 0.0,
         schedule: Schedule::Constant,
         koopman_refit: false,
+        polish_epochs: 0,
         state_scale: StateScale::PerState,
     };
 }
@@ -133,6 +137,7 @@ macro_rules! fit_fields {
                     min_delta: b.min_delta,
                     schedule: b.schedule,
                     koopman_refit: b.koopman_refit,
+                    polish_epochs: b.polish_epochs,
                     state_scale: b.state_scale,
                     ..self
                 }
@@ -237,9 +242,22 @@ pub(crate) fn fit(
     cfg: &FitSettings,
     net: &Net<'_>,
     store: &mut ParamStore,
+    data: (&Windows, &Windows),
+    logic: &mut Option<LogicLoss<'_>>,
+    shuffle: &mut ChaCha8Rng,
+) -> Result<Fitted> {
+    fit_from(cfg, net, store, data, logic, shuffle, 0)
+}
+
+/// [`fit`] numbering its epochs from `first`.
+fn fit_from(
+    cfg: &FitSettings,
+    net: &Net<'_>,
+    store: &mut ParamStore,
     (train, val): (&Windows, &Windows),
     logic: &mut Option<LogicLoss<'_>>,
     shuffle: &mut ChaCha8Rng,
+    first: usize,
 ) -> Result<Fitted> {
     if train.is_empty() || val.is_empty() {
         return Err(Error::Data("a fit needs training and validation windows".into()));
@@ -249,8 +267,8 @@ pub(crate) fn fit(
     let mut stop = Plateau::new(cfg.schedule, cfg.adam.lr, cfg.patience, cfg.min_delta);
     let mut order: Vec<usize> = (0..train.len()).collect();
     let mut history = Vec::new();
-    let (mut best_epoch, mut best_snap) = (0, store.snapshot());
-    for e in 0..cfg.max_epochs {
+    let (mut best_epoch, mut best_snap) = (first, store.snapshot());
+    for e in first..first + cfg.max_epochs {
         if let Some(l) = logic
             && l.mine_at(e, || net.export(store))?
         {
@@ -272,4 +290,47 @@ pub(crate) fn fit(
     }
     store.restore(&best_snap);
     Ok(Fitted { history, best_epoch })
+}
+
+/// Learning rate of the polish as a share of the fit's own (docs/method.md#koopman-refit).
+pub(crate) const POLISH_LR_SHARE: f64 = 0.25;
+
+/// The polish after a Koopman refit: `epochs` more epochs of the networks with the `frozen`
+/// blocks (the refitted latent pair) held, at [`POLISH_LR_SHARE`] of the learning rate, so
+/// the decoder meets the refitted pair; kept only if it lowers the validation loss. Its
+/// epochs are numbered on from `first` and returned for the history.
+#[allow(clippy::too_many_arguments)] // fit's pieces plus what the polish holds
+pub(crate) fn polish(
+    cfg: &FitSettings,
+    epochs: usize,
+    frozen: &[ParamId],
+    net: &Net<'_>,
+    store: &mut ParamStore,
+    (train, val): (&Windows, &Windows),
+    logic: &mut Option<LogicLoss<'_>>,
+    shuffle: &mut ChaCha8Rng,
+    first: usize,
+) -> Result<Vec<EpochLog>> {
+    if epochs == 0 {
+        return Ok(Vec::new());
+    }
+    let before = validation(&mut EpochScratch::default(), net, store, val, cfg, logic)?;
+    let kept = store.snapshot();
+    let was: Vec<bool> = frozen.iter().map(|&id| store.get(id).trainable).collect();
+    for &id in frozen {
+        store.get_mut(id).trainable = false;
+    }
+    let mut adam = cfg.adam;
+    adam.lr *= POLISH_LR_SHARE;
+    let settings = FitSettings { max_epochs: epochs, adam, ..*cfg };
+    let fitted = fit_from(&settings, net, store, (train, val), logic, shuffle, first);
+    for (&id, &t) in frozen.iter().zip(&was) {
+        store.get_mut(id).trainable = t;
+    }
+    let Fitted { history, best_epoch } = fitted?;
+    let best = history.iter().find(|h| h.epoch == best_epoch).map_or(f64::INFINITY, |h| h.val_loss);
+    if best >= before {
+        store.restore(&kept);
+    }
+    Ok(history)
 }

@@ -19,7 +19,7 @@ use crate::model::{
     LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, StateScale, encode, koopman_step,
 };
 use crate::optim::{AdamConfig, Schedule};
-use crate::train::fit::{EpochLog, Fitted, Net, fit};
+use crate::train::fit::{EpochLog, Fitted, Net, fit, polish};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{DskOutcome, LinkedData, Received, Windows};
 
@@ -85,6 +85,9 @@ pub struct LskConfig {
     /// After the fit, replace the latent pair by the least-squares pair over the trained
     /// encoder's coordinates of the training data (default true; paper false).
     pub koopman_refit: bool,
+    /// Epochs of the networks after the refit with the adapters held, kept if they lower the
+    /// validation loss (default 10; paper 0).
+    pub polish_epochs: usize,
     /// Seed of the shuffling (default 0).
     pub seed: u64,
     /// Normalisation statistics (default refitted per system).
@@ -112,6 +115,7 @@ impl Default for LskConfig {
             min_delta: b.min_delta,
             schedule: b.schedule,
             koopman_refit: b.koopman_refit,
+            polish_epochs: b.polish_epochs,
             seed: 0,
             normalisation: Normalisation::PerSystem,
             state_scale: b.state_scale,
@@ -434,10 +438,17 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
         if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
     let net = Net { ids: &ids, lsk: Some(&lsk), dims, norm: &norm, goal };
     let mut logic = LogicLoss::new(cfg, logic_data, &norm);
-    let Fitted { history, best_epoch } =
-        fit(&cfg.fit_settings(), &net, &mut store, (&train, &val), &mut logic, &mut rng)?;
+    let settings = cfg.fit_settings();
+    let Fitted { mut history, best_epoch } =
+        fit(&settings, &net, &mut store, (&train, &val), &mut logic, &mut rng)?;
     if cfg.koopman_refit {
         refit_koopman(&mut store, &ids, Some(&lsk), dims, &norm, &data.train, REFIT_RIDGE)?;
+        let (epochs, first) = (cfg.polish_epochs, history.len());
+        let frozen = [lsk.qa, lsk.qb];
+        let windows = (&train, &val);
+        history.extend(polish(
+            &settings, epochs, &frozen, &net, &mut store, windows, &mut logic, &mut rng, first,
+        )?);
     }
     let model = net.export(&store)?;
     Ok(LskOutcome { model, store, ids, lsk, rule: logic.and_then(LogicLoss::into_rule), history, best_epoch })
