@@ -4,14 +4,14 @@ use criterion::{BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::model::{NetDims, NetIds, Normaliser};
+use slk_train::model::{NetDims, NetIds, Normaliser, StateScale};
 use slk_train::optim::Adam;
 use slk_train::train::{DskConfig, EpochScratch, Windows};
 
 pub fn bench(c: &mut Criterion) {
     let data = Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig::default(), 0).unwrap();
     let all: Vec<_> = data.all().cloned().collect();
-    let norm = Normaliser::fit(&all).unwrap();
+    let norm = Normaliser::fit(&all, StateScale::PerState).unwrap();
     let windows = Windows::new(&all, &norm, 1);
     let mut g = c.benchmark_group("train");
     g.sample_size(10);
