@@ -260,14 +260,14 @@ fn train(
         refit_koopman(&mut store, &ids, None, dims, &norm, &data.train, REFIT_RIDGE)?;
         let (epochs, first) = (cfg.polish_epochs, history.len());
         let frozen = [ids.a, ids.b];
-        let data = (&train, &val);
+        let windows = (&train, &val);
         history.extend(polish(
             &settings,
             epochs,
             &frozen,
             &net,
             &mut store,
-            data,
+            windows,
             &mut logic,
             &mut shuffle_rng,
             first,
