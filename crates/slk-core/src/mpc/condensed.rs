@@ -247,7 +247,7 @@ impl FastPath {
     /// period) with every input the unconstrained optimum puts outside its bound; when that
     /// search ends (`max_rounds` rounds, a set seen before, or its work budget) without a
     /// certificate, a second starts from the bound inputs of a few sweeps of dual coordinate
-    /// ascent. None when neither certifies.
+    /// ascent, and a third from those of a longer ascent. None when none certifies.
     pub(super) fn solve_box(
         &self,
         u: &mut [f64],
@@ -277,6 +277,11 @@ impl FastPath {
             return None;
         }
         let held = self.dual_guess(&unconstrained, u_max, DUAL_SWEEPS);
+        u.copy_from_slice(&unconstrained);
+        if self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK) {
+            return Some(Shortcut::ActiveSet);
+        }
+        let held = self.dual_guess(&unconstrained, u_max, LONG_DUAL_SWEEPS);
         u.copy_from_slice(&unconstrained);
         self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK).then_some(Shortcut::ActiveSet)
     }
@@ -393,6 +398,11 @@ impl FastPath {
 
 /// Sweeps of dual coordinate ascent behind the fast path's second start.
 const DUAL_SWEEPS: usize = 50;
+
+/// Sweeps of dual coordinate ascent behind the fast path's third start (measured on the
+/// benchmark's d = 4, N = 20 states: 200 sweeps certify 7 of the 15 states the first two
+/// starts leave, 1000 sweeps 9 at a higher cost; on the rest the ascent has not converged).
+const LONG_DUAL_SWEEPS: usize = 200;
 
 /// Work (multiply-adds) each active-set search may spend: twenty rounds of twenty held inputs,
 /// about the cost of a few interior-point iterations at d = 4, N = 20; at N = 50, where a round
