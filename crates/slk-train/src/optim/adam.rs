@@ -65,14 +65,47 @@ impl Adam {
         let eps = (c.eps * bc2.sqrt()) as f32;
         let wd = (2.0 * c.weight_decay) as f32;
         for p in store.params.iter_mut().filter(|p| p.trainable) {
-            let decay = if p.decay { wd } else { 0.0 };
-            for i in 0..p.value.len() {
-                let g = tiny_to_zero(p.grad[i] + decay * p.value[i]);
-                p.m[i] = flush(b1 * p.m[i] + (1.0 - b1) * g);
-                p.v[i] = flush(b2 * p.v[i] + (1.0 - b2) * g * g);
-                p.value[i] -= step * p.m[i] / (p.v[i].sqrt() + eps);
-            }
+            let k = Step { b1, b2, step, eps, decay: if p.decay { wd } else { 0.0 } };
+            update(&k, &mut p.value, &p.grad, &mut p.m, &mut p.v);
         }
+    }
+}
+
+/// The scalars of one Adam update.
+struct Step {
+    b1: f32,
+    b2: f32,
+    step: f32,
+    eps: f32,
+    decay: f32,
+}
+
+/// One parameter's update, element by element; the AVX2 build where the core has it (the same
+/// operations in the same order, element-wise, so the same bits: only the lanes are wider).
+fn update(k: &Step, value: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of calling a
+        // function compiled with `target_feature(enable = "avx2")`.
+        return unsafe { update_avx2(k, value, grad, m, v) };
+    }
+    update_body(k, value, grad, m, v)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn update_avx2(k: &Step, value: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+    update_body(k, value, grad, m, v)
+}
+
+/// The update over zipped slices (no index checks, so it vectorises).
+#[inline(always)]
+fn update_body(k: &Step, value: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+    for (((w, &g), m), v) in value.iter_mut().zip(grad).zip(m.iter_mut()).zip(v.iter_mut()) {
+        let g = tiny_to_zero(g + k.decay * *w);
+        *m = flush(k.b1 * *m + (1.0 - k.b1) * g);
+        *v = flush(k.b2 * *v + (1.0 - k.b2) * g * g);
+        *w -= k.step * *m / (v.sqrt() + k.eps);
     }
 }
 
@@ -92,6 +125,36 @@ fn tiny_to_zero(g: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX2 build of the update gives the plain build's bits (tiny, flushed and ordinary
+    /// values, a length that leaves a remainder of every lane width).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_update_equals_the_plain_update_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this core: only the plain build runs here");
+            return;
+        }
+        let n = 37;
+        let wave = |k: usize, s: f32| (0..n).map(|i| s * ((i * k) as f32 * 0.37).sin()).collect::<Vec<f32>>();
+        let mut grad = wave(3, 1e-2);
+        grad[4] = 1e-20; // below the tiny-gradient cut
+        let (mut m, mut v) = (wave(5, 1e-3), wave(7, 1e-6).iter().map(|x| x.abs()).collect::<Vec<_>>());
+        (m[6], grad[6]) = (1e-39, 0.0); // a moment decaying into the subnormals
+        let k = Step { b1: 0.9, b2: 0.999, step: 2e-3, eps: 1e-8, decay: 2e-6 };
+        let mut w = wave(2, 1.0);
+        w[6] = 0.0; // no decay term either: the moment only decays
+        let (mut w1, mut m1, mut v1) = (w.clone(), m.clone(), v.clone());
+        update_body(&k, &mut w1, &grad, &mut m1, &mut v1);
+        let (mut w2, mut m2, mut v2) = (w, m, v);
+        // SAFETY: the core has AVX2 (checked above).
+        unsafe { update_avx2(&k, &mut w2, &grad, &mut m2, &mut v2) };
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&w1), bits(&w2));
+        assert_eq!(bits(&m1), bits(&m2));
+        assert_eq!(bits(&v1), bits(&v2));
+        assert_eq!(m1[6], 0.0, "the subnormal moment is flushed");
+    }
 
     #[test]
     fn minimises_a_quadratic() {
