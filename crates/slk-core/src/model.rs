@@ -435,12 +435,18 @@ impl Model {
     }
 }
 
-/// `y = b + Σ_i x_i W[i, :]` for input-major `W` (x.len() × y.len()): every output sums its
-/// terms in input order, one contiguous multiply-add per input. Common widths get a fixed-size
-/// accumulator (unrolled, vectorised); every path adds in the same order, so results agree.
+/// `y = b + Σ_i x_i W[i, :]` for input-major `W` (x.len() × y.len()), one contiguous
+/// multiply-add per input. Common widths get a fixed-size accumulator (unrolled, vectorised);
+/// a narrow output (≤ 4) over many inputs sums in [`PARTIAL`] interleaved partial sums, so its
+/// dependency chain is a quarter as long. Every path is a fixed order of additions, so a
+/// model's outputs are the same bits on every target.
 #[inline]
 fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let long = x.len() >= 2 * PARTIAL;
     match y.len() {
+        1 if long => dense_narrow::<1>(w, b, x, y),
+        2 if long => dense_narrow::<2>(w, b, x, y),
+        4 if long => dense_narrow::<4>(w, b, x, y),
         1 => dense_fixed::<1>(w, b, x, y),
         2 => dense_fixed::<2>(w, b, x, y),
         3 => dense_fixed::<3>(w, b, x, y),
@@ -470,6 +476,32 @@ fn dense_fixed<const N: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
         }
     }
     y.copy_from_slice(&acc);
+}
+
+/// Partial sums of a narrow layer: input i goes into sum i mod `PARTIAL`.
+const PARTIAL: usize = 4;
+
+/// [`dense`] for N ≤ 4 outputs: `PARTIAL` sums per output, each over every `PARTIAL`-th input
+/// in order, then `y = b + ((s0 + s1) + (s2 + s3))`.
+#[inline(always)]
+fn dense_narrow<const N: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let mut acc = [[0f32; N]; PARTIAL];
+    let whole = x.len() / PARTIAL * PARTIAL;
+    for (cols, xs) in w.chunks_exact(N * PARTIAL).zip(x[..whole].chunks_exact(PARTIAL)) {
+        for (k, acc) in acc.iter_mut().enumerate() {
+            for o in 0..N {
+                acc[o] += cols[k * N + o] * xs[k];
+            }
+        }
+    }
+    for (k, (col, &xi)) in w[whole * N..].chunks_exact(N).zip(&x[whole..]).enumerate() {
+        for o in 0..N {
+            acc[k][o] += col[o] * xi;
+        }
+    }
+    for o in 0..N {
+        y[o] = b[o] + ((acc[0][o] + acc[1][o]) + (acc[2][o] + acc[3][o]));
+    }
 }
 
 #[inline]
@@ -614,6 +646,28 @@ mod tests {
                     "J[{i},{j}] {fd} vs {}",
                     jac[i * 2 + j]
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn narrow_layers_sum_in_partial_sums_to_the_plain_sum() {
+        for n in [1usize, 2, 4] {
+            for k in [8usize, 9, 10, 11, 32, 37] {
+                let w: std::vec::Vec<f32> = (0..k * n).map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.11).collect();
+                let b: std::vec::Vec<f32> = (0..n).map(|i| 0.3 - i as f32 * 0.2).collect();
+                let x: std::vec::Vec<f32> = (0..k).map(|i| ((i * 5 % 11) as f32 - 5.0) * 0.07).collect();
+                let mut y = [0f32; 4];
+                dense(&w, &b, &x, &mut y[..n]);
+                for o in 0..n {
+                    let want: f64 = f64::from(b[o])
+                        + (0..k).map(|i| f64::from(w[i * n + o]) * f64::from(x[i])).sum::<f64>();
+                    assert!(
+                        (f64::from(y[o]) - want).abs() < 1e-5,
+                        "n = {n}, k = {k}, o = {o}: {} vs {want}",
+                        y[o]
+                    );
+                }
             }
         }
     }
