@@ -281,7 +281,11 @@ impl FastPath {
         if self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK) {
             return Some(Shortcut::ActiveSet);
         }
-        let held = self.dual_guess(&unconstrained, u_max, LONG_DUAL_SWEEPS);
+        let sweeps = LONG_DUAL_WORK / (nu * nu).max(1);
+        if sweeps <= DUAL_SWEEPS {
+            return None;
+        }
+        let held = self.dual_guess(&unconstrained, u_max, sweeps);
         u.copy_from_slice(&unconstrained);
         self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK).then_some(Shortcut::ActiveSet)
     }
@@ -399,10 +403,12 @@ impl FastPath {
 /// Sweeps of dual coordinate ascent behind the fast path's second start.
 const DUAL_SWEEPS: usize = 50;
 
-/// Sweeps of dual coordinate ascent behind the fast path's third start (measured on the
-/// benchmark's d = 4, N = 20 states: 200 sweeps certify 7 of the 15 states the first two
-/// starts leave, 1000 sweeps 9 at a higher cost; on the rest the ascent has not converged).
-const LONG_DUAL_SWEEPS: usize = 200;
+/// Work (multiply-adds, about N² a sweep) of the dual ascent behind the fast path's third
+/// start: 200 sweeps at N = 20, none at N = 50 (where it would not exceed the second start's
+/// sweeps). Measured on the benchmark's d = 4, N = 20 states: 200 sweeps certify 7 of the 15
+/// states the first two starts leave, 1000 sweeps 9 at a higher cost; on the rest the ascent
+/// has not converged. At N = 50 the same 200 sweeps cost 45 % more than they saved.
+const LONG_DUAL_WORK: usize = 200 * 20 * 20;
 
 /// Work (multiply-adds) each active-set search may spend: twenty rounds of twenty held inputs,
 /// about the cost of a few interior-point iterations at d = 4, N = 20; at N = 50, where a round
