@@ -5,7 +5,8 @@
 //! (`--out` writes the models and the data set, `DIR/data_seed<seed>.json` (system 1) or
 //! `DIR/data_sys<system>_seed<seed>.json`, which
 //! `scripts/pytorch_check/dsk.py` trains on for the side-by-side with PyTorch)
-//! (`--epochs`, `--patience`, `--horizon`, `--lr`, `--goal` (the L5 weight), `--refit true|false` override the paper's defaults for experiments)
+//! (`--epochs`, `--patience`, `--horizon`, `--lr`, `--goal` (the L5 weight), `--refit true|false`,
+//! `--batch`, `--min-delta`, `--schedule factor,patience,min_lr` override the defaults for experiments)
 
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::eval::NrmseTable;
@@ -36,6 +37,17 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             "--goal" => base.weights.goal = value()?.parse()?,
             "--patience" => base.patience = value()?.parse()?,
             "--refit" => base.koopman_refit = value()?.parse()?,
+            "--batch" => base.batch_size = value()?.parse()?,
+            "--min-delta" => base.min_delta = value()?.parse()?,
+            "--schedule" => {
+                // factor,patience,min_lr
+                let v: Vec<f64> = value()?.split(',').map(str::parse).collect::<Result<_, _>>()?;
+                let [factor, patience, min_lr] = v[..] else {
+                    return Err("--schedule factor,patience,min_lr".into());
+                };
+                base.schedule =
+                    slk_train::optim::Schedule::Plateau { factor, patience: patience as usize, min_lr };
+            }
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
