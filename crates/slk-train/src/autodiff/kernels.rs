@@ -9,6 +9,7 @@
 //! run time; it gives the same bits as the plain (SSE2) build (tested), only wider lanes.
 
 use crate::autodiff::Real;
+use crate::autodiff::tape::Act;
 
 /// Whether this core has AVX2 (std caches the answer after the first question).
 #[cfg(target_arch = "x86_64")]
@@ -108,6 +109,45 @@ pub(crate) fn column_sums_acc<T: Real>(dc: &[T], db: &mut [T], m: usize, n: usiz
     dispatch!(n, 1, col_sums_dyn(dc, db, m, n), [
         col_sums_plain / col_sums_avx2 [(1, 1), (2, 1), (4, 1), (32, 1)],
     ], (dc, db, m))
+}
+
+/// A dense layer's bias and activation over its product `y` (m × n, row-major), in place:
+/// `y = act(y + b)` element by element (the AVX2 build where the core has it, the same bits).
+pub(crate) fn bias_act<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of calling a
+        // function compiled with `target_feature(enable = "avx2")`.
+        return unsafe { bias_act_avx2(y, bias, n, act) };
+    }
+    bias_act_body(y, bias, n, act)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+fn bias_act_avx2<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
+    bias_act_body(y, bias, n, act)
+}
+
+/// [`bias_act`]'s body: one loop per activation, so each vectorises.
+#[inline(always)]
+fn bias_act_body<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
+    let rows = y.chunks_exact_mut(n);
+    match act {
+        Act::Identity => rows.for_each(|row| row.iter_mut().zip(bias).for_each(|(v, &b)| *v = *v + b)),
+        Act::Relu => rows.for_each(|row| {
+            row.iter_mut().zip(bias).for_each(|(v, &b)| {
+                let pre = *v + b;
+                *v = if pre > T::ZERO { pre } else { T::ZERO };
+            })
+        }),
+        Act::Sigmoid => {
+            // The bias row by row, then the sigmoid over the whole block (long loops vectorise).
+            rows.for_each(|row| row.iter_mut().zip(bias).for_each(|(v, &b)| *v = *v + b));
+            y.iter_mut().for_each(|v| *v = v.sigmoid());
+        }
+    }
 }
 
 /// Lanes of the blocked kernels: two SSE or one AVX register of f32.
@@ -429,6 +469,26 @@ mod tests {
                     col_sums_dyn(&dc, &mut s2, m, n);
                     assert_eq!(s1, s2, "column sums {m}×{n}");
                 }
+            }
+        }
+    }
+
+    /// The bias and activation pass's AVX2 build against its plain build, every activation.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn bias_act_avx2_equals_the_plain_build_bit_for_bit() {
+        if !avx2() {
+            return;
+        }
+        for n in [1usize, 2, 4, 32, 3] {
+            let bias = data(n, 5);
+            for act in [Act::Identity, Act::Relu, Act::Sigmoid] {
+                let y: Vec<f32> = data(37 * n, 6).iter().map(|v| v * 40.0).collect();
+                let (mut y1, mut y2) = (y.clone(), y);
+                bias_act_body(&mut y1, &bias, n, act);
+                // SAFETY: the core has AVX2 (checked above).
+                unsafe { bias_act_avx2(&mut y2, &bias, n, act) };
+                assert_eq!(y1, y2, "n = {n}, {act:?}");
             }
         }
     }

@@ -6,7 +6,7 @@
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
 use crate::autodiff::Real;
-use crate::autodiff::kernels::{column_sums_acc, matmul, matmul_nt_acc, matmul_tn_acc};
+use crate::autodiff::kernels::{bias_act, column_sums_acc, matmul, matmul_nt_acc, matmul_tn_acc};
 
 /// A handle to a node of a tape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -192,23 +192,7 @@ impl<T: Real> Tape<T> {
         let (src, dst) = self.vals.split_at_mut(rv.start);
         let out = &mut dst[..m * n];
         matmul(&src[rx], &src[rw], out, m, k, n);
-        let bias = &src[rb];
-        for row in out.chunks_exact_mut(n) {
-            for (y, &bj) in row.iter_mut().zip(bias) {
-                let pre = *y + bj;
-                *y = match act {
-                    Act::Identity => pre,
-                    Act::Relu => {
-                        if pre > T::ZERO {
-                            pre
-                        } else {
-                            T::ZERO
-                        }
-                    }
-                    Act::Sigmoid => sigmoid(pre),
-                };
-            }
-        }
+        bias_act(out, &src[rb], n, act);
         v
     }
 
@@ -268,7 +252,7 @@ impl<T: Real> Tape<T> {
 
     /// The logistic sigmoid.
     pub fn sigmoid(&mut self, a: Var) -> Var {
-        self.unary(a, Op::Sigmoid(a), sigmoid)
+        self.unary(a, Op::Sigmoid(a), T::sigmoid)
     }
 
     /// a + b.
@@ -471,21 +455,4 @@ impl<T: Real> Tape<T> {
             *ga += f(xa, yv, g);
         }
     }
-}
-
-/// The logistic sigmoid with its input clamped to [−30, 30], as slk-core's: past ≈ ±87
-/// e^−x and the outputs come out subnormal and stall the FPU, in the forward pass and in the
-/// gradients behind it. In f32 the result is exactly 1 from x ≈ 17 on, and below −30 it
-/// stays at sigmoid(−30) ≈ 9.4e-14 instead of going on towards 0.
-#[inline]
-fn sigmoid<T: Real>(x: T) -> T {
-    let cap = T::from_f64(30.0);
-    let x = if x > cap {
-        cap
-    } else if x < -cap {
-        -cap
-    } else {
-        x
-    };
-    T::ONE / (T::ONE + (-x).exp())
 }
