@@ -135,7 +135,7 @@ fn bias_act_avx2<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
 fn bias_act_body<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
     let rows = y.chunks_exact_mut(n);
     match act {
-        Act::Identity => rows.for_each(|row| row.iter_mut().zip(bias).for_each(|(v, &b)| *v = *v + b)),
+        Act::Identity => rows.for_each(|row| row.iter_mut().zip(bias).for_each(|(v, &b)| *v += b)),
         Act::Relu => rows.for_each(|row| {
             row.iter_mut().zip(bias).for_each(|(v, &b)| {
                 let pre = *v + b;
@@ -144,7 +144,7 @@ fn bias_act_body<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
         }),
         Act::Sigmoid => {
             // The bias row by row, then the sigmoid over the whole block (long loops vectorise).
-            rows.for_each(|row| row.iter_mut().zip(bias).for_each(|(v, &b)| *v = *v + b));
+            rows.for_each(|row| row.iter_mut().zip(bias).for_each(|(v, &b)| *v += b));
             y.iter_mut().for_each(|v| *v = v.sigmoid());
         }
     }

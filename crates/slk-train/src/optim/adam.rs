@@ -139,7 +139,7 @@ mod tests {
         let wave = |k: usize, s: f32| (0..n).map(|i| s * ((i * k) as f32 * 0.37).sin()).collect::<Vec<f32>>();
         let mut grad = wave(3, 1e-2);
         grad[4] = 1e-20; // below the tiny-gradient cut
-        let (mut m, mut v) = (wave(5, 1e-3), wave(7, 1e-6).iter().map(|x| x.abs()).collect::<Vec<_>>());
+        let (mut m, v) = (wave(5, 1e-3), wave(7, 1e-6).iter().map(|x| x.abs()).collect::<Vec<_>>());
         (m[6], grad[6]) = (1e-39, 0.0); // a moment decaying into the subnormals
         let k = Step { b1: 0.9, b2: 0.999, step: 2e-3, eps: 1e-8, decay: 2e-6 };
         let mut w = wave(2, 1.0);
