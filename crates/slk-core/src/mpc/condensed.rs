@@ -407,7 +407,7 @@ const DUAL_SWEEPS: usize = 50;
 /// start: 200 sweeps at N = 20, none at N = 50 (where it would not exceed the second start's
 /// sweeps). Measured on the benchmark's d = 4, N = 20 states: 200 sweeps certify 7 of the 15
 /// states the first two starts leave, 1000 sweeps 9 at a higher cost; on the rest the ascent
-/// has not converged. At N = 50 the same 200 sweeps cost 45 % more than they saved.
+/// has not converged. At N = 50 the same 200 sweeps raised the median step by 46 %.
 const LONG_DUAL_WORK: usize = 200 * 20 * 20;
 
 /// Work (multiply-adds) each active-set search may spend: twenty rounds of twenty held inputs,
