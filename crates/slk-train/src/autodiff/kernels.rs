@@ -309,28 +309,30 @@ fn tn_whole<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut
     }
 }
 
-/// `db += aᵀ·dc` for a wide a (K = 32) and a narrow dc (N ≤ 4): LANES rows of db at a time,
-/// their N × LANES sums in registers across all m rows.
+/// `db += aᵀ·dc` for a wide a (K = 32) and a narrow dc (N ≤ 4): 2 · LANES rows of db at a
+/// time, their N × 2 · LANES sums in registers across all m rows (twice the independent chains
+/// of one LANES block: measured −9 % an epoch, the same bits).
 #[inline(always)]
 fn tn_lanes_k<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
-    for lb in (0..K / LANES * LANES).step_by(LANES) {
-        let mut acc = [[T::ZERO; LANES]; N];
+    const W: usize = 2 * LANES;
+    for lb in (0..K / W * W).step_by(W) {
+        let mut acc = [[T::ZERO; W]; N];
         for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
-            let x: &[T; LANES] = arow[lb..lb + LANES].try_into().expect("LANES values");
+            let x: &[T; W] = arow[lb..lb + W].try_into().expect("W values");
             for (j, acc) in acc.iter_mut().enumerate() {
                 let d = drow[j];
-                for t in 0..LANES {
+                for t in 0..W {
                     acc[t] += x[t] * d;
                 }
             }
         }
-        for t in 0..LANES {
+        for t in 0..W {
             for (j, acc) in acc.iter().enumerate() {
                 db[(lb + t) * N + j] += acc[t];
             }
         }
     }
-    for l in K / LANES * LANES..K {
+    for l in K / W * W..K {
         let mut acc = [T::ZERO; N];
         for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
             for j in 0..N {
@@ -343,28 +345,29 @@ fn tn_lanes_k<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &m
     }
 }
 
-/// `db += aᵀ·dc` for a narrow a (K ≤ 4) and a wide dc (N = 32): LANES columns of db at a
-/// time, their K × LANES sums in registers across all m rows.
+/// `db += aᵀ·dc` for a narrow a (K ≤ 4) and a wide dc (N = 32): 2 · LANES columns of db at a
+/// time, their K × 2 · LANES sums in registers across all m rows.
 #[inline(always)]
 fn tn_lanes_n<T: Real, const N: usize, const K: usize>(a: &[T], dc: &[T], db: &mut [T], m: usize) {
-    for jb in (0..N / LANES * LANES).step_by(LANES) {
-        let mut acc = [[T::ZERO; LANES]; K];
+    const W: usize = 2 * LANES;
+    for jb in (0..N / W * W).step_by(W) {
+        let mut acc = [[T::ZERO; W]; K];
         for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
-            let d: &[T; LANES] = drow[jb..jb + LANES].try_into().expect("LANES values");
+            let d: &[T; W] = drow[jb..jb + W].try_into().expect("W values");
             for (l, acc) in acc.iter_mut().enumerate() {
                 let x = arow[l];
-                for t in 0..LANES {
+                for t in 0..W {
                     acc[t] += x * d[t];
                 }
             }
         }
         for (l, acc) in acc.iter().enumerate() {
-            for (g, &s) in db[l * N + jb..l * N + jb + LANES].iter_mut().zip(acc) {
+            for (g, &s) in db[l * N + jb..l * N + jb + W].iter_mut().zip(acc) {
                 *g += s;
             }
         }
     }
-    for j in N / LANES * LANES..N {
+    for j in N / W * W..N {
         let mut acc = [T::ZERO; K];
         for (arow, drow) in a.chunks_exact(K).zip(dc.chunks_exact(N)).take(m) {
             for l in 0..K {
