@@ -1,4 +1,5 @@
-//! The tape's dense kernels, row-major: `c = a·b`, `da += dc·bᵀ` and `db += aᵀ·dc`.
+//! The tape's dense kernels, row-major: `c = a·b`, `da += dc·bᵀ`, `db += aᵀ·dc`, and a dense
+//! layer's bias and activation.
 //!
 //! One summation order for every path: each output element is the sum of its products in
 //! ascending index order, starting from zero, and the accumulating kernels add that sum to the
