@@ -276,16 +276,19 @@ impl FastPath {
         if max_rounds == 0 {
             return None;
         }
-        let held = self.dual_guess(&unconstrained, u_max, DUAL_SWEEPS);
+        let mut dual = Dual { u: unconstrained.clone(), nu: vec![0.0; nu], converged: false };
+        self.dual_sweeps(&mut dual, u_max, DUAL_SWEEPS);
         u.copy_from_slice(&unconstrained);
-        if self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK) {
+        if self.search(u, &unconstrained, u_max, max_rounds, dual.held(), SEARCH_WORK) {
             return Some(Shortcut::ActiveSet);
         }
+        // The third start goes on with the same ascent (a converged one would give the same set).
         let sweeps = LONG_DUAL_WORK / (nu * nu).max(1);
-        if sweeps <= DUAL_SWEEPS {
+        if dual.converged || sweeps <= DUAL_SWEEPS {
             return None;
         }
-        let held = self.dual_guess(&unconstrained, u_max, sweeps);
+        self.dual_sweeps(&mut dual, u_max, sweeps - DUAL_SWEEPS);
+        let held = dual.held();
         u.copy_from_slice(&unconstrained);
         self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK).then_some(Shortcut::ActiveSet)
     }
@@ -361,13 +364,13 @@ impl FastPath {
         false
     }
 
-    /// The inputs on their bounds after `sweeps` sweeps of dual coordinate ascent (Hildreth's
-    /// method) from the unconstrained optimum: `U = U* − M ν`, each ν_i in turn set to the
-    /// value that puts U_i on its bound with the sign of a multiplier (ν_i > 0: upper), or 0.
-    fn dual_guess(&self, unconstrained: &[f64], u_max: f64, sweeps: usize) -> Vec<(usize, f64)> {
-        let nu = unconstrained.len();
-        let mut u = unconstrained.to_vec();
-        let mut nu_ = vec![0.0; nu];
+    /// `sweeps` more sweeps of dual coordinate ascent (Hildreth's method) on `dual`, started at
+    /// the unconstrained optimum: `U = U* − M ν`, each ν_i in turn set to the value that puts
+    /// U_i on its bound with the sign of a multiplier (ν_i > 0: upper), or 0; stops early once
+    /// a sweep changes nothing beyond the tolerance (`dual.converged`).
+    fn dual_sweeps(&self, dual: &mut Dual, u_max: f64, sweeps: usize) {
+        let Dual { u, nu: nu_, converged } = dual;
+        let nu = u.len();
         for _ in 0..sweeps {
             let mut change = 0.0f64;
             for i in 0..nu {
@@ -393,10 +396,24 @@ impl FastPath {
                 }
             }
             if change <= u_max * 1e-9 {
-                break;
+                *converged = true;
+                return;
             }
         }
-        nu_.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(i, v)| (i, v.signum())).collect()
+    }
+}
+
+/// The state of the fast path's dual coordinate ascent: the inputs and the multipliers.
+struct Dual {
+    u: Vec<f64>,
+    nu: Vec<f64>,
+    converged: bool,
+}
+
+impl Dual {
+    /// The inputs on their bounds (a nonzero multiplier), with the bound's sign.
+    fn held(&self) -> Vec<(usize, f64)> {
+        self.nu.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(i, v)| (i, v.signum())).collect()
     }
 }
 
