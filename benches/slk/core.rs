@@ -43,14 +43,14 @@ pub fn bench(c: &mut Criterion) {
             let cfg = MpcConfig { horizon: n, r: 1e-3, u_max, ..Default::default() };
             // Each form's interior-point solve on every step; the fast path of sessions 4–5
             // (the unconstrained optimum only) before the sparse QP; the default (with the
-            // active-set search).
-            let with = |fast_path, active_set_rounds, form| {
-                Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { fast_path, active_set_rounds, form, ..cfg.clone() })
+            // dual active-set method).
+            let with = |fast_path, active_set_budget, form| {
+                Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { fast_path, active_set_budget, form, ..cfg.clone() })
             };
             let mut qp = with(false, 0, QpForm::Sparse).unwrap();
             let mut cqp = with(false, 0, QpForm::Condensed).unwrap();
             let mut plain = with(true, 0, QpForm::Sparse).unwrap();
-            let mut mpc = with(true, cfg.active_set_rounds, QpForm::Sparse).unwrap();
+            let mut mpc = with(true, cfg.active_set_budget, QpForm::Sparse).unwrap();
             // Share of the benchmark's states whose first input sits on the bound, the fast
             // path's share, and the agreement of the default and the condensed QP with the
             // sparse QP (where both solved).
@@ -127,7 +127,7 @@ fn mpc_problem(d: usize) -> MpcProblem {
     let u_max = 10.0;
     // The state set of sessions 4–5: the unconstrained fast path before the sparse QP.
     let cfg =
-        MpcConfig { horizon: 20, u_max, active_set_rounds: 0, form: QpForm::Sparse, ..Default::default() };
+        MpcConfig { horizon: 20, u_max, active_set_budget: 0, form: QpForm::Sparse, ..Default::default() };
     let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, cfg).unwrap();
     let mut states = Vec::new();
     for e in 0..25 {

@@ -90,3 +90,52 @@ fn mpc_on_the_linearised_model_drives_system_1_to_its_target() {
     assert!(score >= 0.95, "MPC score {score}");
     assert_eq!(mpc.failures(), 0);
 }
+
+#[test]
+fn the_dual_active_set_method_solves_the_saturated_cart_pole_steps_as_the_qp_does() {
+    // Tripled initial angles: the plan saturates over most or all of the horizon and the
+    // multipliers reach 1e11 (an unstable model), the hard case for the fast path.
+    let s = Scenario::paper(1).unwrap();
+    let rf = s.rule_follower().unwrap();
+    let (a, b) = rf.plant.linearize_upright();
+    let a: Vec<f64> = (0..4).flat_map(|i| (0..4).map(move |j| a[(i, j)])).collect();
+    let b: Vec<f64> = b.iter().copied().collect();
+    let q_x = [1.0, 0.1, 10.0, 0.1];
+    let q_z: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { q_x[k / 5] } else { 0.0 }).collect();
+    for horizon in [20, 50] {
+        let cfg = MpcConfig { horizon, r: 1e-3, u_max: 10.0, ..Default::default() };
+        let mut fast = Mpc::new(&a, &b, &q_z, 4, 1, cfg.clone()).unwrap();
+        let mut qp = Mpc::new(&a, &b, &q_z, 4, 1, MpcConfig { fast_path: false, ..cfg }).unwrap();
+        let (mut steps, mut compared, mut saturated) = (0, 0, 0);
+        for e in 0..10 {
+            let mut rng = stream_rng(3, e);
+            let mut x = s.initial.sample(&mut rng);
+            x[2] *= 3.0;
+            for _ in 0..8 {
+                let f = fast.step(&x, &[0.0]).unwrap();
+                assert!(f.status.is_ok(), "N = {horizon}: {:?}", f.status);
+                let plan = fast.planned_inputs().unwrap();
+                assert!(plan.iter().all(|u| u.abs() <= 10.0), "N = {horizon}");
+                saturated += usize::from(plan.iter().all(|u| u.abs() == 10.0));
+                let q = qp.step(&x, &[0.0]).unwrap();
+                // Clarabel itself fails on some of these steps; where it solves, the two agree.
+                if q.status.is_ok() {
+                    compared += 1;
+                    assert!((f.u[0] - q.u[0]).abs() < 1e-4, "N = {horizon}: {} vs {}", f.u[0], q.u[0]);
+                }
+                steps += 1;
+                x = rf.plant.step_noisy(&x, f.u[0], &mut rng);
+            }
+        }
+        assert_eq!(fast.fast_steps(), steps, "N = {horizon}: every step served by the fast path");
+        assert!(
+            fast.active_set_steps() > steps / 4,
+            "N = {horizon}: {} with bounds on",
+            fast.active_set_steps()
+        );
+        assert!(
+            saturated > 0 && compared > steps / 2,
+            "N = {horizon}: {saturated} saturated, {compared} compared"
+        );
+    }
+}

@@ -178,7 +178,8 @@ pub(super) struct FastPath {
 pub(super) enum Shortcut {
     /// The unconstrained optimum met the bounds.
     Unconstrained,
-    /// The optimum with a guessed set of inputs on their bounds met the KKT conditions.
+    /// The dual active-set method's solution, with some inputs on their bounds, met the KKT
+    /// conditions.
     ActiveSet,
 }
 
@@ -238,207 +239,214 @@ impl FastPath {
 }
 
 impl FastPath {
-    /// The QP's solution under `|U_i| ≤ u_max` when a short active-set search
-    /// certifies it, starting from the unconstrained optimum `u` (overwritten with the
-    /// solution): with the inputs of a set A held at their bounds, the rest is
-    /// `U = U* + M_{:,A} μ` with `M_AA μ = b_A − U*_A`, and by convexity it is the QP's solution
-    /// when every free input is within its bound and every held one's gradient `μ_i` pushes
-    /// outwards. The first set is `guess` (the previous step's bound inputs, shifted by one
-    /// period) with every input the unconstrained optimum puts outside its bound; when that
-    /// search ends (`max_rounds` rounds, a set seen before, or its work budget) without a
-    /// certificate, a second starts from the bound inputs of a few sweeps of dual coordinate
-    /// ascent, and a third from those of a longer ascent. None when none certifies.
-    pub(super) fn solve_box(
-        &self,
-        u: &mut [f64],
-        u_max: f64,
-        max_rounds: usize,
-        guess: &[(usize, f64)],
-    ) -> Option<Shortcut> {
-        let nu = u.len();
+    /// The QP's solution under `|U_i| ≤ u_max` from the unconstrained optimum `u` (overwritten
+    /// with the solution): `u` itself when it meets the bounds, else the dual active-set
+    /// method's certified solution within `budget` steps per input (0: not tried). None when
+    /// neither gives one.
+    pub(super) fn solve_box(&self, u: &mut [f64], u_max: f64, budget: usize) -> Option<Shortcut> {
         if u.iter().all(|v| v.abs() <= u_max) {
             return Some(Shortcut::Unconstrained);
         }
-        // Held inputs with their sign, in index order.
-        let mut held: Vec<(usize, f64)> = guess.iter().copied().filter(|&(i, _)| i < nu).collect();
-        for (i, v) in u.iter().enumerate() {
-            if v.abs() > u_max {
-                match held.iter_mut().find(|(j, _)| *j == i) {
-                    Some(h) => h.1 = v.signum(),
-                    None => held.push((i, v.signum())),
-                }
-            }
+        if budget == 0 {
+            return None;
         }
         let unconstrained = u.to_vec();
-        if self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK) {
-            return Some(Shortcut::ActiveSet);
-        }
-        if max_rounds == 0 {
-            return None;
-        }
-        let mut dual = Dual { u: unconstrained.clone(), nu: vec![0.0; nu], converged: false };
-        self.dual_sweeps(&mut dual, u_max, DUAL_SWEEPS);
-        u.copy_from_slice(&unconstrained);
-        if self.search(u, &unconstrained, u_max, max_rounds, dual.held(), SEARCH_WORK) {
-            return Some(Shortcut::ActiveSet);
-        }
-        // The third start goes on with the same ascent (a converged one would give the same set).
-        let sweeps = LONG_DUAL_WORK / (nu * nu).max(1);
-        if dual.converged || sweeps <= DUAL_SWEEPS {
-            return None;
-        }
-        self.dual_sweeps(&mut dual, u_max, sweeps - DUAL_SWEEPS);
-        let held = dual.held();
-        u.copy_from_slice(&unconstrained);
-        self.search(u, &unconstrained, u_max, max_rounds, held, SEARCH_WORK).then_some(Shortcut::ActiveSet)
+        let steps = budget.saturating_mul(u.len());
+        self.dual_active_set(u, &unconstrained, u_max, steps).then_some(Shortcut::ActiveSet)
     }
 
-    /// The active-set search from `held`; true (and `u` the solution) on a certificate. It
-    /// stops after `max_rounds` rounds, at a set seen before, or once its factorisations and
-    /// products have cost `work` multiply-adds.
-    fn search(
-        &self,
-        u: &mut [f64],
-        unconstrained: &[f64],
-        u_max: f64,
-        max_rounds: usize,
-        mut held: Vec<(usize, f64)>,
-        work: usize,
-    ) -> bool {
-        let mut spent = 0usize;
-        let nu = u.len();
-        let slack = u_max * 1e-12;
-        held.sort_unstable_by_key(|&(i, _)| i);
-        let mut seen = vec![fingerprint(&held)];
-        let mut mu = Vec::with_capacity(nu);
-        let mut sub = Vec::with_capacity(nu * nu);
-        for _ in 0..max_rounds {
-            if held.is_empty() {
-                return false;
-            }
-            let k = held.len();
-            spent = spent.saturating_add(k * k * k / 6 + k * k + nu * k);
-            if spent > work {
-                return false;
-            }
-            // M_AA μ = b_A − U*_A.
-            sub.clear();
-            for &(i, _) in &held {
-                sub.extend(held.iter().map(|&(j, _)| self.m[i * nu + j]));
-            }
-            let Some(l) = cholesky(&sub, k) else { return false };
-            mu.clear();
-            mu.extend(held.iter().map(|&(i, s)| s * u_max - unconstrained[i]));
-            cholesky_solve(&l, k, &mut mu, 1);
-            for (r, out) in u.iter_mut().enumerate() {
-                *out = unconstrained[r]
-                    + held.iter().zip(&mu).map(|(&(j, _), m)| self.m[r * nu + j] * m).sum::<f64>();
-            }
-            // The gradient on a held input is μ_i: it must not point into the box.
-            let keep: Vec<bool> = held.iter().zip(&mu).map(|(&(_, s), &m)| s * m <= 0.0).collect();
-            let wrong = keep.contains(&false);
-            let outside: Vec<(usize, f64)> = u
-                .iter()
-                .enumerate()
-                .filter(|&(i, v)| v.abs() > u_max + slack && !held.iter().any(|&(j, _)| j == i))
-                .map(|(i, v)| (i, v.signum()))
-                .collect();
-            if !wrong && outside.is_empty() {
-                for &(i, s) in &held {
-                    u[i] = s * u_max;
+    /// The QP's solution by Goldfarb and Idnani's dual active-set method in the inputs' range
+    /// space: from the unconstrained optimum, the most violated
+    /// bound is added with a multiplier growing from 0 while the held ones keep their bounds,
+    /// `U = U* − M N_A λ_A − M n_p λ_p`; a held bound whose multiplier reaches 0 first is freed
+    /// (a partial step), else p joins the set (a full step). Each step raises the dual objective,
+    /// so no set repeats and it ends in finitely many steps. The factor of `N_Aᵀ M N_A` grows a
+    /// row per added bound and is rebuilt when one is freed. At the end the inputs are
+    /// recomputed from the multipliers, `U = U* − M N_A λ_A`, and accepted (true, `u` the
+    /// solution) when they meet the QP's optimality conditions: every multiplier ≥ 0, every
+    /// held input at its bound and every free one within it. False after `max_steps` steps or
+    /// when M is numerically singular on the set.
+    fn dual_active_set(&self, u: &mut [f64], unconstrained: &[f64], u_max: f64, max_steps: usize) -> bool {
+        let nu = unconstrained.len();
+        let m = &self.m;
+        let tol = u_max * 1e-10;
+        // Held bounds (index, sign), their multipliers, and the factor L (stride nu) of
+        // (N_Aᵀ M N_A)_{jk} = s_j s_k M_{jk}.
+        let mut held: Vec<(usize, f64)> = Vec::with_capacity(nu);
+        let mut lam: Vec<f64> = Vec::with_capacity(nu);
+        let mut on = vec![false; nu];
+        let (mut l, mut lt) = (vec![0.0; nu * nu], vec![0.0; nu * nu]);
+        let (mut y, mut r, mut w) = (vec![0.0; nu], vec![0.0; nu], vec![0.0; nu]);
+        let mut steps = 0usize;
+        loop {
+            // The most violated free bound.
+            let mut pick = None;
+            let mut worst = tol;
+            for (i, v) in u.iter().enumerate() {
+                if !on[i] && v.abs() - u_max > worst {
+                    worst = v.abs() - u_max;
+                    pick = Some(i);
                 }
-                return true;
             }
-            // Free every held input whose gradient points into the box, hold every free one
-            // outside its bound (the primal–dual active-set rule); stop when a set repeats.
-            let mut kept = keep.iter();
-            held.retain(|_| kept.next() == Some(&true));
-            held.extend(outside);
-            held.sort_unstable_by_key(|&(i, _)| i);
-            let print = fingerprint(&held);
-            if seen.contains(&print) {
-                return false;
-            }
-            seen.push(print);
-        }
-        false
-    }
-
-    /// `sweeps` more sweeps of dual coordinate ascent (Hildreth's method) on `dual`, started at
-    /// the unconstrained optimum: `U = U* − M ν`, each ν_i in turn set to the value that puts
-    /// U_i on its bound with the sign of a multiplier (ν_i > 0: upper), or 0; stops early once
-    /// a sweep changes nothing beyond the tolerance (`dual.converged`).
-    fn dual_sweeps(&self, dual: &mut Dual, u_max: f64, sweeps: usize) {
-        let Dual { u, nu: nu_, converged } = dual;
-        let nu = u.len();
-        for _ in 0..sweeps {
-            let mut change = 0.0f64;
-            for i in 0..nu {
-                let mii = self.m[i * nu + i];
-                if mii.is_nan() || mii <= 0.0 {
-                    continue;
+            let Some(p) = pick else { return certify(m, u, &mut w, unconstrained, u_max, &held, &lam, &on) };
+            let sp = u[p].signum();
+            let mut lp = 0.0;
+            loop {
+                steps += 1;
+                if steps > max_steps {
+                    return false;
                 }
-                let (up, lo) = (nu_[i] + (u[i] - u_max) / mii, nu_[i] + (u[i] + u_max) / mii);
-                let new = if up > 0.0 {
-                    up
-                } else if lo < 0.0 {
-                    lo
-                } else {
-                    0.0
-                };
-                let delta = new - nu_[i];
-                if delta != 0.0 {
-                    for (r, ur) in u.iter_mut().enumerate() {
-                        *ur -= self.m[r * nu + i] * delta;
+                let k = held.len();
+                // y = L⁻¹ b with b_j = s_j s_p M_{jp}, then r = L⁻ᵀ y, both by columns (Lᵀ's rows,
+                // then L's), so each inner loop is a contiguous update rather than a chain of adds.
+                for (ya, &(j, sj)) in y.iter_mut().zip(&held) {
+                    *ya = sj * sp * m[j * nu + p];
+                }
+                for c in 0..k {
+                    let yc = y[c] / l[c * nu + c];
+                    y[c] = yc;
+                    for (ya, la) in y[c + 1..k].iter_mut().zip(&lt[c * nu + c + 1..c * nu + k]) {
+                        *ya -= la * yc;
                     }
-                    nu_[i] = new;
-                    change = change.max((delta * mii).abs());
                 }
-            }
-            if change <= u_max * 1e-9 {
-                *converged = true;
-                return;
+                r[..k].copy_from_slice(&y[..k]);
+                for c in (0..k).rev() {
+                    let rc = r[c] / l[c * nu + c];
+                    r[c] = rc;
+                    for (ra, la) in r[..c].iter_mut().zip(&l[c * nu..c * nu + c]) {
+                        *ra -= la * rc;
+                    }
+                }
+                // The primal direction w = M n_p − M N_A r (rows of the symmetric M, so
+                // contiguous) and the Schur complement n_pᵀ w.
+                for (wi, mi) in w.iter_mut().zip(&m[p * nu..(p + 1) * nu]) {
+                    *wi = sp * mi;
+                }
+                for (&(j, sj), rj) in held.iter().zip(&r[..k]) {
+                    let c = sj * rj;
+                    for (wi, mi) in w.iter_mut().zip(&m[j * nu..(j + 1) * nu]) {
+                        *wi -= c * mi;
+                    }
+                }
+                let schur = sp * w[p];
+                if !(schur > 0.0 && schur.is_finite()) {
+                    return false;
+                }
+                let full = (sp * u[p] - u_max) / schur;
+                let (mut part, mut drop) = (f64::INFINITY, None);
+                for (a, (&ra, &la)) in r[..k].iter().zip(&lam).enumerate() {
+                    if ra > 0.0 && la / ra < part {
+                        part = la / ra;
+                        drop = Some(a);
+                    }
+                }
+                let t = full.min(part);
+                for (ui, wi) in u.iter_mut().zip(&w) {
+                    *ui -= t * wi;
+                }
+                for (la, ra) in lam.iter_mut().zip(&r[..k]) {
+                    *la -= t * ra;
+                }
+                lp += t;
+                match drop {
+                    Some(a) if part < full => {
+                        on[held[a].0] = false;
+                        held.remove(a);
+                        lam.remove(a);
+                        if !refactor(m, nu, &held, &mut l, &mut lt) {
+                            return false;
+                        }
+                    }
+                    _ => {
+                        // The new row of L is yᵀ with diagonal √(n_pᵀ w).
+                        l[k * nu..k * nu + k].copy_from_slice(&y[..k]);
+                        l[k * nu + k] = schur.sqrt();
+                        for (c, yc) in y[..k].iter().enumerate() {
+                            lt[c * nu + k] = *yc;
+                        }
+                        lt[k * nu + k] = schur.sqrt();
+                        held.push((p, sp));
+                        lam.push(lp);
+                        on[p] = true;
+                        u[p] = sp * u_max;
+                        break;
+                    }
+                }
             }
         }
     }
 }
 
-/// The state of the fast path's dual coordinate ascent: the inputs and the multipliers.
-struct Dual {
-    u: Vec<f64>,
-    nu: Vec<f64>,
-    converged: bool,
-}
-
-impl Dual {
-    /// The inputs on their bounds (a nonzero multiplier), with the bound's sign.
-    fn held(&self) -> Vec<(usize, f64)> {
-        self.nu.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(i, v)| (i, v.signum())).collect()
+/// The dual active-set method's end: `u = U* − M N_A λ_A` from the multipliers `lam` of
+/// `held` (`on` marks them), then the QP's optimality conditions to rounding: every multiplier
+/// ≥ 0, every held input at its bound and every free one within it, each to 1e-12 of the size
+/// of the terms its value sums, `|U*_i| + Σ_j |M_ij λ_j|` (a backward-error test: M is badly
+/// conditioned for unstable models, where the multipliers reach 1e11 and those terms 1e15).
+/// True when they hold, with the held inputs set to their bounds and the free ones clamped.
+#[allow(clippy::too_many_arguments)] // the method's state, as it ends
+fn certify(
+    m: &[f64],
+    u: &mut [f64],
+    scale: &mut [f64],
+    unconstrained: &[f64],
+    u_max: f64,
+    held: &[(usize, f64)],
+    lam: &[f64],
+    on: &[bool],
+) -> bool {
+    let nu = u.len();
+    if !lam.iter().all(|l| *l >= 0.0) {
+        return false;
     }
+    u.copy_from_slice(unconstrained);
+    for (s, x) in scale.iter_mut().zip(unconstrained) {
+        *s = x.abs();
+    }
+    for (&(j, sj), &lj) in held.iter().zip(lam) {
+        let c = sj * lj;
+        for ((ui, si), mi) in u.iter_mut().zip(scale.iter_mut()).zip(&m[j * nu..(j + 1) * nu]) {
+            *ui -= c * mi;
+            *si += (c * mi).abs();
+        }
+    }
+    let ok = u.iter().zip(scale.iter()).zip(on).all(|((v, s), &held_i)| {
+        let slack = CERTIFY_REL * s.max(u_max);
+        if held_i { (v.abs() - u_max).abs() <= slack } else { v.abs() <= u_max + slack }
+    });
+    if !ok {
+        return false;
+    }
+    for &(j, sj) in held {
+        u[j] = sj * u_max;
+    }
+    for v in u.iter_mut() {
+        *v = v.clamp(-u_max, u_max);
+    }
+    true
 }
 
-/// Sweeps of dual coordinate ascent behind the fast path's second start.
-const DUAL_SWEEPS: usize = 50;
+/// Relative tolerance of the dual active-set method's certificate (measured at d = 4, N = 20 on
+/// the benchmark's states: the recomputed held inputs sit within 2.5e-16 of the terms' size).
+const CERTIFY_REL: f64 = 1e-12;
 
-/// Work (multiply-adds, about N² a sweep) of the dual ascent behind the fast path's third
-/// start: 200 sweeps at N = 20, none at N = 50 (where it would not exceed the second start's
-/// sweeps). Measured on the benchmark's d = 4, N = 20 states: 200 sweeps certify 7 of the 15
-/// states the first two starts leave, 1000 sweeps 9 at a higher cost; on the rest the ascent
-/// has not converged. At N = 50 the same 200 sweeps raised the median step by 46 %.
-const LONG_DUAL_WORK: usize = 200 * 20 * 20;
-
-/// Work (multiply-adds) each active-set search may spend: twenty rounds of twenty held inputs,
-/// about the cost of a few interior-point iterations at d = 4, N = 20; at N = 50, where a round
-/// factors up to 50 held inputs, a search gives up after two or three rounds (measured: without
-/// the budget the searches cost more at N = 50 than the solves they save).
-const SEARCH_WORK: usize = 20 * (20 * 20 * 20 / 6 + 20 * 20 + 20 * 20);
-
-/// A hash of a set of held inputs and their signs (FNV-1a), to notice a search that cycles.
-fn fingerprint(held: &[(usize, f64)]) -> u64 {
-    held.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &(i, s)| {
-        let x = (i as u64) << 1 | u64::from(s > 0.0);
-        (h ^ x).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+/// The lower Cholesky factor (stride nu) of `(N_Aᵀ M N_A)_{jk} = s_j s_k M_{jk}` over `held`;
+/// its transpose in `lt`; false when it is not numerically positive definite.
+fn refactor(m: &[f64], nu: usize, held: &[(usize, f64)], l: &mut [f64], lt: &mut [f64]) -> bool {
+    for (a, &(i, si)) in held.iter().enumerate() {
+        for (b, &(j, sj)) in held.iter().enumerate().take(a + 1) {
+            let s = si * sj * m[i * nu + j] - (0..b).map(|c| l[a * nu + c] * l[b * nu + c]).sum::<f64>();
+            if a == b {
+                if !(s > 0.0 && s.is_finite()) {
+                    return false;
+                }
+                l[a * nu + a] = s.sqrt();
+            } else {
+                l[a * nu + b] = s / l[b * nu + b];
+            }
+            lt[b * nu + a] = l[a * nu + b];
+        }
+    }
+    true
 }
 
 /// One inequality row `sign · (S[row] V + T[row] z0) ≤ bound` of the condensed QP.

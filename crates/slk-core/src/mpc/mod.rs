@@ -11,8 +11,11 @@
 //! only the vectors `q` and `b` in place. Clarabel is an interior-point solver and takes no
 //! primal–dual warm start: what carries over between steps is the solver itself, with its
 //! equilibration, KKT structure and symbolic factorisation. Before any solve, the exact fast
-//! path: when the unconstrained optimum meets the input bounds it is the QP's solution. A failed
-//! solve applies the configured fallback (by default the previous input).
+//! path: when the unconstrained optimum meets the input bounds it is the QP's solution, and
+//! when it does not, a dual active-set method on the input bounds (Goldfarb–Idnani) finds the
+//! QP's solution and certifies it by the optimality conditions; Clarabel solves what that
+//! leaves (a latent box, a numerically stuck step). A failed solve applies the configured
+//! fallback (by default the previous input).
 
 mod condensed;
 mod linalg;
@@ -90,10 +93,12 @@ pub struct MpcConfig {
     /// solution, it is the QP's solution and no interior-point solve runs. Off when a latent
     /// box is set.
     pub fast_path: bool,
-    /// Rounds of the fast path's active-set search (default 20; 0: only the unconstrained
-    /// optimum is tried). Each round holds a set of inputs at their bounds and solves for the
-    /// rest; a set whose solution meets the QP's optimality conditions is the QP's solution.
-    pub active_set_rounds: usize,
+    /// Steps per input the fast path's dual active-set method may take when the unconstrained
+    /// optimum leaves the input bounds (default 4; 0: only the unconstrained optimum is tried).
+    /// The method (Goldfarb–Idnani) holds inputs at their bounds one at a time and ends, in
+    /// finitely many steps, at the QP's solution, which it certifies by the optimality
+    /// conditions; the budget only stops a numerically stuck one, which then goes to Clarabel.
+    pub active_set_budget: usize,
     /// The QP's form (default [`QpForm::Sparse`]).
     pub form: QpForm,
 }
@@ -112,7 +117,7 @@ impl Default for MpcConfig {
             refine: false,
             terminal: Terminal::Stage,
             fast_path: true,
-            active_set_rounds: 20,
+            active_set_budget: 4,
             form: QpForm::Sparse,
         }
     }
@@ -224,9 +229,6 @@ pub struct Mpc {
     active_set_steps: u64,
     /// The model's infinite-horizon LQR gain (q × d, u = −K z), when it exists.
     lqr_gain: Option<Vec<f64>>,
-    /// The inputs of the last plan on their bounds, shifted by one period (index into U, sign):
-    /// the active-set search's first guess.
-    bound_inputs: Vec<(usize, f64)>,
     /// The last successful solve's inputs (N × q) and latents (N × d).
     plan: Option<(Vec<f64>, Vec<f64>)>,
 }
@@ -344,7 +346,6 @@ impl Mpc {
             fast_steps: 0,
             active_set_steps: 0,
             lqr_gain,
-            bound_inputs: Vec::new(),
             plan: None,
         })
     }
@@ -429,7 +430,7 @@ impl Mpc {
         let (mut us, mut zs) = self.plan.take().unwrap_or_default();
         fast.inputs(z0, u_prev, &mut us);
         let shortcut = if us.iter().all(|u| u.is_finite()) {
-            fast.solve_box(&mut us, self.cfg.u_max, self.cfg.active_set_rounds, &self.bound_inputs)
+            fast.solve_box(&mut us, self.cfg.u_max, self.cfg.active_set_budget)
         } else {
             None
         };
@@ -461,19 +462,6 @@ impl Mpc {
     /// One control step from the latent estimate `z0`, `u_prev` being the input applied last
     /// (used by the rate penalty and as the fallback).
     pub fn step(&mut self, z0: &[f64], u_prev: &[f64]) -> Result<MpcStep, MpcError> {
-        let step = self.solve_step(z0, u_prev)?;
-        // Which inputs of the new plan sit on their bounds, as next step's indices.
-        self.bound_inputs.clear();
-        if let Some((us, _)) = &self.plan {
-            let (q, edge) = (self.q, self.cfg.u_max * (1.0 - 1e-7));
-            let on = us.iter().enumerate().skip(q).filter(|(_, u)| u.abs() >= edge);
-            self.bound_inputs.extend(on.map(|(i, u)| (i - q, u.signum())));
-        }
-        Ok(step)
-    }
-
-    /// One step: the fast path, else the QP.
-    fn solve_step(&mut self, z0: &[f64], u_prev: &[f64]) -> Result<MpcStep, MpcError> {
         let q = self.q;
         check_len("z0", z0, self.d)?;
         check_len("u_prev", u_prev, q)?;
@@ -714,9 +702,9 @@ mod tests {
         let b = [0.5, -0.3, 1.0];
         let qz = [2.0, 0.3, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 0.5];
         for (terminal, r_delta) in [(Terminal::Stage, 0.0), (Terminal::Riccati, 0.05)] {
-            // The unconstrained optimum alone, then with the active-set search.
+            // The unconstrained optimum alone, then with the dual active-set method.
             let mut served_by = vec![];
-            for rounds in [0, 8] {
+            for budget in [0, 4] {
                 let mut seed = 12345u64;
                 let mut next = || {
                     seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -729,7 +717,7 @@ mod tests {
                     u_max: 1.0,
                     tol_gap: 1e-10,
                     terminal,
-                    active_set_rounds: rounds,
+                    active_set_budget: budget,
                     ..Default::default()
                 };
                 let mut fast = Mpc::new(&a, &b, &qz, 3, 1, cfg.clone()).unwrap();
@@ -753,12 +741,12 @@ mod tests {
                     served += fast.fast_steps() - before;
                 }
                 assert_eq!(qp.fast_steps(), 0);
-                assert_eq!(fast.active_set_steps() > 0, rounds > 0);
+                assert_eq!(fast.active_set_steps() > 0, budget > 0);
                 served_by.push(served);
             }
             let [plain, searched] = served_by[..] else { unreachable!() };
             assert!((60..200).contains(&plain), "the unconstrained optimum served {plain} of 200");
-            assert!(searched > plain + 20, "the active-set search served {searched} of 200 (plain {plain})");
+            assert_eq!(searched, 200, "the dual active-set method served {searched} of 200 (plain {plain})");
         }
     }
 
