@@ -54,16 +54,23 @@ fn written_and_reloaded_models_predict_bit_for_bit() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The cart-pole's linearisation at the top as a latent model (A, B row-major) with the paper's
+/// state weights diag(1, 0.1, 10, 0.1).
+fn linearised_cart_pole(plant: &slk_sim::CartPole) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (a, b) = plant.linearize_upright();
+    let a: Vec<f64> = (0..4).flat_map(|i| (0..4).map(move |j| a[(i, j)])).collect();
+    let b: Vec<f64> = b.iter().copied().collect();
+    let q_x = [1.0, 0.1, 10.0, 0.1];
+    let q_z: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { q_x[k / 5] } else { 0.0 }).collect();
+    (a, b, q_z)
+}
+
 #[test]
 fn mpc_on_the_linearised_model_drives_system_1_to_its_target() {
     // Identity encoder/decoder: the latent is the state deviation from the set-point.
     let s = Scenario::paper(1).unwrap();
     let rf = s.rule_follower().unwrap();
-    let (a, b) = rf.plant.linearize_upright();
-    let a: Vec<f64> = (0..4).flat_map(|i| (0..4).map(move |j| a[(i, j)])).collect();
-    let b: Vec<f64> = b.iter().copied().collect();
-    let q_x = [1.0, 0.1, 10.0, 0.1];
-    let q_z: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { q_x[k / 5] } else { 0.0 }).collect();
+    let (a, b, q_z) = linearised_cart_pole(&rf.plant);
     let cfg = MpcConfig { horizon: 20, r: 1e-3, u_max: rf.plant.u_max(), ..Default::default() };
     let mut mpc = Mpc::new(&a, &b, &q_z, 4, 1, cfg).unwrap();
     let xs = s.setpoint();
@@ -97,11 +104,7 @@ fn the_dual_active_set_method_solves_the_saturated_cart_pole_steps_as_the_qp_doe
     // multipliers reach 1e11 (an unstable model), the hard case for the fast path.
     let s = Scenario::paper(1).unwrap();
     let rf = s.rule_follower().unwrap();
-    let (a, b) = rf.plant.linearize_upright();
-    let a: Vec<f64> = (0..4).flat_map(|i| (0..4).map(move |j| a[(i, j)])).collect();
-    let b: Vec<f64> = b.iter().copied().collect();
-    let q_x = [1.0, 0.1, 10.0, 0.1];
-    let q_z: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { q_x[k / 5] } else { 0.0 }).collect();
+    let (a, b, q_z) = linearised_cart_pole(&rf.plant);
     for horizon in [20, 50] {
         let cfg = MpcConfig { horizon, r: 1e-3, u_max: 10.0, ..Default::default() };
         let mut fast = Mpc::new(&a, &b, &q_z, 4, 1, cfg.clone()).unwrap();
