@@ -429,21 +429,18 @@ fn certify(
 /// the benchmark's states: the recomputed held inputs sit within 2.5e-16 of the terms' size).
 const CERTIFY_REL: f64 = 1e-12;
 
-/// The lower Cholesky factor (stride nu) of `(N_Aᵀ M N_A)_{jk} = s_j s_k M_{jk}` over `held`;
-/// its transpose in `lt`; false when it is not numerically positive definite.
+/// The lower Cholesky factor (stride nu) of `(N_Aᵀ M N_A)_{jk} = s_j s_k M_{jk}` over `held`,
+/// its transpose in `lt` (the factor is rebuilt only when a bound is freed); false when it is
+/// not numerically positive definite.
 fn refactor(m: &[f64], nu: usize, held: &[(usize, f64)], l: &mut [f64], lt: &mut [f64]) -> bool {
-    for (a, &(i, si)) in held.iter().enumerate() {
-        for (b, &(j, sj)) in held.iter().enumerate().take(a + 1) {
-            let s = si * sj * m[i * nu + j] - (0..b).map(|c| l[a * nu + c] * l[b * nu + c]).sum::<f64>();
-            if a == b {
-                if !(s > 0.0 && s.is_finite()) {
-                    return false;
-                }
-                l[a * nu + a] = s.sqrt();
-            } else {
-                l[a * nu + b] = s / l[b * nu + b];
-            }
-            lt[b * nu + a] = l[a * nu + b];
+    let k = held.len();
+    let sub: Vec<f64> =
+        held.iter().flat_map(|&(i, si)| held.iter().map(move |&(j, sj)| si * sj * m[i * nu + j])).collect();
+    let Some(f) = cholesky(&sub, k) else { return false };
+    for a in 0..k {
+        for b in 0..=a {
+            l[a * nu + b] = f[a * k + b];
+            lt[b * nu + a] = f[a * k + b];
         }
     }
     true
