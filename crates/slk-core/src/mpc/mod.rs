@@ -89,7 +89,7 @@ pub struct MpcConfig {
     /// Weight on the last predicted state (default [`Terminal::Stage`]).
     pub terminal: Terminal,
     /// Exact fast path (default true): when the unconstrained optimum, precomputed in
-    /// condensed form, satisfies the input bounds, or the active-set search below certifies a
+    /// condensed form, satisfies the input bounds, or the dual active-set method below certifies a
     /// solution, it is the QP's solution and no interior-point solve runs. Off when a latent
     /// box is set.
     pub fast_path: bool,
