@@ -256,8 +256,8 @@ impl FastPath {
     }
 
     /// The QP's solution by Goldfarb and Idnani's dual active-set method in the inputs' range
-    /// space: from the unconstrained optimum, the most violated
-    /// bound is added with a multiplier growing from 0 while the held ones keep their bounds,
+    /// space: from the unconstrained optimum, the most violated bound is added with a
+    /// multiplier growing from 0 while the held ones keep their bounds,
     /// `U = U* − M N_A λ_A − M n_p λ_p`; a held bound whose multiplier reaches 0 first is freed
     /// (a partial step), else p joins the set (a full step). Each step raises the dual objective,
     /// so no set repeats and it ends in finitely many steps. The factor of `N_Aᵀ M N_A` grows a
@@ -379,7 +379,7 @@ impl FastPath {
 
 /// The dual active-set method's end: `u = U* − M N_A λ_A` from the multipliers `lam` of
 /// `held` (`on` marks them), then the QP's optimality conditions to rounding: every multiplier
-/// ≥ 0, every held input at its bound and every free one within it, each to 1e-12 of the size
+/// ≥ 0, every held input at its own bound and every free one within it, each to 1e-12 of the size
 /// of the terms its value sums, `|U*_i| + Σ_j |M_ij λ_j|` (a backward-error test: M is badly
 /// conditioned for unstable models, where the multipliers reach 1e11 and those terms 1e15).
 /// True when they hold, with the held inputs set to their bounds and the free ones clamped.
@@ -409,11 +409,10 @@ fn certify(
             *si += (c * mi).abs();
         }
     }
-    let ok = u.iter().zip(scale.iter()).zip(on).all(|((v, s), &held_i)| {
-        let slack = CERTIFY_REL * s.max(u_max);
-        if held_i { (v.abs() - u_max).abs() <= slack } else { v.abs() <= u_max + slack }
-    });
-    if !ok {
+    let slack = |i: usize| CERTIFY_REL * scale[i].max(u_max);
+    let at_bounds = held.iter().all(|&(j, sj)| (u[j] - sj * u_max).abs() <= slack(j));
+    let within = u.iter().zip(on).enumerate().all(|(i, (v, &h))| h || v.abs() <= u_max + slack(i));
+    if !(at_bounds && within) {
         return false;
     }
     for &(j, sj) in held {
