@@ -10,6 +10,8 @@
 //! run time; it gives the same bits as the plain (SSE2) build (tested), only wider lanes.
 
 use crate::autodiff::Real;
+#[cfg(target_arch = "x86_64")]
+use crate::autodiff::narrow;
 use crate::autodiff::tape::Act;
 
 /// Whether this core has AVX2 (std caches the answer after the first question).
@@ -70,6 +72,17 @@ macro_rules! dispatch {
 
 /// c (m×n) = a (m×k) · b (k×n), c overwritten.
 pub(crate) fn matmul<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if (k, n) == (narrow::K, narrow::N)
+        && avx2()
+        && let (Some(a32), Some(b32), Some(c32)) = (T::as_f32(a), T::as_f32(b), T::as_f32_mut(c))
+    {
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of both calls.
+        unsafe {
+            let done = narrow::rows_avx2::<false>(a32, b32, c32, m);
+            return mm_rows4_avx2::<T, 4, 32>(&a[done * k..], b, &mut c[done * n..], m - done);
+        }
+    }
     dispatch!(n, k, mm_dyn(a, b, c, m, k, n), [
         mm_rows4_plain / mm_rows4_avx2 [
             (1, 1), (1, 2), (1, 4), (1, 32), (2, 1), (2, 2), (2, 4), (2, 32), (4, 1), (4, 2), (4, 4), (4, 32)
@@ -80,6 +93,18 @@ pub(crate) fn matmul<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 
 /// da (m×k) += dc (m×n) · bᵀ, b (k×n).
 pub(crate) fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if (n, k) == (narrow::K, narrow::N)
+        && avx2()
+        && let (Some(dc32), Some(b32), Some(da32)) = (T::as_f32(dc), T::as_f32(b), T::as_f32_mut(da))
+    {
+        let bt = narrow::transposed(b32);
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of both calls.
+        unsafe {
+            let done = narrow::rows_avx2::<true>(dc32, &bt, da32, m);
+            return nt_rows8_avx2::<T, 32, 4>(&dc[done * n..], b, &mut da[done * k..], m - done);
+        }
+    }
     dispatch!(n, k, nt_dyn(dc, b, da, m, n, k), [
         nt_row_plain / nt_row_avx2 [
             (1, 1), (1, 2), (1, 4), (1, 32), (2, 1), (2, 2), (2, 4), (2, 32), (4, 1), (4, 2), (4, 4), (4, 32)
@@ -451,7 +476,7 @@ mod tests {
     fn blocked_kernels_equal_the_runtime_shape_ones_bit_for_bit() {
         let widths = [1usize, 2, 4, 32, 3];
         let mut scratch = Vec::new();
-        for m in [1usize, 7, 9, 256] {
+        for m in [1usize, 7, 8, 9, 17, 256] {
             for n in widths {
                 for k in widths {
                     let (a, b) = (data(m * k, 1), data(k * n, 2));

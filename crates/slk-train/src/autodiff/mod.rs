@@ -4,6 +4,7 @@
 #[cfg(test)]
 pub(crate) mod gradcheck;
 pub(crate) mod kernels;
+mod narrow;
 mod real;
 mod tape;
 

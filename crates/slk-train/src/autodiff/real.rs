@@ -39,10 +39,14 @@ pub trait Real:
     fn is_finite(self) -> bool;
     /// The logistic sigmoid 1 / (1 + e^−self) of the input clamped to [−30, 30].
     fn sigmoid(self) -> Self;
+    /// The slice as f32 when `Self` is f32 (the type of the hand-vectorised kernels), else `None`.
+    fn as_f32(s: &[Self]) -> Option<&[f32]>;
+    /// [`Real::as_f32`] for a mutable slice.
+    fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]>;
 }
 
 macro_rules! real {
-    ($t:ty, $sigmoid:ident) => {
+    ($t:ty, $sigmoid:ident, $as_f32:expr, $as_f32_mut:expr) => {
         impl Real for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -74,12 +78,20 @@ macro_rules! real {
             fn sigmoid(self) -> Self {
                 $sigmoid(self)
             }
+            #[inline(always)]
+            fn as_f32(s: &[Self]) -> Option<&[f32]> {
+                $as_f32(s)
+            }
+            #[inline(always)]
+            fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]> {
+                $as_f32_mut(s)
+            }
         }
     };
 }
 
-real!(f32, sigmoid_f32);
-real!(f64, sigmoid_f64);
+real!(f32, sigmoid_f32, Some, Some);
+real!(f64, sigmoid_f64, |_| None, |_| None);
 
 /// [`Real::sigmoid`] in f32 from [`exp_f32`]: plain arithmetic, so it vectorises and every
 /// build (SSE2, AVX2) gives the same bits.
