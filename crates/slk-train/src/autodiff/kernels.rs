@@ -43,6 +43,7 @@ macro_rules! twins {
 twins! {
     mm_rows4 => mm_rows4_plain, mm_rows4_avx2 (a: &[T], b: &[T], c: &mut [T], m: usize);
     mm_row => mm_row_plain, mm_row_avx2 (a: &[T], b: &[T], c: &mut [T], m: usize);
+    mm_row_bias_relu => mm_row_bias_relu_plain, mm_row_bias_relu_avx2 (a: &[T], b: &[T], bias: &[T], c: &mut [T], m: usize);
     nt_row => nt_row_plain, nt_row_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize);
     nt_rows8 => nt_rows8_plain, nt_rows8_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize);
     tn_whole => tn_whole_plain, tn_whole_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
@@ -89,6 +90,43 @@ pub(crate) fn matmul<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
         ],
         mm_row_plain / mm_row_avx2 [(32, 1), (32, 2), (32, 4)],
     ], (a, b, c, m))
+}
+
+/// A dense layer's forward `c = act(a·b + bias)` (a m×k, b k×n, bias 1×n): the 32-wide ReLU
+/// layers with the bias and activation in the product's store (one pass over c instead of two),
+/// every other layer as [`matmul`] then [`bias_act`]. The same bits either way: each output is
+/// its product sum, plus the bias, then the activation.
+#[allow(clippy::too_many_arguments)] // a layer's operands and shape
+pub(crate) fn dense_forward<T: Real>(
+    a: &[T],
+    b: &[T],
+    bias: &[T],
+    c: &mut [T],
+    m: usize,
+    k: usize,
+    n: usize,
+    act: Act,
+) {
+    if act == Act::Relu && n == 32 && matches!(k, 1 | 2 | 4) {
+        return match k {
+            1 => dense_relu32::<T, 1>(a, b, bias, c, m),
+            2 => dense_relu32::<T, 2>(a, b, bias, c, m),
+            _ => dense_relu32::<T, 4>(a, b, bias, c, m),
+        };
+    }
+    matmul(a, b, c, m, k, n);
+    bias_act(c, bias, n, act);
+}
+
+/// [`mm_row_bias_relu`] at (32, K), its AVX2 build where the core has AVX2.
+fn dense_relu32<T: Real, const K: usize>(a: &[T], b: &[T], bias: &[T], c: &mut [T], m: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of calling a
+        // function compiled with `target_feature(enable = "avx2")`.
+        return unsafe { mm_row_bias_relu_avx2::<T, 32, K>(a, b, bias, c, m) };
+    }
+    mm_row_bias_relu_plain::<T, 32, K>(a, b, bias, c, m)
 }
 
 /// da (m×k) += dc (m×n) · bᵀ, b (k×n).
@@ -233,6 +271,26 @@ fn mm_row<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], c: &mut [T]
     let b = as_rows::<T, N, K>(b);
     for (crow, arow) in c.chunks_exact_mut(N).zip(a.chunks_exact(K)).take(m) {
         row_times(arow, &b, crow);
+    }
+}
+
+/// `c = relu(a·b + bias)` one row at a time, the row's accumulators in registers: the product
+/// sum, plus the bias, then the ReLU, as [`mm_row`] then [`bias_act`] give them.
+#[inline(always)]
+fn mm_row_bias_relu<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], bias: &[T], c: &mut [T], m: usize) {
+    let b = as_rows::<T, N, K>(b);
+    let bias: &[T; N] = bias[..N].try_into().expect("N biases");
+    for (crow, arow) in c.chunks_exact_mut(N).zip(a.chunks_exact(K)).take(m) {
+        let mut acc = [T::ZERO; N];
+        for (&x, brow) in arow.iter().zip(&b) {
+            for j in 0..N {
+                acc[j] += x * brow[j];
+            }
+        }
+        for ((dst, &s), &bj) in crow.iter_mut().zip(&acc).zip(bias) {
+            let pre = s + bj;
+            *dst = if pre > T::ZERO { pre } else { T::ZERO };
+        }
     }
 }
 
@@ -575,6 +633,36 @@ mod tests {
     }
 
     /// The kernels against a plain f64 triple loop (values, not only agreement).
+    /// The fused layer forward against the product then the bias-and-activation pass, both
+    /// builds of the fused kernel, every activation and width, bit for bit.
+    #[test]
+    fn the_fused_layer_forward_equals_the_product_then_the_bias_and_activation() {
+        for m in [1usize, 7, 9, 256] {
+            for n in [1usize, 2, 4, 32, 3] {
+                for k in [1usize, 2, 4, 32, 3] {
+                    let (a, b, bias) = (data(m * k, 1), data(k * n, 2), data(n, 3));
+                    for act in [Act::Identity, Act::Relu, Act::Sigmoid] {
+                        let (mut c1, mut c2) = (data(m * n, 4), data(m * n, 5));
+                        dense_forward(&a, &b, &bias, &mut c1, m, k, n, act);
+                        mm_dyn(&a, &b, &mut c2, m, k, n);
+                        bias_act_body(&mut c2, &bias, n, act);
+                        assert_eq!(c1, c2, "{m}×{k}·{k}×{n}, {act:?}");
+                        if n == 32 && act == Act::Relu && k <= 4 {
+                            let mut c3 = data(m * n, 6);
+                            match k {
+                                1 => mm_row_bias_relu_plain::<f32, 32, 1>(&a, &b, &bias, &mut c3, m),
+                                2 => mm_row_bias_relu_plain::<f32, 32, 2>(&a, &b, &bias, &mut c3, m),
+                                4 => mm_row_bias_relu_plain::<f32, 32, 4>(&a, &b, &bias, &mut c3, m),
+                                _ => c3.clone_from(&c2),
+                            }
+                            assert_eq!(c3, c2, "plain build, {m}×{k}·{k}×32");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn kernels_compute_the_products() {
         let (m, k, n) = (9, 32, 4);

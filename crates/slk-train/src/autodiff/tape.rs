@@ -6,7 +6,7 @@
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
 use crate::autodiff::Real;
-use crate::autodiff::kernels::{bias_act, column_sums_acc, matmul, matmul_nt_acc, matmul_tn_acc};
+use crate::autodiff::kernels::{column_sums_acc, dense_forward, matmul, matmul_nt_acc, matmul_tn_acc};
 
 /// A handle to a node of a tape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -191,8 +191,7 @@ impl<T: Real> Tape<T> {
         let (rx, rw, rb, rv) = (self.range(x), self.range(w), self.range(b), self.range(v));
         let (src, dst) = self.vals.split_at_mut(rv.start);
         let out = &mut dst[..m * n];
-        matmul(&src[rx], &src[rw], out, m, k, n);
-        bias_act(out, &src[rb], n, act);
+        dense_forward(&src[rx], &src[rw], &src[rb], out, m, k, n, act);
         v
     }
 
