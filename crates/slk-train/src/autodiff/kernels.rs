@@ -50,6 +50,7 @@ twins! {
     tn_lanes_k => tn_lanes_k_plain, tn_lanes_k_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     tn_lanes_n => tn_lanes_n_plain, tn_lanes_n_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     col_sums => col_sums_plain, col_sums_avx2 (dc: &[T], db: &mut [T], m: usize);
+    relu_back_sums => relu_back_sums_plain, relu_back_sums_avx2 (g: &mut [T], y: &[T], db: &mut [T], m: usize);
 }
 
 /// Runs the blocked kernel listed for (n, k), its AVX2 build where the core has AVX2, and
@@ -277,7 +278,13 @@ fn mm_row<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], c: &mut [T]
 /// `c = relu(a·b + bias)` one row at a time, the row's accumulators in registers: the product
 /// sum, plus the bias, then the ReLU, as [`mm_row`] then [`bias_act`] give them.
 #[inline(always)]
-fn mm_row_bias_relu<T: Real, const N: usize, const K: usize>(a: &[T], b: &[T], bias: &[T], c: &mut [T], m: usize) {
+fn mm_row_bias_relu<T: Real, const N: usize, const K: usize>(
+    a: &[T],
+    b: &[T],
+    bias: &[T],
+    c: &mut [T],
+    m: usize,
+) {
     let b = as_rows::<T, N, K>(b);
     let bias: &[T; N] = bias[..N].try_into().expect("N biases");
     for (crow, arow) in c.chunks_exact_mut(N).zip(a.chunks_exact(K)).take(m) {
@@ -478,6 +485,47 @@ fn col_sums<T: Real, const N: usize, const K: usize>(dc: &[T], db: &mut [T], m: 
     }
 }
 
+/// A ReLU layer's backward at its output: `g` (m×N, the output's gradient) becomes the
+/// pre-activation's (zero where the output `y` is not positive), and its column sums are added
+/// to `db` (the bias gradient), in one pass; the same bits as the mask then [`col_sums`].
+#[inline(always)]
+fn relu_back_sums<T: Real, const N: usize, const K: usize>(g: &mut [T], y: &[T], db: &mut [T], m: usize) {
+    let mut acc = [T::ZERO; N];
+    for (grow, yrow) in g.chunks_exact_mut(N).zip(y.chunks_exact(N)).take(m) {
+        for j in 0..N {
+            // A select, not a branch, so that it vectorises.
+            let v = if yrow[j] > T::ZERO { grow[j] } else { T::ZERO };
+            grow[j] = v;
+            acc[j] += v;
+        }
+    }
+    for (g, s) in db.iter_mut().zip(acc) {
+        *g += s;
+    }
+}
+
+/// [`relu_back_sums`] for any width: the ReLU mask on `g` (m×n, where `y` ≤ 0), then `db` += its
+/// column sums.
+pub(crate) fn relu_back_col_sums<T: Real>(g: &mut [T], y: &[T], db: &mut [T], m: usize, n: usize) {
+    if n == 32 {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the core has AVX2 (asked just above), the one requirement of calling a
+            // function compiled with `target_feature(enable = "avx2")`.
+            return unsafe { relu_back_sums_avx2::<T, 32, 1>(g, y, db, m) };
+        }
+        return relu_back_sums_plain::<T, 32, 1>(g, y, db, m);
+    }
+    relu_mask(&mut g[..m * n], &y[..m * n]);
+    col_sums_dyn(g, db, m, n);
+}
+
+/// `g` = 0 where `y` ≤ 0 (a ReLU's backward at its output).
+pub(crate) fn relu_mask<T: Real>(g: &mut [T], y: &[T]) {
+    // A select, not a branch, so that it vectorises.
+    g.iter_mut().zip(y).for_each(|(g, &y)| *g = if y > T::ZERO { *g } else { T::ZERO });
+}
+
 /// Column sums of dc for any width.
 pub(crate) fn col_sums_dyn<T: Real>(dc: &[T], db: &mut [T], m: usize, n: usize) {
     for j in 0..n {
@@ -658,6 +706,28 @@ mod tests {
                             assert_eq!(c3, c2, "plain build, {m}×{k}·{k}×32");
                         }
                     }
+                }
+            }
+        }
+    }
+
+    /// The ReLU backward with the bias gradient in one pass against the mask then the column
+    /// sums, both builds, bit for bit.
+    #[test]
+    fn the_fused_relu_backward_equals_the_mask_then_the_column_sums() {
+        for m in [1usize, 7, 9, 256] {
+            for n in [1usize, 2, 4, 32, 3] {
+                let (g, y) = (data(m * n, 1), data(m * n, 2));
+                let (mut g1, mut db1) = (g.clone(), data(n, 3));
+                relu_back_col_sums(&mut g1, &y, &mut db1, m, n);
+                let (mut g2, mut db2) = (g.clone(), data(n, 3));
+                g2.iter_mut().zip(&y).for_each(|(g, &y)| *g = if y > 0.0 { *g } else { 0.0 });
+                col_sums_dyn(&g2, &mut db2, m, n);
+                assert_eq!((&g1, &db1), (&g2, &db2), "{m}×{n}");
+                if n == 32 {
+                    let (mut g3, mut db3) = (g.clone(), data(n, 3));
+                    relu_back_sums_plain::<f32, 32, 1>(&mut g3, &y, &mut db3, m);
+                    assert_eq!((&g3, &db3), (&g2, &db2), "plain build, {m}×32");
                 }
             }
         }

@@ -6,7 +6,9 @@
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
 use crate::autodiff::Real;
-use crate::autodiff::kernels::{column_sums_acc, dense_forward, matmul, matmul_nt_acc, matmul_tn_acc};
+use crate::autodiff::kernels::{
+    column_sums_acc, dense_forward, matmul, matmul_nt_acc, matmul_tn_acc, relu_back_col_sums, relu_mask,
+};
 
 /// A handle to a node of a tape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -348,14 +350,16 @@ impl<T: Real> Tape<T> {
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
                     let dpre = &mut g_hi[..rv.len()];
                     let y = &self.vals[rv.clone()];
+                    let bias_grad = self.nodes[b.0].needs_grad;
+                    let mut bias_done = false;
                     match act {
                         Act::Identity => {}
-                        Act::Relu => {
-                            // A select, not a branch, so that it vectorises.
-                            dpre.iter_mut()
-                                .zip(y)
-                                .for_each(|(g, &y)| *g = if y > T::ZERO { *g } else { T::ZERO })
+                        // The mask and the bias gradient in one pass.
+                        Act::Relu if bias_grad => {
+                            relu_back_col_sums(dpre, y, &mut g_lo[rb.clone()], m, n);
+                            bias_done = true;
                         }
+                        Act::Relu => relu_mask(dpre, y),
                         Act::Sigmoid => dpre.iter_mut().zip(y).for_each(|(g, &y)| *g = *g * y * (T::ONE - y)),
                     }
                     let dpre = &*dpre;
@@ -363,7 +367,7 @@ impl<T: Real> Tape<T> {
                         let (x, gw) = (&self.vals[rx.clone()], &mut g_lo[rw.clone()]);
                         matmul_tn_acc(x, dpre, gw, m, k, n, &mut self.scratch);
                     }
-                    if self.nodes[b.0].needs_grad {
+                    if bias_grad && !bias_done {
                         column_sums_acc(dpre, &mut g_lo[rb], m, n);
                     }
                     if self.nodes[x.0].needs_grad {
