@@ -82,6 +82,27 @@ pub struct Tape<T> {
     scratch: Vec<T>,
 }
 
+/// Partial sums of [`lane_sum`].
+const SUM_LANES: usize = 8;
+
+/// Σ v in [`SUM_LANES`] interleaved partial sums (v[i] into sum i mod 8, each in index order),
+/// combined as ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7)): eight short chains instead
+/// of one long one, in an order fixed by the code (so every build gives the same bits), and
+/// closer to the exact sum than one running total.
+fn lane_sum<T: Real>(v: &[T]) -> T {
+    let mut s = [T::ZERO; SUM_LANES];
+    let mut chunks = v.chunks_exact(SUM_LANES);
+    for c in &mut chunks {
+        for i in 0..SUM_LANES {
+            s[i] += c[i];
+        }
+    }
+    for (s, &x) in s.iter_mut().zip(chunks.remainder()) {
+        *s += x;
+    }
+    ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]))
+}
+
 impl<T: Real> Tape<T> {
     /// An empty tape.
     pub fn new() -> Self {
@@ -283,7 +304,7 @@ impl<T: Real> Tape<T> {
 
     /// Σ a (1×1).
     pub fn sum(&mut self, a: Var) -> Var {
-        let s = self.value(a).iter().fold(T::ZERO, |s, &x| s + x);
+        let s = lane_sum(self.value(a));
         let v = self.push(1, 1, Op::Sum(a));
         let r = self.range(v);
         self.vals[r.start] = s;
@@ -293,7 +314,7 @@ impl<T: Real> Tape<T> {
     /// mean(a) (1×1).
     pub fn mean(&mut self, a: Var) -> Var {
         let n = self.value(a).len();
-        let s = self.value(a).iter().fold(T::ZERO, |s, &x| s + x);
+        let s = lane_sum(self.value(a));
         let v = self.push(1, 1, Op::Mean(a));
         let r = self.range(v);
         self.vals[r.start] = s / T::from_f64(n as f64);
@@ -457,5 +478,27 @@ impl<T: Real> Tape<T> {
         for (((ga, &g), &xa), &yv) in g_lo[ra].iter_mut().zip(&g_hi[..rv.len()]).zip(x).zip(y) {
             *ga += f(xa, yv, g);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lane_sum_is_the_sum_at_every_length_and_remainder() {
+        for n in (0..40).chain([255, 256, 1024, 25_100]) {
+            let v: Vec<f32> = (0..n).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.013).collect();
+            let exact: f64 = v.iter().map(|&x| f64::from(x)).sum();
+            let got = f64::from(lane_sum(&v));
+            assert!(
+                (got - exact).abs() <= 1e-6 * (1.0 + v.iter().map(|x| x.abs() as f64).sum::<f64>()),
+                "n = {n}"
+            );
+        }
+        // The order is the documented one: lanes by index mod 8, combined pairwise.
+        let v: Vec<f64> = (0..11).map(|i| 2f64.powi(i * 5)).collect();
+        let s: Vec<f64> = (0..8).map(|l| v.iter().skip(l).step_by(8).fold(0.0, |s, &x| s + x)).collect();
+        assert_eq!(lane_sum(&v), ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7])));
     }
 }
