@@ -44,8 +44,8 @@ twins! {
     mm_rows4 => mm_rows4_plain, mm_rows4_avx2 (a: &[T], b: &[T], c: &mut [T], m: usize);
     mm_row => mm_row_plain, mm_row_avx2 (a: &[T], b: &[T], c: &mut [T], m: usize);
     mm_row_bias_relu => mm_row_bias_relu_plain, mm_row_bias_relu_avx2 (a: &[T], b: &[T], bias: &[T], c: &mut [T], m: usize);
-    nt_row => nt_row_plain, nt_row_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize);
-    nt_rows8 => nt_rows8_plain, nt_rows8_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize);
+    nt_row => nt_row_plain, nt_row_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize, add: bool);
+    nt_rows8 => nt_rows8_plain, nt_rows8_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize, add: bool);
     tn_whole => tn_whole_plain, tn_whole_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     tn_lanes_k => tn_lanes_k_plain, tn_lanes_k_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     tn_lanes_n => tn_lanes_n_plain, tn_lanes_n_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
@@ -130,26 +130,32 @@ fn dense_relu32<T: Real, const K: usize>(a: &[T], b: &[T], bias: &[T], c: &mut [
     mm_row_bias_relu_plain::<T, 32, K>(a, b, bias, c, m)
 }
 
-/// da (m×k) += dc (m×n) · bᵀ, b (k×n).
-pub(crate) fn matmul_nt_acc<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
+/// da (m×k) += dc (m×n) · bᵀ, b (k×n); with `add = false`, da = dc · bᵀ (da's old values
+/// unread: a gradient's first contribution, so its buffer needs no clearing). The same bits
+/// either way but for the sign of a zero sum.
+pub(crate) fn matmul_nt<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize, add: bool) {
     #[cfg(target_arch = "x86_64")]
     if (n, k) == (narrow::K, narrow::N)
         && avx2()
         && let (Some(dc32), Some(b32), Some(da32)) = (T::as_f32(dc), T::as_f32(b), T::as_f32_mut(da))
     {
         let bt = narrow::transposed(b32);
-        // SAFETY: the core has AVX2 (asked just above), the one requirement of both calls.
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of these calls.
         unsafe {
-            let done = narrow::rows_avx2::<true>(dc32, &bt, da32, m);
-            return nt_rows8_avx2::<T, 32, 4>(&dc[done * n..], b, &mut da[done * k..], m - done);
+            let done = if add {
+                narrow::rows_avx2::<true>(dc32, &bt, da32, m)
+            } else {
+                narrow::rows_avx2::<false>(dc32, &bt, da32, m)
+            };
+            return nt_rows8_avx2::<T, 32, 4>(&dc[done * n..], b, &mut da[done * k..], m - done, add);
         }
     }
-    dispatch!(n, k, nt_dyn(dc, b, da, m, n, k), [
+    dispatch!(n, k, nt_dyn(dc, b, da, m, n, k, add), [
         nt_row_plain / nt_row_avx2 [
             (1, 1), (1, 2), (1, 4), (1, 32), (2, 1), (2, 2), (2, 4), (2, 32), (4, 1), (4, 2), (4, 4), (4, 32)
         ],
         nt_rows8_plain / nt_rows8_avx2 [(32, 1), (32, 2), (32, 4)],
-    ], (dc, b, da, m))
+    ], (dc, b, da, m, add))
 }
 
 /// db (k×n) += aᵀ · dc, a (m×k), dc (m×n); `scratch` holds the runtime-shape path's sums.
@@ -327,7 +333,7 @@ pub(crate) fn mm_dyn<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 
 /// `da += dc·bᵀ` one row at a time: the row's K sums in registers, bᵀ on the stack.
 #[inline(always)]
-fn nt_row<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize) {
+fn nt_row<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize, add: bool) {
     let bt = transposed::<T, N, K>(b);
     for (darow, drow) in da.chunks_exact_mut(K).zip(dc.chunks_exact(N)).take(m) {
         let mut acc = [T::ZERO; K];
@@ -337,16 +343,14 @@ fn nt_row<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [
                 acc[l] += d * btj[l];
             }
         }
-        for (g, s) in darow.iter_mut().zip(acc) {
-            *g += s;
-        }
+        store(darow, &acc, add);
     }
 }
 
 /// `da += dc·bᵀ` for a wide dc (N = 32) and a narrow da (K ≤ 4): eight rows at a time, so
 /// eight independent chains run through the N products of each sum.
 #[inline(always)]
-fn nt_rows8<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize) {
+fn nt_rows8<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize, add: bool) {
     let bt = transposed::<T, N, K>(b);
     let blocked = m / 8 * 8;
     for (dablk, dcblk) in da[..blocked * K].chunks_exact_mut(8 * K).zip(dc.chunks_exact(8 * N)) {
@@ -360,23 +364,31 @@ fn nt_rows8<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut
             }
         }
         for (dst, src) in dablk.chunks_exact_mut(K).zip(&acc) {
-            for (g, &s) in dst.iter_mut().zip(src) {
-                *g += s;
-            }
+            store(dst, src, add);
         }
     }
-    nt_row::<T, N, K>(&dc[blocked * N..], b, &mut da[blocked * K..], m - blocked);
+    nt_row::<T, N, K>(&dc[blocked * N..], b, &mut da[blocked * K..], m - blocked, add);
 }
 
-/// `da += dc·bᵀ` for any shape.
-pub(crate) fn nt_dyn<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize) {
+/// `dst += sums` (`add`) or `dst = sums`.
+#[inline(always)]
+fn store<T: Real>(dst: &mut [T], sums: &[T], add: bool) {
+    if add {
+        dst.iter_mut().zip(sums).for_each(|(g, &s)| *g += s);
+    } else {
+        dst.copy_from_slice(&sums[..dst.len()]);
+    }
+}
+
+/// `da += dc·bᵀ` (or `da = dc·bᵀ`) for any shape.
+pub(crate) fn nt_dyn<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: usize, k: usize, add: bool) {
     for (darow, drow) in da.chunks_exact_mut(k).zip(dc.chunks_exact(n)).take(m) {
         for (g, brow) in darow.iter_mut().zip(b.chunks_exact(n)) {
             let mut s = T::ZERO;
             for (&d, &w) in drow.iter().zip(brow) {
                 s += d * w;
             }
-            *g += s;
+            *g = if add { *g + s } else { s };
         }
     }
 }
@@ -591,10 +603,13 @@ mod tests {
                     mm_dyn(&a, &b, &mut c2, m, k, n);
                     assert_eq!(c1, c2, "mm {m}×{k}·{k}×{n}");
                     let dc = data(m * n, 3);
-                    let (mut d1, mut d2) = (data(m * k, 4), data(m * k, 4));
-                    matmul_nt_acc(&dc, &b, &mut d1, m, n, k);
-                    nt_dyn(&dc, &b, &mut d2, m, n, k);
-                    assert_eq!(d1, d2, "nt {m}×{n}·({k}×{n})ᵀ");
+                    let (d1, d2) = (data(m * k, 4), data(m * k, 4));
+                    for add in [true, false] {
+                        let (mut d1, mut d2) = (d1.clone(), d2.clone());
+                        matmul_nt(&dc, &b, &mut d1, m, n, k, add);
+                        nt_dyn(&dc, &b, &mut d2, m, n, k, add);
+                        assert_eq!(d1, d2, "nt {m}×{n}·({k}×{n})ᵀ, add {add}");
+                    }
                     let (mut g1, mut g2) = (data(k * n, 5), data(k * n, 5));
                     matmul_tn_acc(&a, &dc, &mut g1, m, k, n, &mut scratch);
                     tn_dyn(&a, &dc, &mut g2, m, k, n, &mut scratch);
@@ -637,23 +652,31 @@ mod tests {
             return;
         }
         macro_rules! same {
-            ($plain:ident / $wide:ident, $out_len:expr, $($N:literal x $K:literal),*) => {$({
+            ($plain:ident / $wide:ident, $out_len:expr, $($N:literal x $K:literal),*) => {
+                $(same!(@one $plain / $wide, $out_len, $N x $K, []);)*
+            };
+            ($plain:ident / $wide:ident, $out_len:expr, $($N:literal x $K:literal),*; $add:ident) => {
+                $(same!(@one $plain / $wide, $out_len, $N x $K, [, $add]);)*
+            };
+            (@one $plain:ident / $wide:ident, $out_len:expr, $N:literal x $K:literal, [$($extra:tt)*]) => {{
                 let m = 37;
                 let (x, w) = (data(m * 32, 1), data(32 * 32, 2));
                 let (mut o1, mut o2) = (data($out_len(m, $N, $K), 3), data($out_len(m, $N, $K), 3));
-                $plain::<f32, $N, $K>(&x, &w, &mut o1, m);
+                $plain::<f32, $N, $K>(&x, &w, &mut o1, m $($extra)*);
                 // SAFETY: the core has AVX2 (checked at the top of the test).
-                unsafe { $wide::<f32, $N, $K>(&x, &w, &mut o2, m) };
+                unsafe { $wide::<f32, $N, $K>(&x, &w, &mut o2, m $($extra)*) };
                 assert_eq!(o1, o2, "{} N = {} K = {}", stringify!($plain), $N, $K);
-            })*};
+            }};
         }
         let rows_n = |m: usize, n: usize, _k: usize| m * n;
         let rows_k = |m: usize, _n: usize, k: usize| m * k;
         let k_by_n = |_m: usize, n: usize, k: usize| k * n;
         same!(mm_rows4_plain / mm_rows4_avx2, rows_n, 1 x 1, 2 x 4, 4 x 32, 2 x 32);
         same!(mm_row_plain / mm_row_avx2, rows_n, 32 x 1, 32 x 2, 32 x 4);
-        same!(nt_row_plain / nt_row_avx2, rows_k, 1 x 1, 4 x 4, 2 x 32, 4 x 32);
-        same!(nt_rows8_plain / nt_rows8_avx2, rows_k, 32 x 1, 32 x 2, 32 x 4);
+        for add in [true, false] {
+            same!(nt_row_plain / nt_row_avx2, rows_k, 1 x 1, 4 x 4, 2 x 32, 4 x 32; add);
+            same!(nt_rows8_plain / nt_rows8_avx2, rows_k, 32 x 1, 32 x 2, 32 x 4; add);
+        }
         same!(tn_whole_plain / tn_whole_avx2, k_by_n, 1 x 1, 2 x 4, 4 x 4);
         same!(tn_lanes_k_plain / tn_lanes_k_avx2, k_by_n, 1 x 32, 2 x 32, 4 x 32);
         same!(tn_lanes_n_plain / tn_lanes_n_avx2, k_by_n, 32 x 1, 32 x 2, 32 x 4);
@@ -680,7 +703,6 @@ mod tests {
         }
     }
 
-    /// The kernels against a plain f64 triple loop (values, not only agreement).
     /// The fused layer forward against the product then the bias-and-activation pass, both
     /// builds of the fused kernel, every activation and width, bit for bit.
     #[test]
@@ -733,6 +755,7 @@ mod tests {
         }
     }
 
+    /// The kernels against a plain f64 triple loop (values, not only agreement).
     #[test]
     fn kernels_compute_the_products() {
         let (m, k, n) = (9, 32, 4);
@@ -741,7 +764,7 @@ mod tests {
         let mut c = vec![0f32; m * n];
         matmul(&a, &b, &mut c, m, k, n);
         let mut da = vec![0f32; m * k];
-        matmul_nt_acc(&dc, &b, &mut da, m, n, k);
+        matmul_nt(&dc, &b, &mut da, m, n, k, true);
         let mut db = vec![1f32; k * n];
         matmul_tn_acc(&a, &dc, &mut db, m, k, n, &mut Vec::new());
         for i in 0..m {

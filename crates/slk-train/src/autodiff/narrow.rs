@@ -127,7 +127,7 @@ mod tests {
             let (mut d1, mut d2) = (data(m * N, 4), data(m * N, 4));
             // SAFETY: as above.
             assert_eq!(unsafe { rows_avx2::<true>(&a, &transposed(&bn), &mut d1, m) }, blocked);
-            nt_dyn(&a, &bn, &mut d2, m, K, N);
+            nt_dyn(&a, &bn, &mut d2, m, K, N, true);
             assert_eq!(d1[..blocked * N], d2[..blocked * N], "da += dc·bᵀ, m = {m}");
         }
     }

@@ -7,7 +7,7 @@
 
 use crate::autodiff::Real;
 use crate::autodiff::kernels::{
-    column_sums_acc, dense_forward, matmul, matmul_nt_acc, matmul_tn_acc, relu_back_col_sums, relu_mask,
+    column_sums_acc, dense_forward, matmul, matmul_nt, matmul_tn_acc, relu_back_col_sums, relu_mask,
 };
 
 /// A handle to a node of a tape.
@@ -80,6 +80,27 @@ pub struct Tape<T> {
     grads: Vec<T>,
     /// Scratch of the runtime-shape `aᵀ·dc` kernel.
     scratch: Vec<T>,
+    /// Per node in backward: whether its gradient buffer has been cleared for this graph.
+    cleared: Vec<bool>,
+}
+
+/// The operands of an operation (at most three).
+fn operands<T>(op: &Op<T>) -> [Option<Var>; 3] {
+    match *op {
+        Op::Leaf => [None; 3],
+        Op::Dense(x, w, b, _) => [Some(x), Some(w), Some(b)],
+        Op::MatMul(a, b) | Op::AddBias(a, b) | Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) => {
+            [Some(a), Some(b), None]
+        }
+        Op::Relu(a)
+        | Op::Sigmoid(a)
+        | Op::Square(a)
+        | Op::Sum(a)
+        | Op::Mean(a)
+        | Op::Scale(a, _)
+        | Op::SoftMin(a, _)
+        | Op::SoftMax(a, _) => [Some(a), None, None],
+    }
 }
 
 /// Partial sums of [`lane_sum`].
@@ -106,7 +127,7 @@ fn lane_sum<T: Real>(v: &[T]) -> T {
 impl<T: Real> Tape<T> {
     /// An empty tape.
     pub fn new() -> Self {
-        Tape { nodes: Vec::new(), vals: Vec::new(), used: 0, grads: Vec::new(), scratch: Vec::new() }
+        Self::default()
     }
 
     /// Forgets every node, keeping the buffers' capacity.
@@ -146,21 +167,9 @@ impl<T: Real> Tape<T> {
 
     /// Appends a node whose value every op then writes in full (so the buffer is not cleared).
     fn push(&mut self, rows: usize, cols: usize, op: Op<T>) -> Var {
-        let needs = |v: Var| self.nodes[v.0].needs_grad;
         let needs_grad = match op {
             Op::Leaf => true,
-            Op::Dense(x, w, b, _) => needs(x) || needs(w) || needs(b),
-            Op::MatMul(a, b) | Op::AddBias(a, b) | Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) => {
-                needs(a) || needs(b)
-            }
-            Op::Relu(a)
-            | Op::Sigmoid(a)
-            | Op::Square(a)
-            | Op::Sum(a)
-            | Op::Mean(a)
-            | Op::Scale(a, _)
-            | Op::SoftMin(a, _)
-            | Op::SoftMax(a, _) => needs(a),
+            _ => operands(&op).into_iter().flatten().any(|v| self.nodes[v.0].needs_grad),
         };
         let off = self.used;
         self.used += rows * cols;
@@ -351,15 +360,39 @@ impl<T: Real> Tape<T> {
     /// a 1×1 loss gives its gradient). (Over 80 lines on purpose: one arm per operation, each
     /// calling its kernel.)
     pub fn backward(&mut self, out: Var) {
-        self.grads.clear();
-        self.grads.resize(self.used, T::ZERO);
+        // Each gradient buffer is cleared when its node first receives a gradient (its first
+        // consumer in reverse order), not all at once: the cleared lines are then in cache for
+        // the accumulation that follows. A node that receives none passes none on.
+        if self.grads.len() < self.used {
+            self.grads.resize(self.used, T::ZERO);
+        }
+        self.cleared.clear();
+        self.cleared.resize(self.nodes.len(), false);
         let r = self.range(out);
         self.grads[r].iter_mut().for_each(|g| *g = T::ONE);
+        self.cleared[out.0] = true;
         for i in (0..=out.0).rev() {
             let node = self.nodes[i];
-            if !node.needs_grad {
+            if !node.needs_grad || !self.cleared[i] {
                 continue;
             }
+            // The operand whose gradient `dc · bᵀ` is written first in its arm (a layer's input,
+            // a product's left factor): on its first contribution the kernel stores instead of
+            // adding, so that buffer is never cleared.
+            let stored = match node.op {
+                Op::Dense(x, w, b, _) if x != w && x != b => Some(x),
+                Op::MatMul(a, _) => Some(a),
+                _ => None,
+            };
+            for o in operands(&node.op).into_iter().flatten() {
+                if Some(o) != stored && self.nodes[o.0].needs_grad && !self.cleared[o.0] {
+                    let ro = self.range(o);
+                    self.grads[ro].iter_mut().for_each(|g| *g = T::ZERO);
+                    self.cleared[o.0] = true;
+                }
+            }
+            // Whether the stored operand already holds a gradient to add to.
+            let add = stored.is_some_and(|o| core::mem::replace(&mut self.cleared[o.0], true));
             let rv = node.off..node.off + node.rows * node.cols;
             match node.op {
                 Op::Leaf => {}
@@ -392,7 +425,7 @@ impl<T: Real> Tape<T> {
                         column_sums_acc(dpre, &mut g_lo[rb], m, n);
                     }
                     if self.nodes[x.0].needs_grad {
-                        matmul_nt_acc(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k);
+                        matmul_nt(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k, add);
                     }
                 }
                 Op::MatMul(a, b) => {
@@ -402,7 +435,7 @@ impl<T: Real> Tape<T> {
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
                     let dc = &g_hi[..m * n];
                     if self.nodes[a.0].needs_grad {
-                        matmul_nt_acc(dc, &self.vals[rb.clone()], &mut g_lo[ra.clone()], m, n, k);
+                        matmul_nt(dc, &self.vals[rb.clone()], &mut g_lo[ra.clone()], m, n, k, add);
                     }
                     if self.nodes[b.0].needs_grad {
                         matmul_tn_acc(&self.vals[ra], dc, &mut g_lo[rb], m, k, n, &mut self.scratch);
@@ -469,6 +502,12 @@ impl<T: Real> Tape<T> {
                 }
             }
         }
+        // Nodes no gradient reached (e.g. a parameter the loss does not use) read as zero.
+        for (i, node) in self.nodes.iter().enumerate() {
+            if node.needs_grad && !self.cleared[i] {
+                self.grads[node.off..node.off + node.rows * node.cols].iter_mut().for_each(|g| *g = T::ZERO);
+            }
+        }
     }
 
     fn back_unary(&mut self, a: Var, rv: core::ops::Range<usize>, f: impl Fn(T, T, T) -> T) {
@@ -500,5 +539,31 @@ mod tests {
         let v: Vec<f64> = (0..11).map(|i| 2f64.powi(i * 5)).collect();
         let s: Vec<f64> = (0..8).map(|l| v.iter().skip(l).step_by(8).fold(0.0, |s, &x| s + x)).collect();
         assert_eq!(lane_sum(&v), ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7])));
+    }
+
+    /// A reused tape gives the gradients of a fresh one: buffers cleared on first use, a
+    /// parameter the loss does not reach reads zero, nothing left from the previous graph.
+    #[test]
+    fn a_reused_tape_gives_a_fresh_tapes_gradients() {
+        let build = |t: &mut Tape<f64>, scale: f64| {
+            t.reset();
+            let x = t.input_with(3, 2, |d| d.iter_mut().enumerate().for_each(|(i, v)| *v = i as f64 - 2.0));
+            let w = t.leaf(2, 2, &[0.5 * scale, -1.0, 2.0, 0.25]);
+            let b = t.leaf(1, 2, &[0.1, -0.3]);
+            let unused = t.leaf(1, 2, &[3.0, 4.0]);
+            let h = t.dense(x, w, b, Act::Relu);
+            let sq = t.square(h);
+            let loss = t.mean(sq);
+            t.backward(loss);
+            [w, b, unused].map(|v| t.grad(v).to_vec())
+        };
+        let mut reused = Tape::new();
+        build(&mut reused, 7.0);
+        // A first graph with other weights, so its gradients sit in every buffer.
+        let again = build(&mut reused, 1.0);
+        let fresh = build(&mut Tape::new(), 1.0);
+        assert_eq!(again, fresh);
+        assert_eq!(fresh[2], vec![0.0, 0.0], "an unused parameter's gradient is zero");
+        assert!(fresh[0].iter().any(|&g| g != 0.0));
     }
 }
