@@ -574,10 +574,11 @@ pub(crate) fn tn_dyn<T: Real>(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn data(len: usize, seed: u32) -> Vec<f32> {
+    /// Deterministic values in [−1, 1] (xorshift), for the kernels' tests.
+    pub(crate) fn data(len: usize, seed: u32) -> Vec<f32> {
         let mut x = seed.wrapping_mul(2_654_435_761) | 1;
         (0..len)
             .map(|_| {

@@ -89,19 +89,8 @@ pub(crate) fn transposed(b: &[f32]) -> [f32; K * N] {
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
+    use crate::autodiff::kernels::tests::data;
     use crate::autodiff::kernels::{mm_dyn, nt_dyn};
-
-    fn data(len: usize, seed: u64) -> Vec<f32> {
-        let mut x = seed.wrapping_mul(6_364_136_223_846_793_005) | 1;
-        (0..len)
-            .map(|_| {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                ((x >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-            })
-            .collect()
-    }
 
     /// Both kernels against the runtime-shape ones on the blocked rows, bit for bit, and the
     /// rows they leave for the caller.
