@@ -11,8 +11,8 @@
 
 #[cfg(target_arch = "x86_64")]
 use core::arch::x86_64::{
-    __m128, __m256, _mm_loadu_ps, _mm256_add_ps, _mm256_broadcast_ps, _mm256_loadu_ps, _mm256_mul_ps,
-    _mm256_permute_ps, _mm256_set_m128, _mm256_setzero_ps, _mm256_storeu_ps,
+    __m256, _mm_loadu_ps, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_permute_ps, _mm256_set_m128,
+    _mm256_setzero_ps, _mm256_storeu_ps,
 };
 
 /// Inner dimension of the kernels.
@@ -47,8 +47,10 @@ pub(crate) unsafe fn rows_avx2<const ADD: bool>(a: &[f32], b: &[f32], c: &mut [f
             macro_rules! input {
                 ($i:literal) => {{
                     let w = &b[(l + $i) * N..][..N];
-                    // SAFETY: `w` holds the four f32 of b's row l + i.
-                    let w = unsafe { _mm256_broadcast_ps(&*w.as_ptr().cast::<__m128>()) };
+                    // SAFETY: `w` holds the four f32 of b's row l + i, what a 128-bit
+                    // unaligned load reads.
+                    let w = unsafe { _mm_loadu_ps(w.as_ptr()) };
+                    let w = _mm256_set_m128(w, w);
                     for (acc, &x) in acc.iter_mut().zip(&av) {
                         // Input l + i of both rows, in every lane of its half.
                         let x = _mm256_permute_ps::<{ $i * 0x55 }>(x);
