@@ -107,11 +107,13 @@ mod tests {
             // Large and small magnitudes, so a changed summation order would show in the bits.
             let a: Vec<f32> =
                 data(m * K, 1).iter().enumerate().map(|(i, v)| v * [1e3, 1.0, 1e-3][i % 3]).collect();
-            let b = data(K * N, 2);
+            // b one float into its buffer, so its rows are not 16-byte aligned (as on the tape).
+            let b_buf = data(K * N + 1, 2);
+            let b = &b_buf[1..];
             let (mut c1, mut c2) = (vec![7f32; m * N], vec![0f32; m * N]);
             // SAFETY: the core has AVX2 (checked above).
-            assert_eq!(unsafe { rows_avx2::<false>(&a, &b, &mut c1, m) }, blocked);
-            mm_dyn(&a, &b, &mut c2, m, K, N);
+            assert_eq!(unsafe { rows_avx2::<false>(&a, b, &mut c1, m) }, blocked);
+            mm_dyn(&a, b, &mut c2, m, K, N);
             assert_eq!(c1[..blocked * N], c2[..blocked * N], "c = a·b, m = {m}");
             assert!(c1[blocked * N..].iter().all(|&v| v == 7.0), "rows past the blocks untouched");
             let bn = data(N * K, 3);
