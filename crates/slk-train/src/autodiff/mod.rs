@@ -4,6 +4,7 @@
 #[cfg(test)]
 pub(crate) mod gradcheck;
 pub(crate) mod kernels;
+#[cfg(target_arch = "x86_64")]
 mod narrow;
 mod real;
 mod tape;
