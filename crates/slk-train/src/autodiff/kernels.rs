@@ -81,7 +81,7 @@ pub(crate) fn matmul<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
     {
         // SAFETY: the core has AVX2 (asked just above), the one requirement of both calls.
         unsafe {
-            let done = narrow::rows_avx2::<false>(a32, b32, c32, m);
+            let done = narrow::rows_avx2(a32, b32, c32, m, narrow::Store::Set);
             return mm_rows4_avx2::<T, 4, 32>(&a[done * k..], b, &mut c[done * n..], m - done);
         }
     }
@@ -94,8 +94,8 @@ pub(crate) fn matmul<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 }
 
 /// A dense layer's forward `c = act(a·b + bias)` (a m×k, b k×n, bias 1×n): the 32-wide ReLU
-/// layers with the bias and activation in the product's store (one pass over c instead of two),
-/// every other layer as [`matmul`] then [`bias_act`]. The same bits either way: each output is
+/// layers and (on AVX2) the 32 → 4 layers with the bias and activation in the product's store
+/// (one pass over c instead of two), every other layer as [`matmul`] then [`bias_act`]. The same bits either way: each output is
 /// its product sum, plus the bias, then the activation.
 #[allow(clippy::too_many_arguments)] // a layer's operands and shape
 pub(crate) fn dense_forward<T: Real>(
@@ -114,6 +114,18 @@ pub(crate) fn dense_forward<T: Real>(
             2 => dense_relu32::<T, 2>(a, b, bias, c, m),
             _ => dense_relu32::<T, 4>(a, b, bias, c, m),
         };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if (k, n) == (narrow::K, narrow::N)
+        && avx2()
+        && let (Some(a32), Some(b32), Some(bias32), Some(c32)) =
+            (T::as_f32(a), T::as_f32(b), T::as_f32(bias), T::as_f32_mut(c))
+    {
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of the call.
+        let done = unsafe { narrow::rows_avx2(a32, b32, c32, m, narrow::Store::BiasAct(bias32, act)) };
+        let tail = &mut c[done * n..];
+        matmul(&a[done * k..], b, tail, m - done, k, n);
+        return bias_act(tail, bias, n, act);
     }
     matmul(a, b, c, m, k, n);
     bias_act(c, bias, n, act);
@@ -143,9 +155,9 @@ pub(crate) fn matmul_nt<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: u
         // SAFETY: the core has AVX2 (asked just above), the one requirement of these calls.
         unsafe {
             let done = if add {
-                narrow::rows_avx2::<true>(dc32, &bt, da32, m)
+                narrow::rows_avx2(dc32, &bt, da32, m, narrow::Store::Add)
             } else {
-                narrow::rows_avx2::<false>(dc32, &bt, da32, m)
+                narrow::rows_avx2(dc32, &bt, da32, m, narrow::Store::Set)
             };
             return nt_rows8_avx2::<T, 32, 4>(&dc[done * n..], b, &mut da[done * k..], m - done, add);
         }
@@ -203,7 +215,7 @@ fn bias_act_avx2<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
 
 /// [`bias_act`]'s body: one loop per activation, so each vectorises.
 #[inline(always)]
-fn bias_act_body<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
+pub(crate) fn bias_act_body<T: Real>(y: &mut [T], bias: &[T], n: usize, act: Act) {
     let rows = y.chunks_exact_mut(n);
     match act {
         Act::Identity => rows.for_each(|row| row.iter_mut().zip(bias).for_each(|(v, &b)| *v += b)),

@@ -1,19 +1,26 @@
-//! The 32 → 4 products in f32 with AVX2 intrinsics: `c = a·b` (a dense layer's forward, the
-//! decoder's last layer and the encoder's at d = 4) and `da += dc·bᵀ` (the backward of a 4 → 32
-//! layer into its input), for a (m × 32) and b (32 × 4).
+//! The 32 → 4 products in f32 with AVX2 intrinsics: `c = act(a·b + bias)` (a dense layer's
+//! forward, the decoder's last layer and the encoder's at d = 4, bias and activation applied in
+//! the store), `c = a·b` and `da += dc·bᵀ` (the backward of a 4 → 32 layer into its input), for
+//! a (m × 32) and b (32 × 4).
 //!
 //! The blocked kernels of `kernels` hold one row's four sums in a 128-bit register, so a block
 //! of four rows is four dependent chains of 32 additions; here a 256-bit register holds two
 //! rows' sums and a block of eight rows four such registers: twice the lanes per instruction
 //! (measured 2.0–2.2× on 256 rows). Every sum is still the products in ascending input order
 //! from zero, each multiply and add rounded on its own (no fused multiply-add), so the bits are
-//! those of the plain kernels (tested).
+//! those of the plain kernels (tested); the bias and the activation are those of
+//! `kernels::bias_act` on the stored sums (the sigmoid's exponential the same operations as
+//! `exp_f32`, lane by lane), so the fused store gives its bits too.
 
 #[cfg(target_arch = "x86_64")]
 use core::arch::x86_64::{
-    __m256, _mm_loadu_ps, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_permute_ps, _mm256_set_m128,
-    _mm256_setzero_ps, _mm256_storeu_ps,
+    __m256, _mm_loadu_ps, _mm256_add_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_div_ps,
+    _mm256_loadu_ps, _mm256_max_ps, _mm256_min_ps, _mm256_mul_ps, _mm256_permute_ps, _mm256_set_m128,
+    _mm256_set1_epi32, _mm256_set1_ps, _mm256_setzero_ps, _mm256_slli_epi32, _mm256_storeu_ps,
+    _mm256_sub_epi32, _mm256_sub_ps, _mm256_xor_ps,
 };
+
+use crate::autodiff::tape::Act;
 
 /// Inner dimension of the kernels.
 pub(crate) const K: usize = 32;
@@ -22,16 +29,36 @@ pub(crate) const N: usize = 4;
 /// Rows per block: four registers of two rows.
 pub(crate) const ROWS: usize = 8;
 
+/// What [`rows_avx2`] does with a row's four sums `s`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Store<'a> {
+    /// `c = s`.
+    Set,
+    /// `c += s`.
+    Add,
+    /// `c = act(s + bias)`, `bias` the four outputs' biases.
+    BiasAct(&'a [f32], Act),
+}
+
 /// The sums `s[r][j] = Σ_l a[r][l] b[l][j]` (l ascending) of the first `m / ROWS * ROWS` rows,
-/// stored into `c` (`ADD = false`) or added to it (`ADD = true`); returns the number of rows done.
+/// written into `c` as `store` says; returns the number of rows done.
 ///
 /// # Safety
 /// The core must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn rows_avx2<const ADD: bool>(a: &[f32], b: &[f32], c: &mut [f32], m: usize) -> usize {
+pub(crate) unsafe fn rows_avx2(a: &[f32], b: &[f32], c: &mut [f32], m: usize, store: Store<'_>) -> usize {
     let blocked = m / ROWS * ROWS;
     assert!(a.len() >= blocked * K && c.len() >= blocked * N && b.len() >= K * N, "operand lengths");
+    let bias = match store {
+        Store::BiasAct(bias, _) => {
+            let bias = &bias[..N];
+            // SAFETY: `bias` holds four f32, what a 128-bit unaligned load reads.
+            let bias = unsafe { _mm_loadu_ps(bias.as_ptr()) };
+            _mm256_set_m128(bias, bias)
+        }
+        Store::Set | Store::Add => _mm256_setzero_ps(),
+    };
     for (ablk, cblk) in
         a[..blocked * K].chunks_exact(ROWS * K).zip(c[..blocked * N].chunks_exact_mut(ROWS * N))
     {
@@ -64,17 +91,54 @@ pub(crate) unsafe fn rows_avx2<const ADD: bool>(a: &[f32], b: &[f32], c: &mut [f
             input!(3);
         }
         for (acc, dst) in acc.iter().zip(cblk.chunks_exact_mut(2 * N)) {
-            let out = if ADD {
+            let out = match store {
+                Store::Set => *acc,
                 // SAFETY: `dst` holds eight f32, what a 256-bit unaligned load reads.
-                _mm256_add_ps(unsafe { _mm256_loadu_ps(dst.as_ptr()) }, *acc)
-            } else {
-                *acc
+                Store::Add => _mm256_add_ps(unsafe { _mm256_loadu_ps(dst.as_ptr()) }, *acc),
+                Store::BiasAct(_, act) => {
+                    let pre = _mm256_add_ps(*acc, bias);
+                    match act {
+                        Act::Identity => pre,
+                        // `pre` where pre > 0, else +0 (a NaN included), as the plain pass.
+                        Act::Relu => _mm256_max_ps(pre, _mm256_setzero_ps()),
+                        Act::Sigmoid => sigmoid(pre),
+                    }
+                }
             };
             // SAFETY: `dst` holds eight f32, what a 256-bit unaligned store writes.
             unsafe { _mm256_storeu_ps(dst.as_mut_ptr(), out) };
         }
     }
     blocked
+}
+
+/// The trainer's sigmoid `1 / (1 + exp_f32(−clamp(x, −30, 30)))` in eight lanes, each lane the
+/// same operations in the same order as the scalar function, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(crate) fn sigmoid(x: __m256) -> __m256 {
+    let splat = _mm256_set1_ps;
+    // clamp: 30 where x > 30, −30 where x < −30, else x (a NaN kept), as `f32::clamp`.
+    let x = _mm256_max_ps(splat(-30.0), _mm256_min_ps(splat(30.0), x));
+    let x = _mm256_xor_ps(x, splat(-0.0));
+    // exp_f32, step by step.
+    const ROUND: f32 = 12_582_912.0;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let shifted = _mm256_add_ps(_mm256_mul_ps(x, splat(core::f32::consts::LOG2_E)), splat(ROUND));
+    let k = _mm256_sub_ps(shifted, splat(ROUND));
+    let r = _mm256_sub_ps(_mm256_sub_ps(x, _mm256_mul_ps(k, splat(LN2_HI))), _mm256_mul_ps(k, splat(LN2_LO)));
+    let mut p = splat(1.0 / 5040.0);
+    for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = _mm256_add_ps(_mm256_mul_ps(p, r), splat(c));
+    }
+    let bits = _mm256_slli_epi32::<23>(_mm256_sub_epi32(
+        _mm256_castps_si256(shifted),
+        _mm256_set1_epi32(0x4B40_0000 - 127),
+    ));
+    let e = _mm256_mul_ps(p, _mm256_castsi256_ps(bits));
+    _mm256_div_ps(splat(1.0), _mm256_add_ps(splat(1.0), e))
 }
 
 /// bᵀ of a 4 × 32 b, as the 32 × 4 operand of [`rows_avx2`].
@@ -91,8 +155,9 @@ pub(crate) fn transposed(b: &[f32]) -> [f32; K * N] {
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
+    use crate::autodiff::Real;
     use crate::autodiff::kernels::tests::data;
-    use crate::autodiff::kernels::{mm_dyn, nt_dyn};
+    use crate::autodiff::kernels::{bias_act_body, mm_dyn, nt_dyn};
 
     /// Both kernels against the runtime-shape ones on the blocked rows, bit for bit, and the
     /// rows they leave for the caller.
@@ -112,16 +177,55 @@ mod tests {
             let b = &b_buf[1..];
             let (mut c1, mut c2) = (vec![7f32; m * N], vec![0f32; m * N]);
             // SAFETY: the core has AVX2 (checked above).
-            assert_eq!(unsafe { rows_avx2::<false>(&a, b, &mut c1, m) }, blocked);
+            assert_eq!(unsafe { rows_avx2(&a, b, &mut c1, m, Store::Set) }, blocked);
             mm_dyn(&a, b, &mut c2, m, K, N);
             assert_eq!(c1[..blocked * N], c2[..blocked * N], "c = a·b, m = {m}");
             assert!(c1[blocked * N..].iter().all(|&v| v == 7.0), "rows past the blocks untouched");
             let bn = data(N * K, 3);
             let (mut d1, mut d2) = (data(m * N, 4), data(m * N, 4));
             // SAFETY: as above.
-            assert_eq!(unsafe { rows_avx2::<true>(&a, &transposed(&bn), &mut d1, m) }, blocked);
+            assert_eq!(unsafe { rows_avx2(&a, &transposed(&bn), &mut d1, m, Store::Add) }, blocked);
             nt_dyn(&a, &bn, &mut d2, m, K, N, true);
             assert_eq!(d1[..blocked * N], d2[..blocked * N], "da += dc·bᵀ, m = {m}");
+            // The fused store against the product then the plain bias and activation pass; the
+            // sums scaled up so the sigmoid meets its clamp, its flat ends and its middle.
+            let bias_buf = data(N + 1, 5);
+            let bias = &bias_buf[1..];
+            let a: Vec<f32> = a.iter().map(|v| v * 1e-2).collect();
+            for act in [Act::Identity, Act::Relu, Act::Sigmoid] {
+                let (mut e1, mut e2) = (vec![7f32; m * N], vec![0f32; m * N]);
+                // SAFETY: as above.
+                assert_eq!(unsafe { rows_avx2(&a, b, &mut e1, m, Store::BiasAct(bias, act)) }, blocked);
+                mm_dyn(&a, b, &mut e2, m, K, N);
+                bias_act_body(&mut e2, bias, N, act);
+                assert_eq!(e1[..blocked * N], e2[..blocked * N], "c = {act:?}(a·b + bias), m = {m}");
+                assert!(e1[blocked * N..].iter().all(|&v| v == 7.0), "rows past the blocks untouched");
+            }
+        }
+    }
+
+    /// The eight-lane sigmoid against the scalar one, bit for bit, on a sweep through its whole
+    /// range and past the clamp, and on the special values.
+    #[test]
+    fn the_eight_lane_sigmoid_equals_the_scalar_one_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this core: the kernel is not used here");
+            return;
+        }
+        let mut xs: Vec<f32> = (-400_000..=400_000).map(|i| i as f32 * 1e-4).collect();
+        xs.extend([0.0, -0.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MIN_POSITIVE, 1e-30, -1e-30]);
+        xs.extend([17.0, 16.999_998, -87.5, 88.7, f32::MAX, f32::MIN]);
+        while !xs.len().is_multiple_of(8) {
+            xs.push(0.5);
+        }
+        for chunk in xs.chunks_exact(8) {
+            let mut out = [0f32; 8];
+            // SAFETY: the core has AVX2 (checked above); `chunk` and `out` hold eight f32.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sigmoid(_mm256_loadu_ps(chunk.as_ptr()))) };
+            for (&x, &y) in chunk.iter().zip(&out) {
+                let want = Real::sigmoid(x);
+                assert!(y.to_bits() == want.to_bits() || (x.is_nan() && y.is_nan()), "sigmoid({x})");
+            }
         }
     }
 }
