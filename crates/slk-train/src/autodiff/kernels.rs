@@ -17,8 +17,28 @@ use crate::autodiff::tape::Act;
 /// Whether this core has AVX2 (std caches the answer after the first question).
 #[cfg(target_arch = "x86_64")]
 #[inline]
-fn avx2() -> bool {
+pub(crate) fn avx2() -> bool {
     std::arch::is_x86_feature_detected!("avx2")
+}
+
+/// `f()`, its loops compiled for AVX2 where the core has it (f inlined into an AVX2 function),
+/// plain elsewhere. For element-by-element loops and fixed-order sums: Rust never fuses a
+/// multiply and an add, so the two builds give the same bits, only wider lanes.
+#[inline(always)]
+pub(crate) fn wide<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        // SAFETY: the core has AVX2 (asked just above), the one requirement of the call.
+        return unsafe { wide_avx2(f) };
+    }
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+fn wide_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
 /// For each blocked kernel (an `#[inline(always)]` body), a plain build and one compiled for

@@ -6,8 +6,10 @@
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
 use crate::autodiff::Real;
+#[cfg(target_arch = "x86_64")]
+use crate::autodiff::kernels::avx2;
 use crate::autodiff::kernels::{
-    column_sums_acc, dense_forward, matmul, matmul_nt, matmul_tn_acc, relu_back_col_sums, relu_mask,
+    column_sums_acc, dense_forward, matmul, matmul_nt, matmul_tn_acc, relu_back_col_sums, relu_mask, wide,
 };
 
 /// A handle to a node of a tape.
@@ -111,6 +113,12 @@ const SUM_LANES: usize = 8;
 /// of one long one, in an order fixed by the code (so every build gives the same bits), and
 /// closer to the exact sum than one running total.
 fn lane_sum<T: Real>(v: &[T]) -> T {
+    wide(|| lane_sum_body(v))
+}
+
+/// [`lane_sum`]'s body.
+#[inline(always)]
+fn lane_sum_body<T: Real>(v: &[T]) -> T {
     let mut s = [T::ZERO; SUM_LANES];
     let mut chunks = v.chunks_exact(SUM_LANES);
     for c in &mut chunks {
@@ -232,9 +240,7 @@ impl<T: Real> Tape<T> {
         let v = self.push(r, c, op);
         let (ra, rv) = (self.range(a), self.range(v));
         let (src, dst) = self.vals.split_at_mut(rv.start);
-        for (d, s) in dst[..rv.len()].iter_mut().zip(&src[ra]) {
-            *d = f(*s);
-        }
+        wide(|| dst[..rv.len()].iter_mut().zip(&src[ra]).for_each(|(d, s)| *d = f(*s)));
         v
     }
 
@@ -244,9 +250,9 @@ impl<T: Real> Tape<T> {
         let v = self.push(r, c, op);
         let (ra, rb, rv) = (self.range(a), self.range(b), self.range(v));
         let (src, dst) = self.vals.split_at_mut(rv.start);
-        for ((d, x), y) in dst[..rv.len()].iter_mut().zip(&src[ra]).zip(&src[rb]) {
-            *d = f(*x, *y);
-        }
+        wide(|| {
+            dst[..rv.len()].iter_mut().zip(&src[ra]).zip(&src[rb]).for_each(|((d, x), y)| *d = f(*x, *y))
+        });
         v
     }
 
@@ -360,6 +366,27 @@ impl<T: Real> Tape<T> {
     /// a 1×1 loss gives its gradient). (Over 80 lines on purpose: one arm per operation, each
     /// calling its kernel.)
     pub fn backward(&mut self, out: Var) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the core has AVX2 (asked just above), the one requirement of the call.
+            return unsafe { self.backward_avx2(out) };
+        }
+        self.backward_body(out)
+    }
+
+    /// [`Tape::backward`] compiled for AVX2 (the body inlined here; a closure through [`wide`]
+    /// is too large to be inlined, so this one has its own twin).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    fn backward_avx2(&mut self, out: Var) {
+        self.backward_body(out)
+    }
+
+    /// [`Tape::backward`]'s body (its element-by-element arms compiled for AVX2 where the core
+    /// has it; the products and sums run their own kernels).
+    #[inline(always)]
+    fn backward_body(&mut self, out: Var) {
         // Each gradient buffer is cleared when its node first receives a gradient (its first
         // consumer in reverse order), not all at once: the cleared lines are then in cache for
         // the accumulation that follows. A node that receives none passes none on.
@@ -510,6 +537,7 @@ impl<T: Real> Tape<T> {
         }
     }
 
+    #[inline(always)]
     fn back_unary(&mut self, a: Var, rv: core::ops::Range<usize>, f: impl Fn(T, T, T) -> T) {
         let ra = self.range(a);
         let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
@@ -565,5 +593,52 @@ mod tests {
         assert_eq!(again, fresh);
         assert_eq!(fresh[2], vec![0.0, 0.0], "an unused parameter's gradient is zero");
         assert!(fresh[0].iter().any(|&g| g != 0.0));
+    }
+
+    /// The AVX2 build of the backward pass and of the partial sums gives the plain build's
+    /// bits, on a graph through every element-by-element arm.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_backward_and_sums_equal_the_plain_builds_bit_for_bit() {
+        if !avx2() {
+            eprintln!("no AVX2 on this core: only the plain builds run here");
+            return;
+        }
+        let build = |t: &mut Tape<f32>| {
+            let val = |i: usize| ((i * 37 % 101) as f32 - 50.0) * 0.037;
+            let x = t.input_with(37, 3, |d| d.iter_mut().enumerate().for_each(|(i, v)| *v = val(i)));
+            let y = t.input_with(37, 3, |d| d.iter_mut().enumerate().for_each(|(i, v)| *v = val(i + 7)));
+            let w = t.leaf(3, 3, &[0.5, -1.0, 2.0, 0.25, 0.7, -0.2, 1.1, -0.9, 0.3]);
+            let b = t.leaf(1, 3, &[0.1, -0.3, 0.2]);
+            let h = t.dense(x, w, b, Act::Sigmoid);
+            let p = t.matmul(h, w);
+            let q = t.add_bias(p, b);
+            let r = t.relu(q);
+            let s = t.sigmoid(r);
+            let d = t.sub(s, y);
+            let e = t.mul(d, h);
+            let f = t.add(e, x);
+            let g = t.scale(f, 0.3);
+            let sq = t.square(g);
+            let total = t.sum(sq);
+            let mean = t.mean(sq);
+            let loss = t.add(total, mean);
+            (loss, [w, b])
+        };
+        let (mut plain, mut fast) = (Tape::new(), Tape::new());
+        let (l1, params) = build(&mut plain);
+        let (l2, _) = build(&mut fast);
+        plain.backward_body(l1);
+        // SAFETY: the core has AVX2 (checked above).
+        unsafe { fast.backward_avx2(l2) };
+        for v in params {
+            assert_eq!(plain.grad(v), fast.grad(v));
+            assert!(plain.grad(v).iter().any(|&g| g != 0.0));
+        }
+        for n in [0usize, 5, 8, 255, 1024, 1031] {
+            let v: Vec<f32> =
+                (0..n).map(|i| ((i * 37 % 101) as f32 - 50.0) * [1e3, 1.0, 1e-3][i % 3]).collect();
+            assert_eq!(lane_sum(&v).to_bits(), lane_sum_body(&v).to_bits(), "n = {n}");
+        }
     }
 }
