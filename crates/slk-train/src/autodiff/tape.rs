@@ -105,6 +105,43 @@ fn operands<T>(op: &Op<T>) -> [Option<Var>; 3] {
     }
 }
 
+/// The operands whose whole gradient buffer an operation's backward writes element by element
+/// (each element once per use of the operand), so their first contribution is stored instead of
+/// added to a cleared buffer: a layer's input, a product's left factor, and the operands of the
+/// element-wise operations. The others (weights, biases, soft extrema) accumulate into a cleared
+/// buffer.
+fn stored<T>(op: &Op<T>) -> [Option<Var>; 2] {
+    match *op {
+        Op::Dense(x, w, b, _) if x != w && x != b => [Some(x), None],
+        Op::MatMul(a, b) | Op::AddBias(a, b) if a != b => [Some(a), None],
+        Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) => [Some(a), Some(b)],
+        Op::Relu(a) | Op::Sigmoid(a) | Op::Square(a) | Op::Sum(a) | Op::Mean(a) | Op::Scale(a, _) => {
+            [Some(a), None]
+        }
+        _ => [None; 2],
+    }
+}
+
+/// `g = f(d)` element by element on a buffer's first contribution (`add = false`), else `g += f(d)`.
+#[inline(always)]
+fn put<T: Real>(g: &mut [T], d: &[T], add: bool, f: impl Fn(T) -> T) {
+    if add {
+        g.iter_mut().zip(d).for_each(|(g, &d)| *g += f(d));
+    } else {
+        g.iter_mut().zip(d).for_each(|(g, &d)| *g = f(d));
+    }
+}
+
+/// [`put`] of the products `d ⊙ x`.
+#[inline(always)]
+fn put2<T: Real>(g: &mut [T], d: &[T], x: &[T], add: bool) {
+    if add {
+        g.iter_mut().zip(d).zip(x).for_each(|((g, &d), &x)| *g += d * x);
+    } else {
+        g.iter_mut().zip(d).zip(x).for_each(|((g, &d), &x)| *g = d * x);
+    }
+}
+
 /// Partial sums of [`lane_sum`].
 const SUM_LANES: usize = 8;
 
@@ -403,23 +440,22 @@ impl<T: Real> Tape<T> {
             if !node.needs_grad || !self.cleared[i] {
                 continue;
             }
-            // The operand whose gradient `dc · bᵀ` is written first in its arm (a layer's input,
-            // a product's left factor): on its first contribution the kernel stores instead of
-            // adding, so that buffer is never cleared.
-            let stored = match node.op {
-                Op::Dense(x, w, b, _) if x != w && x != b => Some(x),
-                Op::MatMul(a, _) => Some(a),
-                _ => None,
-            };
+            // Operands whose whole gradient this node's arm writes element by element (see
+            // `stored`): on their first contribution the arm stores instead of adding, so those
+            // buffers are never cleared. Every other operand is cleared here before its first.
+            let stored = stored(&node.op);
             for o in operands(&node.op).into_iter().flatten() {
-                if Some(o) != stored && self.nodes[o.0].needs_grad && !self.cleared[o.0] {
+                if !stored.contains(&Some(o)) && self.nodes[o.0].needs_grad && !self.cleared[o.0] {
                     let ro = self.range(o);
                     self.grads[ro].iter_mut().for_each(|g| *g = T::ZERO);
                     self.cleared[o.0] = true;
                 }
             }
-            // Whether the stored operand already holds a gradient to add to.
-            let add = stored.is_some_and(|o| core::mem::replace(&mut self.cleared[o.0], true));
+            // Whether a layer's input or a product's left factor already holds a gradient.
+            let add = match node.op {
+                Op::Dense(x, ..) | Op::MatMul(x, _) if stored[0] == Some(x) => self.first_use(x),
+                _ => false,
+            };
             let rv = node.off..node.off + node.rows * node.cols;
             match node.op {
                 Op::Leaf => {}
@@ -470,13 +506,10 @@ impl<T: Real> Tape<T> {
                 }
                 Op::AddBias(a, b) => {
                     let n = node.cols;
+                    let add_a = stored[0] != Some(a) || self.first_use(a);
                     let (ra, rb) = (self.range(a), self.range(b));
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
-                    for (drow, garow) in g_hi[..rv.len()].chunks_exact(n).zip(g_lo[ra].chunks_exact_mut(n)) {
-                        for (ga, d) in garow.iter_mut().zip(drow) {
-                            *ga += *d;
-                        }
-                    }
+                    put(&mut g_lo[ra], &g_hi[..rv.len()], add_a, |d| d);
                     for drow in g_hi[..rv.len()].chunks_exact(n) {
                         for (gb, d) in g_lo[rb.clone()].iter_mut().zip(drow) {
                             *gb += *d;
@@ -490,22 +523,28 @@ impl<T: Real> Tape<T> {
                 Op::Add(a, b) | Op::Sub(a, b) => {
                     let neg = matches!(node.op, Op::Sub(..));
                     let (ra, rb) = (self.range(a), self.range(b));
+                    // a's contribution before b's, as always: with a = b, b's adds to a's.
+                    let add_a = self.first_use(a);
+                    let add_b = self.first_use(b);
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
                     let d = &g_hi[..rv.len()];
-                    g_lo[ra].iter_mut().zip(d).for_each(|(g, &d)| *g += d);
-                    if neg {
-                        g_lo[rb].iter_mut().zip(d).for_each(|(g, &d)| *g -= d);
-                    } else {
-                        g_lo[rb].iter_mut().zip(d).for_each(|(g, &d)| *g += d);
+                    put(&mut g_lo[ra], d, add_a, |d| d);
+                    match (neg, add_b) {
+                        (false, _) => put(&mut g_lo[rb], d, add_b, |d| d),
+                        (true, true) => g_lo[rb].iter_mut().zip(d).for_each(|(g, &d)| *g -= d),
+                        // 0 − d, the subtraction from a cleared buffer (the same bits, −0 too).
+                        (true, false) => put(&mut g_lo[rb], d, false, |d| T::ZERO - d),
                     }
                 }
                 Op::Mul(a, b) => {
                     let (ra, rb) = (self.range(a), self.range(b));
+                    let add_a = self.first_use(a);
+                    let add_b = self.first_use(b);
                     let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
                     let d = &g_hi[..rv.len()];
                     let (x, y) = (&self.vals[ra.clone()], &self.vals[rb.clone()]);
-                    g_lo[ra].iter_mut().zip(d).zip(y).for_each(|((g, &d), &y)| *g += d * y);
-                    g_lo[rb].iter_mut().zip(d).zip(x).for_each(|((g, &d), &x)| *g += d * x);
+                    put2(&mut g_lo[ra], d, y, add_a);
+                    put2(&mut g_lo[rb], d, x, add_b);
                 }
                 Op::Sum(a) | Op::Mean(a) => {
                     let ra = self.range(a);
@@ -513,7 +552,11 @@ impl<T: Real> Tape<T> {
                     if matches!(node.op, Op::Mean(..)) {
                         d = d / T::from_f64(ra.len() as f64);
                     }
-                    self.grads[ra].iter_mut().for_each(|g| *g += d);
+                    if self.first_use(a) {
+                        self.grads[ra].iter_mut().for_each(|g| *g += d);
+                    } else {
+                        self.grads[ra].iter_mut().for_each(|g| *g = d);
+                    }
                 }
                 Op::SoftMin(a, tau) | Op::SoftMax(a, tau) => {
                     let sign = if matches!(node.op, Op::SoftMin(..)) { T::ONE } else { -T::ONE };
@@ -537,13 +580,24 @@ impl<T: Real> Tape<T> {
         }
     }
 
+    /// Whether `v`'s gradient buffer already holds a contribution (so the next one adds to it);
+    /// marks it as holding one.
+    #[inline(always)]
+    fn first_use(&mut self, v: Var) -> bool {
+        core::mem::replace(&mut self.cleared[v.0], true)
+    }
+
     #[inline(always)]
     fn back_unary(&mut self, a: Var, rv: core::ops::Range<usize>, f: impl Fn(T, T, T) -> T) {
+        let add = self.first_use(a);
         let ra = self.range(a);
         let (g_lo, g_hi) = self.grads.split_at_mut(rv.start);
         let (x, y) = (&self.vals[ra.clone()], &self.vals[rv.clone()]);
-        for (((ga, &g), &xa), &yv) in g_lo[ra].iter_mut().zip(&g_hi[..rv.len()]).zip(x).zip(y) {
-            *ga += f(xa, yv, g);
+        let items = g_lo[ra].iter_mut().zip(&g_hi[..rv.len()]).zip(x).zip(y);
+        if add {
+            items.for_each(|(((ga, &g), &xa), &yv)| *ga += f(xa, yv, g));
+        } else {
+            items.for_each(|(((ga, &g), &xa), &yv)| *ga = f(xa, yv, g));
         }
     }
 }
@@ -593,6 +647,28 @@ mod tests {
         assert_eq!(again, fresh);
         assert_eq!(fresh[2], vec![0.0, 0.0], "an unused parameter's gradient is zero");
         assert!(fresh[0].iter().any(|&g| g != 0.0));
+    }
+
+    /// Stored first contributions: an operand used twice by one node (x ⊙ x, x + x, x − x), or
+    /// first reached as the right side of a difference, gets the summed gradient.
+    #[test]
+    fn first_contributions_stored_give_the_summed_gradients() {
+        let mut t: Tape<f64> = Tape::new();
+        let xs = [0.5, -1.5, 2.0, -0.25];
+        let x = t.leaf(2, 2, &xs);
+        let y = t.leaf(2, 2, &[1.0, 2.0, 3.0, 4.0]);
+        let sq = t.mul(x, x);
+        let twice = t.add(x, x);
+        let none = t.sub(x, x);
+        let neg = t.sub(y, x);
+        let parts = [sq, twice, none, neg].map(|v| t.sum(v));
+        let (a, b) = (t.add(parts[0], parts[1]), t.add(parts[2], parts[3]));
+        let loss = t.add(a, b);
+        t.backward(loss);
+        // d/dx: 2x (x ⊙ x) + 2 (x + x) + 0 (x − x) − 1 (y − x); d/dy: 1.
+        let want: Vec<f64> = xs.iter().map(|&v| 2.0 * v + 2.0 - 1.0).collect();
+        assert_eq!(t.grad(x), &want[..]);
+        assert_eq!(t.grad(y), &[1.0; 4]);
     }
 
     /// The AVX2 build of the backward pass and of the partial sums gives the plain build's
