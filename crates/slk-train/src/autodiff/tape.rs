@@ -451,9 +451,10 @@ impl<T: Real> Tape<T> {
                     self.cleared[o.0] = true;
                 }
             }
-            // Whether a layer's input or a product's left factor already holds a gradient.
+            // Whether a layer's input or a product's left factor already holds a gradient (one
+            // that is also another operand was cleared above: it is added to).
             let add = match node.op {
-                Op::Dense(x, ..) | Op::MatMul(x, _) if stored[0] == Some(x) => self.first_use(x),
+                Op::Dense(x, ..) | Op::MatMul(x, _) => stored[0] != Some(x) || self.first_use(x),
                 _ => false,
             };
             let rv = node.off..node.off + node.rows * node.cols;
@@ -669,6 +670,19 @@ mod tests {
         let want: Vec<f64> = xs.iter().map(|&v| 2.0 * v + 2.0 - 1.0).collect();
         assert_eq!(t.grad(x), &want[..]);
         assert_eq!(t.grad(y), &[1.0; 4]);
+
+        // A product of a matrix with itself, the matrix also reached before: d/dA Σ(A·A) + Σ A
+        // = 1·(Aᵀ row sums, column sums) + 1, every contribution added.
+        let mut t: Tape<f64> = Tape::new();
+        let a = t.leaf(2, 2, &[1.0, 2.0, 3.0, 4.0]);
+        let sq = t.matmul(a, a);
+        let (s1, s2) = (t.sum(sq), t.sum(a));
+        let loss = t.add(s1, s2);
+        t.backward(loss);
+        // ∂/∂a_ij Σ_kl (AA)_kl = Σ_l a_jl + Σ_k a_ki (row sum j plus column sum i).
+        let (rows, cols) = ([3.0, 7.0], [4.0, 6.0]);
+        let want: Vec<f64> = (0..4).map(|e| rows[e % 2] + cols[e / 2] + 1.0).collect();
+        assert_eq!(t.grad(a), &want[..]);
     }
 
     /// The AVX2 build of the backward pass and of the partial sums gives the plain build's
