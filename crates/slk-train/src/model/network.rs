@@ -148,7 +148,7 @@ impl NetIds {
                 }
             })
         };
-        let v: Vec<Var> = self.all().into_iter().map(&mut leaf).collect();
+        let v: [Var; 10] = self.all().map(&mut leaf);
         let lsk = lsk.map(|l| (leaf(l.qa), leaf(l.qb)));
         NetVars {
             enc: [v[0], v[1], v[2], v[3]],

@@ -291,8 +291,10 @@ pub fn train_epoch(
 ) -> Result<f64> {
     let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
     let net = Net { ids, lsk: None, dims, norm, goal: None };
-    let order: Vec<usize> = (0..windows.len()).collect();
-    epoch(scratch, &net, store, adam, windows, &order, &cfg.fit_settings(), &mut None, 0)
+    let order = scratch.take_in_order(windows.len());
+    let loss = epoch(scratch, &net, store, adam, windows, &order, &cfg.fit_settings(), &mut None, 0);
+    scratch.put_in_order(order);
+    loss
 }
 
 /// Baseline 2 of docs/method.md: one model on the pooled data of several systems (train, validation

@@ -166,12 +166,32 @@ pub(crate) struct Fitted {
     pub best_epoch: usize,
 }
 
-/// Reusable buffers of a training or validation pass (the tape and its leaves).
+/// Reusable buffers of a training or validation pass (the tape and its leaves, the indices of
+/// an in-order pass).
 #[derive(Default)]
 pub struct EpochScratch {
     tape: Tape<f32>,
     xs: Vec<Var>,
     us: Vec<Var>,
+    in_order: Vec<usize>,
+}
+
+impl EpochScratch {
+    /// The indices 0..n of an in-order pass, taken out of the scratch (kept from the last pass
+    /// of that length; give them back with [`EpochScratch::put_in_order`]).
+    pub(crate) fn take_in_order(&mut self, n: usize) -> Vec<usize> {
+        let mut idx = core::mem::take(&mut self.in_order);
+        if idx.len() != n {
+            idx.clear();
+            idx.extend(0..n);
+        }
+        idx
+    }
+
+    /// Returns the indices [`EpochScratch::take_in_order`] gave.
+    pub(crate) fn put_in_order(&mut self, idx: Vec<usize>) {
+        self.in_order = idx;
+    }
 }
 
 /// One pass over `windows` in `order` with an Adam step per batch; the mean loss (L4 added
@@ -220,7 +240,7 @@ fn validation(
     cfg: &FitSettings,
     logic: &Option<LogicLoss<'_>>,
 ) -> Result<f64> {
-    let idx: Vec<usize> = (0..windows.len()).collect();
+    let idx = s.take_in_order(windows.len());
     let mut total = 0.0;
     for chunk in idx.chunks(cfg.batch_size) {
         let nv = net.load(&mut s.tape, store);
@@ -228,6 +248,7 @@ fn validation(
         let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
         total += f64::from(s.tape.value(lv.total)[0]) * chunk.len() as f64;
     }
+    s.put_in_order(idx);
     let mut v = total / windows.len().max(1) as f64;
     if let Some(l) = logic {
         v += l.validation(&mut s.tape, |t| net.load(t, store))?;
