@@ -99,6 +99,43 @@ fn mpc_on_the_linearised_model_drives_system_1_to_its_target() {
 }
 
 #[test]
+fn a_fast_path_step_allocates_only_the_input_it_returns() {
+    // The saturated steps of the test below (episodes from tripled initial angles): most go
+    // through the dual active-set method, whose work vectors the controller keeps between steps.
+    let s = Scenario::paper(1).unwrap();
+    let rf = s.rule_follower().unwrap();
+    let (a, b, q_z) = linearised_cart_pole(&rf.plant);
+    let cfg = MpcConfig { horizon: 20, r: 1e-3, u_max: 10.0, ..Default::default() };
+    let mut mpc = Mpc::new(&a, &b, &q_z, 4, 1, cfg).unwrap();
+    let (mut fast, mut active, mut steps, mut allocated) = (0, 0, 0u64, 0u64);
+    for e in 0..10 {
+        let mut rng = stream_rng(3, e);
+        let mut x = s.initial.sample(&mut rng);
+        x[2] *= 3.0;
+        if e == 1 {
+            // The first episode warmed the buffers up; count from here.
+            (fast, active) = (mpc.fast_steps(), mpc.active_set_steps());
+        }
+        for _ in 0..8 {
+            let before = allocations();
+            let step = mpc.step(&x, &[0.0]).unwrap();
+            if e > 0 {
+                allocated += allocations() - before;
+                steps += 1;
+            }
+            x = rf.plant.step_noisy(&x, step.u[0], &mut rng);
+        }
+    }
+    assert_eq!(mpc.fast_steps() - fast, steps, "every step served by the fast path");
+    assert!(
+        mpc.active_set_steps() - active > steps / 4,
+        "bounds on in {} of {steps}",
+        mpc.active_set_steps() - active
+    );
+    assert_eq!(allocated, steps, "one allocation a step: the returned input");
+}
+
+#[test]
 fn the_dual_active_set_method_solves_the_saturated_cart_pole_steps_as_the_qp_does() {
     // Tripled initial angles: the plan saturates over most or all of the horizon and the
     // multipliers reach 1e11 (an unstable model), the hard case for the fast path.

@@ -16,7 +16,7 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-use super::linalg::{cholesky, cholesky_solve, csc, mm, symmetrised, tmm};
+use super::linalg::{cholesky, cholesky_into, cholesky_solve, csc, mm, symmetrised, tmm};
 use super::{MpcConfig, MpcError};
 
 /// The pre-stabilised prediction matrices and the condensed cost.
@@ -173,6 +173,24 @@ pub(super) struct FastPath {
     m: Vec<f64>,
 }
 
+/// The dual active-set method's work vectors, kept between steps (cleared and refilled, their
+/// capacity reused), so a constrained step allocates nothing once they have grown.
+#[derive(Debug, Clone, Default)]
+pub(super) struct ActiveSetScratch {
+    unconstrained: Vec<f64>,
+    held: Vec<(usize, f64)>,
+    lam: Vec<f64>,
+    on: Vec<bool>,
+    l: Vec<f64>,
+    lt: Vec<f64>,
+    y: Vec<f64>,
+    r: Vec<f64>,
+    w: Vec<f64>,
+    /// `N_Aᵀ M N_A` and its factor, when the factor is rebuilt.
+    sub: Vec<f64>,
+    factor: Vec<f64>,
+}
+
 /// Which exact shortcut gave a step's inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Shortcut {
@@ -243,16 +261,21 @@ impl FastPath {
     /// with the solution): `u` itself when it meets the bounds, else the dual active-set
     /// method's certified solution within `budget` steps per input (0: not tried). None when
     /// neither gives one.
-    pub(super) fn solve_box(&self, u: &mut [f64], u_max: f64, budget: usize) -> Option<Shortcut> {
+    pub(super) fn solve_box(
+        &self,
+        u: &mut [f64],
+        u_max: f64,
+        budget: usize,
+        s: &mut ActiveSetScratch,
+    ) -> Option<Shortcut> {
         if u.iter().all(|v| v.abs() <= u_max) {
             return Some(Shortcut::Unconstrained);
         }
         if budget == 0 {
             return None;
         }
-        let unconstrained = u.to_vec();
         let steps = budget.saturating_mul(u.len());
-        self.dual_active_set(u, &unconstrained, u_max, steps).then_some(Shortcut::ActiveSet)
+        self.dual_active_set(u, u_max, steps, s).then_some(Shortcut::ActiveSet)
     }
 
     /// The QP's solution by Goldfarb and Idnani's dual active-set method in the inputs' range
@@ -266,17 +289,37 @@ impl FastPath {
     /// solution) when they meet the QP's optimality conditions: every multiplier ≥ 0, every
     /// held input at its bound and every free one within it. False after `max_steps` steps or
     /// when M is numerically singular on the set.
-    fn dual_active_set(&self, u: &mut [f64], unconstrained: &[f64], u_max: f64, max_steps: usize) -> bool {
-        let nu = unconstrained.len();
+    fn dual_active_set(&self, u: &mut [f64], u_max: f64, max_steps: usize, s: &mut ActiveSetScratch) -> bool {
+        let nu = u.len();
         let m = &self.m;
         let tol = u_max * 1e-10;
-        // Held bounds (index, sign), their multipliers, and the factor L (stride nu) of
-        // (N_Aᵀ M N_A)_{jk} = s_j s_k M_{jk}.
-        let mut held: Vec<(usize, f64)> = Vec::with_capacity(nu);
-        let mut lam: Vec<f64> = Vec::with_capacity(nu);
-        let mut on = vec![false; nu];
-        let (mut l, mut lt) = (vec![0.0; nu * nu], vec![0.0; nu * nu]);
-        let (mut y, mut r, mut w) = (vec![0.0; nu], vec![0.0; nu], vec![0.0; nu]);
+        // The unconstrained optimum, held bounds (index, sign), their multipliers, and the
+        // factor L (stride nu) of (N_Aᵀ M N_A)_{jk} = s_j s_k M_{jk}: the scratch's buffers,
+        // refilled as fresh ones would start.
+        let ActiveSetScratch { unconstrained, held, lam, on, l, lt, y, r, w, sub, factor } = s;
+        let refill = |v: &mut Vec<f64>, n: usize| {
+            v.clear();
+            v.resize(n, 0.0);
+        };
+        unconstrained.clear();
+        unconstrained.extend_from_slice(u);
+        held.clear();
+        held.reserve(nu);
+        lam.clear();
+        lam.reserve(nu);
+        // A refactored set holds at most nu bounds: room for its largest matrices up front.
+        sub.clear();
+        sub.reserve(nu * nu);
+        factor.clear();
+        factor.reserve(nu * nu);
+        on.clear();
+        on.resize(nu, false);
+        refill(l, nu * nu);
+        refill(lt, nu * nu);
+        refill(y, nu);
+        refill(r, nu);
+        refill(w, nu);
+        let unconstrained = &unconstrained[..];
         let mut steps = 0usize;
         loop {
             // The most violated free bound.
@@ -288,7 +331,7 @@ impl FastPath {
                     pick = Some(i);
                 }
             }
-            let Some(p) = pick else { return certify(m, u, &mut w, unconstrained, u_max, &held, &lam, &on) };
+            let Some(p) = pick else { return certify(m, u, w, unconstrained, u_max, held, lam, on) };
             let sp = u[p].signum();
             let mut lp = 0.0;
             loop {
@@ -299,7 +342,7 @@ impl FastPath {
                 let k = held.len();
                 // y = L⁻¹ b with b_j = s_j s_p M_{jp}, then r = L⁻ᵀ y, both by columns (Lᵀ's rows,
                 // then L's), so each inner loop is a contiguous update rather than a chain of adds.
-                for (ya, &(j, sj)) in y.iter_mut().zip(&held) {
+                for (ya, &(j, sj)) in y.iter_mut().zip(held.iter()) {
                     *ya = sj * sp * m[j * nu + p];
                 }
                 for c in 0..k {
@@ -334,14 +377,14 @@ impl FastPath {
                 }
                 let full = (sp * u[p] - u_max) / schur;
                 let (mut part, mut drop) = (f64::INFINITY, None);
-                for (a, (&ra, &la)) in r[..k].iter().zip(&lam).enumerate() {
+                for (a, (&ra, &la)) in r[..k].iter().zip(lam.iter()).enumerate() {
                     if ra > 0.0 && la / ra < part {
                         part = la / ra;
                         drop = Some(a);
                     }
                 }
                 let t = full.min(part);
-                for (ui, wi) in u.iter_mut().zip(&w) {
+                for (ui, wi) in u.iter_mut().zip(w.iter()) {
                     *ui -= t * wi;
                 }
                 for (la, ra) in lam.iter_mut().zip(&r[..k]) {
@@ -353,7 +396,7 @@ impl FastPath {
                         on[held[a].0] = false;
                         held.remove(a);
                         lam.remove(a);
-                        if !refactor(m, nu, &held, &mut l, &mut lt) {
+                        if !refactor(m, nu, held, l, lt, sub, factor) {
                             return false;
                         }
                     }
@@ -431,11 +474,21 @@ const CERTIFY_REL: f64 = 1e-12;
 /// The lower Cholesky factor (stride nu) of `(N_Aᵀ M N_A)_{jk} = s_j s_k M_{jk}` over `held`,
 /// its transpose in `lt` (the factor is rebuilt only when a bound is freed); false when it is
 /// not numerically positive definite.
-fn refactor(m: &[f64], nu: usize, held: &[(usize, f64)], l: &mut [f64], lt: &mut [f64]) -> bool {
+fn refactor(
+    m: &[f64],
+    nu: usize,
+    held: &[(usize, f64)],
+    l: &mut [f64],
+    lt: &mut [f64],
+    sub: &mut Vec<f64>,
+    f: &mut Vec<f64>,
+) -> bool {
     let k = held.len();
-    let sub: Vec<f64> =
-        held.iter().flat_map(|&(i, si)| held.iter().map(move |&(j, sj)| si * sj * m[i * nu + j])).collect();
-    let Some(f) = cholesky(&sub, k) else { return false };
+    sub.clear();
+    sub.extend(held.iter().flat_map(|&(i, si)| held.iter().map(move |&(j, sj)| si * sj * m[i * nu + j])));
+    if !cholesky_into(sub, k, f) {
+        return false;
+    }
     for a in 0..k {
         for b in 0..=a {
             l[a * nu + b] = f[a * k + b];

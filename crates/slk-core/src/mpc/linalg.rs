@@ -44,13 +44,21 @@ pub(super) fn symmetrised(w: &[f64], d: usize) -> Vec<f64> {
 
 /// Lower Cholesky factor of the n × n symmetric positive-definite `h`, or None.
 pub(super) fn cholesky(h: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut l = vec![0.0; n * n];
+    let mut l = Vec::new();
+    cholesky_into(h, n, &mut l).then_some(l)
+}
+
+/// [`cholesky`] into `l` (cleared and refilled, its capacity reused); false when `h` is not
+/// numerically positive definite.
+pub(super) fn cholesky_into(h: &[f64], n: usize, l: &mut Vec<f64>) -> bool {
+    l.clear();
+    l.resize(n * n, 0.0);
     for i in 0..n {
         for j in 0..=i {
             let s: f64 = h[i * n + j] - (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum::<f64>();
             if i == j {
                 if !(s > 0.0 && s.is_finite()) {
-                    return None;
+                    return false;
                 }
                 l[i * n + i] = s.sqrt();
             } else {
@@ -58,7 +66,7 @@ pub(super) fn cholesky(h: &[f64], n: usize) -> Option<Vec<f64>> {
             }
         }
     }
-    Some(l)
+    true
 }
 
 /// Solves `L Lᵀ x = b` in place for every column of the n × m matrix `b` (row-major).

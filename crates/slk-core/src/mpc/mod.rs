@@ -24,7 +24,7 @@ mod sparse;
 use clarabel::solver::SolverStatus;
 
 use crate::model::Model;
-use condensed::{CondensedQp, FastPath, Prediction, Shortcut};
+use condensed::{ActiveSetScratch, CondensedQp, FastPath, Prediction, Shortcut};
 use linalg::{lqr_gain, riccati};
 use sparse::SparseQp;
 
@@ -231,6 +231,16 @@ pub struct Mpc {
     lqr_gain: Option<Vec<f64>>,
     /// The last successful solve's inputs (N × q) and latents (N × d).
     plan: Option<(Vec<f64>, Vec<f64>)>,
+    /// The fast path's work vectors, kept between steps.
+    scratch: FastScratch,
+}
+
+/// The fast path's work vectors: the dual active-set method's and the latent plan's pair.
+#[derive(Debug, Clone, Default)]
+struct FastScratch {
+    active_set: ActiveSetScratch,
+    z: Vec<f64>,
+    next: Vec<f64>,
 }
 
 impl core::fmt::Debug for Mpc {
@@ -347,6 +357,7 @@ impl Mpc {
             active_set_steps: 0,
             lqr_gain,
             plan: None,
+            scratch: FastScratch::default(),
         })
     }
 
@@ -430,7 +441,7 @@ impl Mpc {
         let (mut us, mut zs) = self.plan.take().unwrap_or_default();
         fast.inputs(z0, u_prev, &mut us);
         let shortcut = if us.iter().all(|u| u.is_finite()) {
-            fast.solve_box(&mut us, self.cfg.u_max, self.cfg.active_set_budget)
+            fast.solve_box(&mut us, self.cfg.u_max, self.cfg.active_set_budget, &mut self.scratch.active_set)
         } else {
             None
         };
@@ -443,15 +454,18 @@ impl Mpc {
         }
         // The latent plan, z_{t+1} = A z_t + B u_t.
         zs.clear();
-        let mut z = z0.to_vec();
-        let mut next = vec![0.0; d];
+        let FastScratch { z, next, .. } = &mut self.scratch;
+        z.clear();
+        z.extend_from_slice(z0);
+        next.clear();
+        next.resize(d, 0.0);
         for t in 0..n {
             for i in 0..d {
                 next[i] = (0..d).map(|j| self.a[i * d + j] * z[j]).sum::<f64>()
                     + (0..q).map(|k| self.b_mat[i * q + k] * us[t * q + k]).sum::<f64>();
             }
-            zs.extend_from_slice(&next);
-            core::mem::swap(&mut z, &mut next);
+            zs.extend_from_slice(next);
+            core::mem::swap(z, next);
         }
         let u = us[..q].to_vec();
         self.plan = Some((us, zs));
