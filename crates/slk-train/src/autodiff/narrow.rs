@@ -20,6 +20,7 @@ use core::arch::x86_64::{
     _mm256_sub_epi32, _mm256_sub_ps, _mm256_xor_ps,
 };
 
+use crate::autodiff::real::{EXP_LN2_HI, EXP_LN2_LO, EXP_ROUND};
 use crate::autodiff::tape::Act;
 
 /// Inner dimension of the kernels.
@@ -122,13 +123,13 @@ pub(crate) fn sigmoid(x: __m256) -> __m256 {
     // clamp: 30 where x > 30, −30 where x < −30, else x (a NaN kept), as `f32::clamp`.
     let x = _mm256_max_ps(splat(-30.0), _mm256_min_ps(splat(30.0), x));
     let x = _mm256_xor_ps(x, splat(-0.0));
-    // exp_f32, step by step.
-    const ROUND: f32 = 12_582_912.0;
-    const LN2_HI: f32 = 0.693_145_75;
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    let shifted = _mm256_add_ps(_mm256_mul_ps(x, splat(core::f32::consts::LOG2_E)), splat(ROUND));
-    let k = _mm256_sub_ps(shifted, splat(ROUND));
-    let r = _mm256_sub_ps(_mm256_sub_ps(x, _mm256_mul_ps(k, splat(LN2_HI))), _mm256_mul_ps(k, splat(LN2_LO)));
+    // exp_f32, step by step, on its constants.
+    let shifted = _mm256_add_ps(_mm256_mul_ps(x, splat(core::f32::consts::LOG2_E)), splat(EXP_ROUND));
+    let k = _mm256_sub_ps(shifted, splat(EXP_ROUND));
+    let r = _mm256_sub_ps(
+        _mm256_sub_ps(x, _mm256_mul_ps(k, splat(EXP_LN2_HI))),
+        _mm256_mul_ps(k, splat(EXP_LN2_LO)),
+    );
     let mut p = splat(1.0 / 5040.0);
     for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
         p = _mm256_add_ps(_mm256_mul_ps(p, r), splat(c));

@@ -106,6 +106,13 @@ fn sigmoid_f64(x: f64) -> f64 {
     1.0 / (1.0 + (-x.clamp(-30.0, 30.0)).exp())
 }
 
+/// 1.5 · 2^23: added and subtracted, it rounds to an integer (and leaves it in the low bits).
+pub(crate) const EXP_ROUND: f32 = 12_582_912.0;
+/// ln 2 to 16 bits, so k · EXP_LN2_HI is exact for |k| < 2^8.
+pub(crate) const EXP_LN2_HI: f32 = 0.693_145_75;
+/// ln 2 − EXP_LN2_HI.
+pub(crate) const EXP_LN2_LO: f32 = 1.428_606_8e-6;
+
 /// e^x for |x| ≤ 30 (the sigmoid's clamped range), within 2 ulp: x = k ln 2 + r with k the
 /// nearest integer (by the 1.5·2²³ rounding trick, which needs no rounding instruction),
 /// ln 2 in two parts (Cody–Waite) so r is exact to working precision, e^r by its Taylor
@@ -114,12 +121,9 @@ fn sigmoid_f64(x: f64) -> f64 {
 /// same on every x86-64 core.
 #[inline(always)]
 pub(crate) fn exp_f32(x: f32) -> f32 {
-    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23
-    const LN2_HI: f32 = 0.693_145_75; // ln 2 to 16 bits, so k · LN2_HI is exact for |k| < 2^8
-    const LN2_LO: f32 = 1.428_606_8e-6; // ln 2 − LN2_HI
-    let shifted = x * core::f32::consts::LOG2_E + ROUND; // k sits in the low mantissa bits
-    let k = shifted - ROUND;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let shifted = x * core::f32::consts::LOG2_E + EXP_ROUND; // k sits in the low mantissa bits
+    let k = shifted - EXP_ROUND;
+    let r = (x - k * EXP_LN2_HI) - k * EXP_LN2_LO;
     let p = 1.0 / 5040.0;
     let p = p * r + 1.0 / 720.0;
     let p = p * r + 1.0 / 120.0;
