@@ -1,5 +1,5 @@
 //! The `--quick` experiment end to end (the same library path the `slk-train` binary takes):
-//! every report cell present and finite, the floors computed, the training samples equal to
+//! every report cell present and finite, the floors and data sets computed once, the training samples equal to
 //! what the Ledger must have counted, scores in [0, 1], the MCAP written, and `--resume`
 //! redoing only a missing unit, bit for bit.
 
@@ -38,6 +38,8 @@ fn quick_run_report_is_complete_sane_and_resumable() {
         "the quick grid has two units a floor serves"
     );
     assert_eq!(exp.floors_computed(), 5);
+    // And the data sets with their trip over the link: once for the grid's one (SNR, seed).
+    assert_eq!(exp.data_sets_computed(), 1);
     // And each unit computed alone, with nothing shared, gives the same file.
     for (i, (u, r)) in units(&cfg).iter().zip(&results).enumerate() {
         let alone = run_unit(&cfg, u, Experiment::records(&cfg, i), None).unwrap();

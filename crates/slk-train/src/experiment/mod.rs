@@ -2,12 +2,12 @@
 //! computes them on every core and resumes from their files.
 
 mod efficiency;
-mod floors;
+mod shared;
 mod steps;
 mod unit;
 
 pub use efficiency::{EfficiencyPoint, EfficiencyResult, EfficiencySystem, efficiency_units, run_efficiency};
-pub use floors::FloorCache;
+pub use shared::RunCache;
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
 pub use unit::{
     ControlCell, Experiment, LossCurve, Method, NrmseCell, Progress, Samples, SystemResult, Unit, UnitResult,

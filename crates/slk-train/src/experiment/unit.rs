@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 use crate::eval::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
 use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
 use crate::experiment::efficiency::{EfficiencyResult, efficiency_units, run_efficiency};
-use crate::experiment::floors::{Floor, FloorCache};
+use crate::experiment::shared::{Floor, RunCache};
 use crate::model::LossWeights;
 use crate::output::{create_dir, read_text, write_atomic};
 use crate::train::{
@@ -236,8 +236,8 @@ pub struct Experiment {
     pub config: Config,
     /// The run folder.
     pub out: PathBuf,
-    /// The floors the run's units share (docs/protocol.md); clones share it.
-    floors: std::sync::Arc<FloorCache>,
+    /// What the run's units share (docs/protocol.md); clones share it.
+    shared: std::sync::Arc<RunCache>,
 }
 
 /// What a progress callback is told.
@@ -283,7 +283,8 @@ impl Experiment {
                 remove_stale_temporaries(&out.join(sub))?;
             }
         }
-        Ok(Experiment { config, out: out.to_path_buf(), floors: Default::default() })
+        let shared = std::sync::Arc::new(RunCache::for_grid(&units(&config)));
+        Ok(Experiment { config, out: out.to_path_buf(), shared })
     }
 
     fn unit_path(&self, u: &Unit) -> PathBuf {
@@ -305,7 +306,7 @@ impl Experiment {
     pub fn open(out: &Path) -> Result<Experiment> {
         let saved = out.join("config.toml");
         let config = Config::from_toml(&read_text(&saved)?, &saved.display().to_string())?;
-        Ok(Experiment { config, out: out.to_path_buf(), floors: Default::default() })
+        Ok(Experiment { config, out: out.to_path_buf(), shared: Default::default() })
     }
 
     /// Every unit's result from its file, in order; a missing or damaged file is an error
@@ -399,12 +400,18 @@ impl Experiment {
     /// without writing its result.
     pub fn compute(&self, index: usize, unit: &Unit) -> Result<UnitResult> {
         let record = Self::records(&self.config, index);
-        run_unit_with(&self.config, unit, record, Some(&self.out.join("models")), Some(&self.floors))
+        run_unit_with(&self.config, unit, record, Some(&self.out.join("models")), Some(&self.shared))
     }
 
     /// How many floors (per system, SNR and seed) this run has computed for its units to share.
     pub fn floors_computed(&self) -> usize {
-        self.floors.len()
+        self.shared.floors_computed()
+    }
+
+    /// How many times this run has generated its systems' data sets and sent them over the
+    /// link (once per SNR and seed when its units share them).
+    pub fn data_sets_computed(&self) -> usize {
+        self.shared.data_sets_computed()
     }
 
     /// Writes a unit's result atomically into `units/` (and, when it was measured, its
@@ -428,7 +435,14 @@ impl Experiment {
         let total = units(&self.config).len();
         let results: Mutex<Vec<Option<UnitResult>>> = Mutex::new(vec![None; total]);
         let done = AtomicUsize::new(0);
-        let (todo, finished) = self.pending();
+        let (mut todo, finished) = self.pending();
+        // The units of one (SNR, seed) one after the other, so the data sets they share are
+        // let go early (the grid's order has d outermost); results keep the grid's order.
+        let place = |u: &Unit| {
+            let at = |v: &[f64], x: f64| v.iter().position(|&y| y.to_bits() == x.to_bits());
+            (at(&self.config.snr_db, u.snr_db), self.config.seeds.iter().position(|&s| s == u.seed))
+        };
+        todo.sort_by_key(|(_, u)| place(u));
         for (i, r) in finished {
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
             progress(&Progress { done: n, total, unit: r.unit, resumed: true });
@@ -516,7 +530,8 @@ fn par_map<T: Sync, R: Send>(
     Ok(out)
 }
 
-struct SystemData {
+#[derive(Debug)]
+pub(super) struct SystemData {
     scenario: Scenario,
     /// This system's link (the grid's SNR; a plant may bring its own parameters).
     link: LinkParams,
@@ -787,21 +802,24 @@ pub fn run_unit(cfg: &Config, unit: &Unit, record: bool, models: Option<&Path>) 
     run_unit_with(cfg, unit, record, models, None)
 }
 
-/// [`run_unit`] taking the floors from `floors` where another unit of the same (system, SNR,
-/// seed) computed them; the result is the same either way. (Over 80 lines on purpose: the
+/// [`run_unit`] taking the data sets and the floors from `cache` where another unit of the
+/// same (SNR, seed) computed them; the result is the same either way. (Over 80 lines on purpose: the
 /// unit's stages in order, each a call and a timer lap.)
 pub fn run_unit_with(
     cfg: &Config,
     unit: &Unit,
     record: bool,
     models: Option<&Path>,
-    floors: Option<&FloorCache>,
+    cache: Option<&RunCache>,
 ) -> Result<UnitResult> {
     cfg.validate()?;
     let t0 = Instant::now();
     let mut stages = Stages { mark: t0, seconds: Vec::new() };
     let setup = UnitSetup::new(cfg, unit);
-    let data = collect_data(cfg, unit)?;
+    let data = match cache {
+        Some(c) => c.data(unit, || collect_data(cfg, unit))?,
+        None => std::sync::Arc::new(collect_data(cfg, unit)?),
+    };
     stages.lap("data");
     let reference = data
         .iter()
@@ -830,7 +848,7 @@ pub fn run_unit_with(
         save("shared.slk".into(), &s.model)?;
     }
     let mut systems = Vec::new();
-    for sd in &data {
+    for sd in data.iter() {
         let id = sd.scenario.system.id;
         let (learned, rule) = train_system(cfg, &setup, sd, &dsk, shared.as_ref(), &mut stages)?;
         for t in learned.iter().filter(|t| t.method != Method::Shared) {
@@ -841,8 +859,8 @@ pub fn run_unit_with(
             let control = floor_loops(&setup, sd, &dmdc)?;
             Ok(Floor { dmdc, control })
         };
-        let floor = match floors {
-            Some(c) => c.get(id, unit.snr_db, unit.seed, make)?,
+        let floor = match cache {
+            Some(c) => c.floor(id, unit.snr_db, unit.seed, make)?,
             None => std::sync::Arc::new(make()?),
         };
         let floor_control: Vec<ControlSummary> = floor
