@@ -213,12 +213,35 @@ impl Model {
         check_len("x", x.len(), p)?;
         check_len("z", z.len(), d)?;
         check_finite("x", x)?;
-        // The common hidden width gets a buffer of its own size (no 128-float scratch to clear).
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the core has AVX2 (checked on the line above).
+            unsafe { self.encode_avx2(x, z, p, h1) };
+            return Ok(());
+        }
+        self.encode_any(x, z, p, h1);
+        Ok(())
+    }
+
+    /// [`Model::encode`] after the checks; the common hidden width gets a buffer of its own
+    /// size (no 128-float scratch to clear).
+    #[inline(always)]
+    fn encode_any(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
         match h1 {
             32 => self.encode_in::<32>(x, z, p, h1),
             _ => self.encode_in::<MAX_H1>(x, z, p, h1),
         }
-        Ok(())
+    }
+
+    /// [`Model::encode_any`] compiled for AVX2: the same operations in the same order, so the
+    /// same bits, in wider lanes.
+    ///
+    /// # Safety
+    /// The core must have AVX2.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    unsafe fn encode_avx2(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
+        self.encode_any(x, z, p, h1);
     }
 
     /// [`Model::encode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
@@ -250,11 +273,33 @@ impl Model {
         check_len("z", z.len(), d)?;
         check_len("x", x.len(), p)?;
         check_finite("z", z)?;
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the core has AVX2 (checked on the line above).
+            unsafe { self.decode_avx2(z, x, p, h1) };
+            return Ok(());
+        }
+        self.decode_any(z, x, p, h1);
+        Ok(())
+    }
+
+    /// [`Model::decode`] after the checks.
+    #[inline(always)]
+    fn decode_any(&self, z: &[f32], x: &mut [f32], p: usize, h1: usize) {
         match h1 {
             32 => self.decode_in::<32>(z, x, p, h1),
             _ => self.decode_in::<MAX_H1>(z, x, p, h1),
         }
-        Ok(())
+    }
+
+    /// [`Model::decode_any`] compiled for AVX2 (the same bits).
+    ///
+    /// # Safety
+    /// The core must have AVX2.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    unsafe fn decode_avx2(&self, z: &[f32], x: &mut [f32], p: usize, h1: usize) {
+        self.decode_any(z, x, p, h1);
     }
 
     /// [`Model::decode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
@@ -365,15 +410,14 @@ impl Model {
         Ok(())
     }
 
-    #[inline]
+    #[inline(always)]
     fn step_unchecked(&self, z: &[f32], u: &[f32], z_next: &mut [f32]) {
-        match self.dims.d {
-            1 => self.step_fixed::<1>(z, u, z_next),
-            2 => self.step_fixed::<2>(z, u, z_next),
-            3 => self.step_fixed::<3>(z, u, z_next),
-            4 => self.step_fixed::<4>(z, u, z_next),
-            d => {
-                let q = self.dims.q;
+        match (self.dims.d, self.dims.q) {
+            (1, 1) => self.step_fixed::<1, 1>(z, u, z_next),
+            (2, 1) => self.step_fixed::<2, 1>(z, u, z_next),
+            (3, 1) => self.step_fixed::<3, 1>(z, u, z_next),
+            (4, 1) => self.step_fixed::<4, 1>(z, u, z_next),
+            (d, q) => {
                 for i in 0..d {
                     let mut acc = 0f32;
                     for j in 0..d {
@@ -388,18 +432,20 @@ impl Model {
         }
     }
 
-    /// `step_unchecked` for a latent width known at compile time (same order of additions).
+    /// `step_unchecked` for a latent and input width known at compile time (same order of
+    /// additions).
     #[inline(always)]
-    fn step_fixed<const D: usize>(&self, z: &[f32], u: &[f32], z_next: &mut [f32]) {
-        let q = self.dims.q;
+    fn step_fixed<const D: usize, const Q: usize>(&self, z: &[f32], u: &[f32], z_next: &mut [f32]) {
         let z: &[f32; D] = z.try_into().expect("length checked by the caller");
+        let u: &[f32; Q] = u.try_into().expect("length checked by the caller");
+        let z_next: &mut [f32; D] = z_next.try_into().expect("length checked by the caller");
         for i in 0..D {
             let mut acc = 0f32;
             for j in 0..D {
                 acc += self.k_a[i * D + j] * z[j];
             }
-            for j in 0..q {
-                acc += self.k_b[i * q + j] * u[j];
+            for j in 0..Q {
+                acc += self.k_b[i * Q + j] * u[j];
             }
             z_next[i] = acc;
         }
@@ -440,7 +486,7 @@ impl Model {
 /// a narrow output (≤ 4) over many inputs sums in [`PARTIAL`] interleaved partial sums, so its
 /// dependency chain is a quarter as long. Every path is a fixed order of additions, so a
 /// model's outputs are the same bits on every target.
-#[inline]
+#[inline(always)]
 fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     let long = x.len() >= 2 * PARTIAL;
     match y.len() {
@@ -646,6 +692,36 @@ mod tests {
                     "J[{i},{j}] {fd} vs {}",
                     jac[i * 2 + j]
                 );
+            }
+        }
+    }
+
+    /// The AVX2 builds of encode and decode give the plain build's bits, on every width the
+    /// dispatch tells apart (h1 = 32 and the others, narrow and fixed outputs).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[test]
+    fn the_avx2_encode_and_decode_equal_the_plain_ones_bit_for_bit() {
+        if !std::is_x86_feature_detected!("avx2") {
+            std::eprintln!("no AVX2 on this core: the AVX2 builds are not used here");
+            return;
+        }
+        let mut rng = crate::testing::SplitMix::new(3);
+        for (d, h1) in [(1usize, 32usize), (2, 32), (3, 32), (4, 32), (2, 16), (4, 7), (8, 64)] {
+            let m = random_model(Dims { p: 4, q: 1, d, h1 }, false, 7 + d as u64);
+            for _ in 0..500 {
+                // Magnitudes from 1e-3 to 1e3, so a changed order of additions would show.
+                let x: [f32; 4] =
+                    core::array::from_fn(|_| rng.uniform(1.0) * 10f32.powi((rng.next_u64() % 7) as i32 - 3));
+                let (mut z1, mut z2) = ([0f32; 8], [0f32; 8]);
+                m.encode_any(&x, &mut z1[..d], 4, h1);
+                // SAFETY: the core has AVX2 (checked above).
+                unsafe { m.encode_avx2(&x, &mut z2[..d], 4, h1) };
+                assert_eq!(z1.map(f32::to_bits), z2.map(f32::to_bits), "encode, d = {d}, h1 = {h1}");
+                let (mut x1, mut x2) = ([0f32; 4], [0f32; 4]);
+                m.decode_any(&z1[..d], &mut x1, 4, h1);
+                // SAFETY: as above.
+                unsafe { m.decode_avx2(&z1[..d], &mut x2, 4, h1) };
+                assert_eq!(x1.map(f32::to_bits), x2.map(f32::to_bits), "decode, d = {d}, h1 = {h1}");
             }
         }
     }
