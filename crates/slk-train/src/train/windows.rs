@@ -46,34 +46,40 @@ impl Normaliser {
 #[derive(Debug, Clone)]
 pub struct Windows {
     horizon: usize,
-    /// Every sample's normalised state and input, `REC` floats a sample, trajectory after
-    /// trajectory (a trajectory's last state has no input: 0 there).
-    samples: Vec<f32>,
-    /// Each window's first sample, as its offset into `samples`.
-    at: Vec<usize>,
+    states: Vec<f32>,
+    inputs: Vec<f32>,
+    state_off: Vec<usize>,
+    input_off: Vec<usize>,
+    starts: Vec<(u32, u32)>,
 }
 
 const P: usize = 4;
 const Q: usize = 1;
-/// Floats per sample: the state, then the input.
-const REC: usize = P + Q;
-/// Windows ahead of the one gathered whose sample a batch's first pass asks the cache for.
-const PREFETCH: usize = 8;
 
 impl Windows {
     /// The windows of horizon `horizon` over `trajs`, normalised by `norm`.
     pub fn new(trajs: &[Trajectory], norm: &Normaliser, horizon: usize) -> Windows {
-        let mut w = Windows { horizon, samples: Vec::new(), at: Vec::new() };
-        for t in trajs {
-            let first = w.samples.len();
-            for (i, x) in t.states.iter().enumerate() {
-                for j in 0..P {
-                    w.samples.push(((x[j] - norm.x_mean[j]) / norm.x_std[j]) as f32);
+        let mut w = Windows {
+            horizon,
+            states: Vec::new(),
+            inputs: Vec::new(),
+            state_off: Vec::new(),
+            input_off: Vec::new(),
+            starts: Vec::new(),
+        };
+        for (ti, t) in trajs.iter().enumerate() {
+            w.state_off.push(w.states.len());
+            w.input_off.push(w.inputs.len());
+            for x in &t.states {
+                for i in 0..P {
+                    w.states.push(((x[i] - norm.x_mean[i]) / norm.x_std[i]) as f32);
                 }
-                w.samples.push(t.inputs.get(i).map_or(0.0, |u| (u / norm.u_scale[0]) as f32));
+            }
+            for u in &t.inputs {
+                w.inputs.push((u / norm.u_scale[0]) as f32);
             }
             for k in 0..t.inputs.len().saturating_sub(horizon - 1) {
-                w.at.push(first + k * REC);
+                w.starts.push((ti as u32, k as u32));
             }
         }
         w
@@ -81,12 +87,12 @@ impl Windows {
 
     /// Number of windows.
     pub fn len(&self) -> usize {
-        self.at.len()
+        self.starts.len()
     }
 
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
-        self.at.is_empty()
+        self.starts.is_empty()
     }
 
     /// Puts the batch `idx` on the tape: `xs[t]` (B × p) for t = 0..=H, `us[t]` (B × q) for
@@ -97,12 +103,10 @@ impl Windows {
         let b = idx.len();
         for t in 0..=self.horizon {
             xs.push(tape.input_with(b, P, |dst| {
-                for (i, (row, &w)) in dst.chunks_exact_mut(P).zip(idx).enumerate() {
-                    if t == 0 {
-                        self.prefetch(idx.get(i + PREFETCH).copied());
-                    }
-                    let at = self.at[w] + t * REC;
-                    for (d, s) in row.iter_mut().zip(&self.samples[at..at + P]) {
+                for (row, &w) in dst.chunks_exact_mut(P).zip(idx) {
+                    let (ti, k) = self.starts[w];
+                    let at = self.state_off[ti as usize] + (k as usize + t) * P;
+                    for (d, s) in row.iter_mut().zip(&self.states[at..at + P]) {
                         *d = T::from_f64(f64::from(*s));
                     }
                 }
@@ -111,23 +115,10 @@ impl Windows {
         for t in 0..self.horizon {
             us.push(tape.input_with(b, Q, |dst| {
                 for (d, &w) in dst.iter_mut().zip(idx) {
-                    *d = T::from_f64(f64::from(self.samples[self.at[w] + t * REC + P]));
+                    let (ti, k) = self.starts[w];
+                    *d = T::from_f64(f64::from(self.inputs[self.input_off[ti as usize] + k as usize + t]));
                 }
             }));
         }
-    }
-
-    /// Asks the cache for window `w`'s first sample (a batch's windows are read at random).
-    #[inline(always)]
-    fn prefetch(&self, w: Option<usize>) {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(&at) = w.and_then(|w| self.at.get(w)) {
-            use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-            let p = self.samples[at..].as_ptr();
-            // SAFETY: a prefetch reads nothing and cannot fault; `p` points into `samples`.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(p.cast::<i8>()) };
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = w;
     }
 }
