@@ -1,6 +1,6 @@
 //! slk-core through its public API: allocation-free inference, files, MPC on the cart-pole.
 
-use slk_core::mpc::{Mpc, MpcConfig};
+use slk_core::mpc::{Mpc, MpcConfig, MpcStatus};
 use slk_core::testing::random_model;
 use slk_core::{Dims, Model, Predictor};
 use slk_sim::{Scenario, stream_rng};
@@ -98,10 +98,10 @@ fn mpc_on_the_linearised_model_drives_system_1_to_its_target() {
     assert_eq!(mpc.failures(), 0);
 }
 
-#[test]
-fn a_fast_path_step_allocates_only_the_input_it_returns() {
-    // The saturated steps of the test below (episodes from tripled initial angles): most go
-    // through the dual active-set method, whose work vectors the controller keeps between steps.
+/// Allocations over the fast-path steps of saturated cart-pole episodes (tripled initial
+/// angles: most go through the dual active-set method, whose work vectors the controller keeps
+/// between steps), each step made by `step`; and the number of steps counted.
+fn fast_path_allocations(step: impl Fn(&mut Mpc, &[f64]) -> f64) -> (u64, u64) {
     let s = Scenario::paper(1).unwrap();
     let rf = s.rule_follower().unwrap();
     let (a, b, q_z) = linearised_cart_pole(&rf.plant);
@@ -118,12 +118,12 @@ fn a_fast_path_step_allocates_only_the_input_it_returns() {
         }
         for _ in 0..8 {
             let before = allocations();
-            let step = mpc.step(&x, &[0.0]).unwrap();
+            let u = step(&mut mpc, &x);
             if e > 0 {
                 allocated += allocations() - before;
                 steps += 1;
             }
-            x = rf.plant.step_noisy(&x, step.u[0], &mut rng);
+            x = rf.plant.step_noisy(&x, u, &mut rng);
         }
     }
     assert_eq!(mpc.fast_steps() - fast, steps, "every step served by the fast path");
@@ -132,7 +132,25 @@ fn a_fast_path_step_allocates_only_the_input_it_returns() {
         "bounds on in {} of {steps}",
         mpc.active_set_steps() - active
     );
+    (allocated, steps)
+}
+
+#[test]
+fn a_fast_path_step_allocates_only_the_input_it_returns() {
+    let (allocated, steps) = fast_path_allocations(|mpc, x| mpc.step(x, &[0.0]).unwrap().u[0]);
     assert_eq!(allocated, steps, "one allocation a step: the returned input");
+}
+
+#[test]
+fn a_fast_path_step_into_the_callers_buffer_allocates_nothing() {
+    let (allocated, steps) = fast_path_allocations(|mpc, x| {
+        let mut u = [f64::NAN];
+        let o = mpc.step_into(x, &[0.0], &mut u).unwrap();
+        assert_eq!((o.status, o.iterations), (MpcStatus::Solved, 0));
+        u[0]
+    });
+    assert!(steps > 0);
+    assert_eq!(allocated, 0, "no allocation in {steps} steps");
 }
 
 #[test]

@@ -205,6 +205,15 @@ pub struct MpcStep {
     pub iterations: u32,
 }
 
+/// How one control step of [`Mpc::step_into`] ended (its input is in the caller's buffer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MpcOutcome {
+    /// How the solve ended.
+    pub status: MpcStatus,
+    /// Interior-point iterations taken (0 on the fast path).
+    pub iterations: u32,
+}
+
 /// The QP a step falls back to when the fast path declines.
 enum Qp {
     Sparse(Box<SparseQp>),
@@ -434,9 +443,11 @@ impl Mpc {
         }
     }
 
-    /// The unconstrained optimum if it meets the input bounds (then it is the QP's solution).
-    fn try_fast(&mut self, z0: &[f64], u_prev: &[f64]) -> Option<MpcStep> {
-        let fast = self.fast.as_ref()?;
+    /// The unconstrained optimum if it meets the input bounds (then it is the QP's solution):
+    /// its first input written into `u`, true; false (and `u` untouched) when it does not
+    /// apply.
+    fn try_fast(&mut self, z0: &[f64], u_prev: &[f64], u: &mut [f64]) -> bool {
+        let Some(fast) = self.fast.as_ref() else { return false };
         let (d, q, n) = (self.d, self.q, self.n);
         let (mut us, mut zs) = self.plan.take().unwrap_or_default();
         fast.inputs(z0, u_prev, &mut us);
@@ -447,7 +458,7 @@ impl Mpc {
         };
         let Some(shortcut) = shortcut else {
             self.plan = Some((us, zs));
-            return None;
+            return false;
         };
         if shortcut == Shortcut::ActiveSet {
             self.active_set_steps += 1;
@@ -467,20 +478,32 @@ impl Mpc {
             zs.extend_from_slice(next);
             core::mem::swap(z, next);
         }
-        let u = us[..q].to_vec();
+        u.copy_from_slice(&us[..q]);
         self.plan = Some((us, zs));
         self.fast_steps += 1;
-        Some(MpcStep { u, status: MpcStatus::Solved, iterations: 0 })
+        true
     }
 
     /// One control step from the latent estimate `z0`, `u_prev` being the input applied last
     /// (used by the rate penalty and as the fallback).
     pub fn step(&mut self, z0: &[f64], u_prev: &[f64]) -> Result<MpcStep, MpcError> {
+        let mut u = vec![0.0; self.q];
+        let MpcOutcome { status, iterations } = self.step_into(z0, u_prev, &mut u)?;
+        Ok(MpcStep { u, status, iterations })
+    }
+
+    /// [`Mpc::step`] writing the input to apply now into `u` (q values): a step the fast path
+    /// serves allocates nothing.
+    pub fn step_into(&mut self, z0: &[f64], u_prev: &[f64], u: &mut [f64]) -> Result<MpcOutcome, MpcError> {
         let q = self.q;
         check_len("z0", z0, self.d)?;
         check_len("u_prev", u_prev, q)?;
-        if let Some(step) = self.try_fast(z0, u_prev) {
-            return Ok(step);
+        if u.len() != q {
+            // The caller's buffer: its length matters, not what it holds.
+            return Err(MpcError::Length { what: "u", expected: q, got: u.len() });
+        }
+        if self.try_fast(z0, u_prev, u) {
+            return Ok(MpcOutcome { status: MpcStatus::Solved, iterations: 0 });
         }
         let (mut us, mut zs) = self.plan.take().unwrap_or_default();
         let (status, iterations) = match &mut self.qp {
@@ -494,19 +517,18 @@ impl Mpc {
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => MpcStatus::Infeasible,
             _ => MpcStatus::NumericalError,
         };
-        let u = if status.is_ok() && us.len() >= q && us[..q].iter().all(|v| v.is_finite()) {
-            let u = us[..q].iter().map(|v| v.clamp(-self.cfg.u_max, self.cfg.u_max)).collect();
+        let u_max = self.cfg.u_max;
+        if status.is_ok() && us.len() >= q && us[..q].iter().all(|v| v.is_finite()) {
+            u.iter_mut().zip(&us[..q]).for_each(|(u, v)| *u = v.clamp(-u_max, u_max));
             self.plan = Some((us, zs));
-            u
         } else {
             self.failures += 1;
-            let held = match self.cfg.fallback {
-                Fallback::Hold => u_prev.to_vec(),
-                Fallback::Zero => vec![0.0; q],
-            };
-            held.into_iter().map(|v| v.clamp(-self.cfg.u_max, self.cfg.u_max)).collect()
-        };
-        Ok(MpcStep { u, status, iterations })
+            match self.cfg.fallback {
+                Fallback::Hold => u.iter_mut().zip(u_prev).for_each(|(u, v)| *u = v.clamp(-u_max, u_max)),
+                Fallback::Zero => u.fill(0.0),
+            }
+        }
+        Ok(MpcOutcome { status, iterations })
     }
 
     /// The weight on the last predicted state (Q_z, or the Riccati solution).
@@ -685,6 +707,33 @@ mod tests {
         assert_eq!(step.u, vec![0.7], "the held input");
         assert_eq!(mpc.failures(), 1);
         assert!(mpc.planned_inputs().is_none());
+    }
+
+    /// `step_into` is `step` into the caller's buffer: the same bits and status on the fast
+    /// path, the QP and the fallback, and a buffer of the wrong length is an error naming it.
+    #[test]
+    fn step_into_gives_what_step_gives() {
+        let a = [1.1, 0.2, 0.0, 0.95];
+        let b = [0.0, 1.0];
+        let infeasible = Some((vec![5.0, 5.0], vec![6.0, 6.0]));
+        for (fast_path, latent_box) in [(true, None), (false, None), (true, infeasible)] {
+            let cfg = MpcConfig { horizon: 15, u_max: 0.5, fast_path, latent_box, ..Default::default() };
+            let mut one = Mpc::new(&a, &b, &[1.0, 0.0, 0.0, 1.0], 2, 1, cfg.clone()).unwrap();
+            let mut two = Mpc::new(&a, &b, &[1.0, 0.0, 0.0, 1.0], 2, 1, cfg).unwrap();
+            // Small states (bounds inactive) and large ones (bounds active).
+            for z in [[0.01, -0.02], [0.3, 0.1], [3.0, -2.0], [-4.0, 1.0]] {
+                let s = one.step(&z, &[0.2]).unwrap();
+                let mut u = [f64::NAN];
+                let o = two.step_into(&z, &[0.2], &mut u).unwrap();
+                assert_eq!((o.status, o.iterations), (s.status, s.iterations), "{z:?}");
+                assert_eq!(u[0].to_bits(), s.u[0].to_bits(), "{z:?}");
+                assert_eq!(one.planned_inputs(), two.planned_inputs());
+            }
+            assert_eq!((one.fast_steps(), one.failures()), (two.fast_steps(), two.failures()));
+        }
+        let mut mpc = Mpc::new(&a, &b, &[1.0, 0.0, 0.0, 1.0], 2, 1, MpcConfig::default()).unwrap();
+        let e = mpc.step_into(&[0.0, 0.0], &[0.0], &mut [0.0; 2]).unwrap_err();
+        assert!(matches!(e, MpcError::Length { what: "u", expected: 1, got: 2 }), "{e:?}");
     }
 
     #[test]

@@ -369,9 +369,10 @@ fn plan(
 ) -> Result<Vec<f64>> {
     let u_max = rf.plant.u_max();
     let mut from_mpc = |mpc: &mut Mpc, z: &[f64]| -> Result<Vec<f64>> {
-        let step = mpc.step(z, &[u_prev])?;
+        let mut u0 = [0.0];
+        let step = mpc.step_into(z, &[u_prev], &mut u0)?;
         *steps += 1;
-        let mut out = vec![step.u[0]];
+        let mut out = vec![u0[0]];
         if m > 1
             && step.status.is_ok()
             && let Some(all) = mpc.planned_inputs()
