@@ -255,8 +255,8 @@ impl Model {
             self.section(Section::EncB2),
         );
         let mut xn = [0f32; MAX_P];
-        for i in 0..p {
-            xn[i] = (x[i] - mean[i]) * self.inv_std[i];
+        for (o, ((&xi, &m), &s)) in xn[..p].iter_mut().zip(x.iter().zip(mean).zip(&self.inv_std)) {
+            *o = (xi - m) * s;
         }
         let mut h = [0f32; H];
         dense(w1, b1, &xn[..p], &mut h[..h1]);
@@ -276,19 +276,19 @@ impl Model {
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the core has AVX2 (checked on the line above).
-            unsafe { self.decode_avx2(z, x, p, h1) };
+            unsafe { self.decode_avx2(z, x, h1) };
             return Ok(());
         }
-        self.decode_any(z, x, p, h1);
+        self.decode_any(z, x, h1);
         Ok(())
     }
 
     /// [`Model::decode`] after the checks.
     #[inline(always)]
-    fn decode_any(&self, z: &[f32], x: &mut [f32], p: usize, h1: usize) {
+    fn decode_any(&self, z: &[f32], x: &mut [f32], h1: usize) {
         match h1 {
-            32 => self.decode_in::<32>(z, x, p, h1),
-            _ => self.decode_in::<MAX_H1>(z, x, p, h1),
+            32 => self.decode_in::<32>(z, x, h1),
+            _ => self.decode_in::<MAX_H1>(z, x, h1),
         }
     }
 
@@ -298,20 +298,20 @@ impl Model {
     /// The core must have AVX2.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
-    unsafe fn decode_avx2(&self, z: &[f32], x: &mut [f32], p: usize, h1: usize) {
-        self.decode_any(z, x, p, h1);
+    unsafe fn decode_avx2(&self, z: &[f32], x: &mut [f32], h1: usize) {
+        self.decode_any(z, x, h1);
     }
 
     /// [`Model::decode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
     #[inline(always)]
-    fn decode_in<const H: usize>(&self, z: &[f32], x: &mut [f32], p: usize, h1: usize) {
+    fn decode_in<const H: usize>(&self, z: &[f32], x: &mut [f32], h1: usize) {
         let mut h = [0f32; H];
         dense(self.section(Section::DecW1), self.section(Section::DecB1), z, &mut h[..h1]);
         relu(&mut h[..h1]);
         dense(self.section(Section::DecW2), self.section(Section::DecB2), &h[..h1], x);
         let (mean, std) = (self.section(Section::XMean), self.section(Section::XStd));
-        for i in 0..p {
-            x[i] = x[i] * std[i] + mean[i];
+        for (xi, (&s, &m)) in x.iter_mut().zip(std.iter().zip(mean)) {
+            *xi = *xi * s + m;
         }
     }
 
@@ -718,9 +718,9 @@ mod tests {
                 unsafe { m.encode_avx2(&x, &mut z2[..d], 4, h1) };
                 assert_eq!(z1.map(f32::to_bits), z2.map(f32::to_bits), "encode, d = {d}, h1 = {h1}");
                 let (mut x1, mut x2) = ([0f32; 4], [0f32; 4]);
-                m.decode_any(&z1[..d], &mut x1, 4, h1);
+                m.decode_any(&z1[..d], &mut x1, h1);
                 // SAFETY: as above.
-                unsafe { m.decode_avx2(&z1[..d], &mut x2, 4, h1) };
+                unsafe { m.decode_avx2(&z1[..d], &mut x2, h1) };
                 assert_eq!(x1.map(f32::to_bits), x2.map(f32::to_bits), "decode, d = {d}, h1 = {h1}");
             }
         }
