@@ -4,9 +4,12 @@
 //! a (m × 32) and b (32 × 4).
 //!
 //! The blocked kernels of `kernels` hold one row's four sums in a 128-bit register, so a block
-//! of four rows is four dependent chains of 32 additions; here a 256-bit register holds two
-//! rows' sums and a block of eight rows four such registers: twice the lanes per instruction
-//! (measured 2.0–2.2× on 256 rows). Every sum is still the products in ascending input order
+//! of four rows is four dependent chains of 32 additions. Here a block of eight rows is
+//! transposed in registers, four inputs at a time, so a 256-bit register holds one output of
+//! eight rows and each of b's values is broadcast to it, and two blocks run side by side:
+//! eight chains in flight, no permute per product (a register of two rows' four sums, each
+//! input permuted into its lanes, was 2.0–2.2× the blocked kernels on 256 rows; this is
+//! 0.77–0.94× of that). Every sum is still the products in ascending input order
 //! from zero, each multiply and add rounded on its own (no fused multiply-add), so the bits are
 //! those of the plain kernels (tested); the bias and the activation are those of
 //! `kernels::bias_act` on the stored sums (the sigmoid's exponential the same operations as
@@ -14,10 +17,11 @@
 
 #[cfg(target_arch = "x86_64")]
 use core::arch::x86_64::{
-    __m256, _mm_loadu_ps, _mm256_add_ps, _mm256_castps_si256, _mm256_castsi256_ps, _mm256_div_ps,
-    _mm256_loadu_ps, _mm256_max_ps, _mm256_min_ps, _mm256_mul_ps, _mm256_permute_ps, _mm256_set_m128,
-    _mm256_set1_epi32, _mm256_set1_ps, _mm256_setzero_ps, _mm256_slli_epi32, _mm256_storeu_ps,
-    _mm256_sub_epi32, _mm256_sub_ps, _mm256_xor_ps,
+    __m256, _mm_loadu_ps, _mm_storeu_ps, _mm256_add_ps, _mm256_castps_si256, _mm256_castps256_ps128,
+    _mm256_castsi256_ps, _mm256_div_ps, _mm256_extractf128_ps, _mm256_max_ps, _mm256_min_ps, _mm256_mul_ps,
+    _mm256_set_m128, _mm256_set1_epi32, _mm256_set1_ps, _mm256_setzero_ps, _mm256_shuffle_ps,
+    _mm256_slli_epi32, _mm256_sub_epi32, _mm256_sub_ps, _mm256_unpackhi_ps, _mm256_unpacklo_ps,
+    _mm256_xor_ps,
 };
 
 use crate::autodiff::real::{EXP_LN2_HI, EXP_LN2_LO, EXP_ROUND};
@@ -60,57 +64,92 @@ pub(crate) unsafe fn rows_avx2(a: &[f32], b: &[f32], c: &mut [f32], m: usize, st
         }
         Store::Set | Store::Add => _mm256_setzero_ps(),
     };
-    for (ablk, cblk) in
-        a[..blocked * K].chunks_exact(ROWS * K).zip(c[..blocked * N].chunks_exact_mut(ROWS * N))
-    {
-        let mut acc = [_mm256_setzero_ps(); ROWS / 2];
-        for l in (0..K).step_by(4) {
-            // Register v: inputs l..l + 4 of rows 2v (low half) and 2v + 1 (high half).
-            let av: [__m256; ROWS / 2] = core::array::from_fn(|v| {
-                let (lo, hi) = (&ablk[2 * v * K + l..][..4], &ablk[(2 * v + 1) * K + l..][..4]);
-                // SAFETY: both slices hold four f32 (bounds-checked above), what a 128-bit
-                // unaligned load reads.
+    let b: &[f32; K * N] = b[..K * N].try_into().expect("length checked above");
+    let pairs = blocked / (2 * ROWS) * (2 * ROWS);
+    let (a2, a1) = a[..blocked * K].split_at(pairs * K);
+    let (c2, c1) = c[..blocked * N].split_at_mut(pairs * N);
+    for (ablk, cblk) in a2.chunks_exact(2 * ROWS * K).zip(c2.chunks_exact_mut(2 * ROWS * N)) {
+        t_blocks::<2>(ablk, b, cblk, store, bias);
+    }
+    for (ablk, cblk) in a1.chunks_exact(ROWS * K).zip(c1.chunks_exact_mut(ROWS * N)) {
+        t_blocks::<1>(ablk, b, cblk, store, bias);
+    }
+    blocked
+}
+
+/// `G` blocks of eight rows of [`rows_avx2`] (`a` G·8 × 32, `c` G·8 × 4), one row per lane: a
+/// block's rows transposed in registers four inputs at a time, so a register holds one input
+/// of eight rows and each of b's values is broadcast (no permute per product); the sums go back
+/// to rows in the store.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn t_blocks<const G: usize>(a: &[f32], b: &[f32; K * N], c: &mut [f32], store: Store<'_>, bias: __m256) {
+    // acc[g][j]: output j of block g's rows, row r in lane r.
+    let mut acc = [[_mm256_setzero_ps(); N]; G];
+    for l in (0..K).step_by(4) {
+        let cols: [[__m256; 4]; G] = core::array::from_fn(|g| {
+            let blk = &a[g * ROWS * K..][..ROWS * K];
+            // Register r: inputs l..l + 4 of row r (low half) and row r + 4 (high half).
+            let rr: [__m256; 4] = core::array::from_fn(|r| {
+                let (lo, hi) = (&blk[r * K + l..][..4], &blk[(r + 4) * K + l..][..4]);
+                // SAFETY: both slices hold four f32, what a 128-bit unaligned load reads.
                 unsafe { _mm256_set_m128(_mm_loadu_ps(hi.as_ptr()), _mm_loadu_ps(lo.as_ptr())) }
             });
-            macro_rules! input {
-                ($i:literal) => {{
-                    let w = &b[(l + $i) * N..][..N];
-                    // SAFETY: `w` holds the four f32 of b's row l + i, what a 128-bit
-                    // unaligned load reads.
-                    let w = unsafe { _mm_loadu_ps(w.as_ptr()) };
-                    let w = _mm256_set_m128(w, w);
-                    for (acc, &x) in acc.iter_mut().zip(&av) {
-                        // Input l + i of both rows, in every lane of its half.
-                        let x = _mm256_permute_ps::<{ $i * 0x55 }>(x);
-                        *acc = _mm256_add_ps(*acc, _mm256_mul_ps(x, w));
-                    }
-                }};
+            let (t0, t1) = (_mm256_unpacklo_ps(rr[0], rr[1]), _mm256_unpackhi_ps(rr[0], rr[1]));
+            let (t2, t3) = (_mm256_unpacklo_ps(rr[2], rr[3]), _mm256_unpackhi_ps(rr[2], rr[3]));
+            // Input l + i of rows 0..4 (low half) and 4..8 (high half), row order kept.
+            [
+                _mm256_shuffle_ps::<0x44>(t0, t2),
+                _mm256_shuffle_ps::<0xEE>(t0, t2),
+                _mm256_shuffle_ps::<0x44>(t1, t3),
+                _mm256_shuffle_ps::<0xEE>(t1, t3),
+            ]
+        });
+        for i in 0..4 {
+            for j in 0..N {
+                let w = _mm256_set1_ps(b[(l + i) * N + j]);
+                for g in 0..G {
+                    acc[g][j] = _mm256_add_ps(acc[g][j], _mm256_mul_ps(cols[g][i], w));
+                }
             }
-            input!(0);
-            input!(1);
-            input!(2);
-            input!(3);
         }
-        for (acc, dst) in acc.iter().zip(cblk.chunks_exact_mut(2 * N)) {
+    }
+    for (acc, cblk) in acc.iter().zip(c.chunks_exact_mut(ROWS * N)) {
+        // Back to rows: register v holds row v's four sums (low half) and row v + 4's (high).
+        let (t0, t1) = (_mm256_unpacklo_ps(acc[0], acc[1]), _mm256_unpackhi_ps(acc[0], acc[1]));
+        let (t2, t3) = (_mm256_unpacklo_ps(acc[2], acc[3]), _mm256_unpackhi_ps(acc[2], acc[3]));
+        let rows = [
+            _mm256_shuffle_ps::<0x44>(t0, t2),
+            _mm256_shuffle_ps::<0xEE>(t0, t2),
+            _mm256_shuffle_ps::<0x44>(t1, t3),
+            _mm256_shuffle_ps::<0xEE>(t1, t3),
+        ];
+        let (top, bottom) = cblk.split_at_mut(4 * N);
+        for ((sums, lo), hi) in rows.iter().zip(top.chunks_exact_mut(N)).zip(bottom.chunks_exact_mut(N)) {
             let out = match store {
-                Store::Set => *acc,
-                // SAFETY: `dst` holds eight f32, what a 256-bit unaligned load reads.
-                Store::Add => _mm256_add_ps(unsafe { _mm256_loadu_ps(dst.as_ptr()) }, *acc),
+                Store::Set => *sums,
+                // SAFETY: `lo` and `hi` hold four f32 each, what a 128-bit unaligned load reads.
+                Store::Add => _mm256_add_ps(
+                    unsafe { _mm256_set_m128(_mm_loadu_ps(hi.as_ptr()), _mm_loadu_ps(lo.as_ptr())) },
+                    *sums,
+                ),
                 Store::BiasAct(_, act) => {
-                    let pre = _mm256_add_ps(*acc, bias);
+                    let pre = _mm256_add_ps(*sums, bias);
                     match act {
                         Act::Identity => pre,
-                        // `pre` where pre > 0, else +0 (a NaN included), as the plain pass.
                         Act::Relu => _mm256_max_ps(pre, _mm256_setzero_ps()),
                         Act::Sigmoid => sigmoid(pre),
                     }
                 }
             };
-            // SAFETY: `dst` holds eight f32, what a 256-bit unaligned store writes.
-            unsafe { _mm256_storeu_ps(dst.as_mut_ptr(), out) };
+            // SAFETY: `lo` and `hi` hold four f32 each, what a 128-bit unaligned store writes.
+            unsafe {
+                _mm_storeu_ps(lo.as_mut_ptr(), _mm256_castps256_ps128(out));
+                _mm_storeu_ps(hi.as_mut_ptr(), _mm256_extractf128_ps::<1>(out));
+            }
         }
     }
-    blocked
 }
 
 /// The trainer's sigmoid `1 / (1 + exp_f32(−clamp(x, −30, 30)))` in eight lanes, each lane the
@@ -159,6 +198,7 @@ mod tests {
     use crate::autodiff::Real;
     use crate::autodiff::kernels::tests::data;
     use crate::autodiff::kernels::{bias_act_body, mm_dyn, nt_dyn};
+    use core::arch::x86_64::{_mm256_loadu_ps, _mm256_storeu_ps};
 
     /// Both kernels against the runtime-shape ones on the blocked rows, bit for bit, and the
     /// rows they leave for the caller.
@@ -168,7 +208,7 @@ mod tests {
             eprintln!("no AVX2 on this core: the kernels are not used here");
             return;
         }
-        for m in [0usize, 1, 7, 8, 9, 16, 23, 256] {
+        for m in [0usize, 1, 7, 8, 9, 16, 23, 24, 40, 256] {
             let blocked = m / ROWS * ROWS;
             // Large and small magnitudes, so a changed summation order would show in the bits.
             let a: Vec<f32> =
