@@ -740,25 +740,35 @@ pub(crate) mod tests {
     /// builds of the fused kernel, every activation and width, bit for bit.
     #[test]
     fn the_fused_layer_forward_equals_the_product_then_the_bias_and_activation() {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for m in [1usize, 7, 9, 256] {
             for n in [1usize, 2, 4, 32, 3] {
                 for k in [1usize, 2, 4, 32, 3] {
                     let (a, b, bias) = (data(m * k, 1), data(k * n, 2), data(n, 3));
-                    for act in [Act::Identity, Act::Relu, Act::Sigmoid] {
-                        let (mut c1, mut c2) = (data(m * n, 4), data(m * n, 5));
-                        dense_forward(&a, &b, &bias, &mut c1, m, k, n, act);
-                        mm_dyn(&a, &b, &mut c2, m, k, n);
-                        bias_act_body(&mut c2, &bias, n, act);
-                        assert_eq!(c1, c2, "{m}×{k}·{k}×{n}, {act:?}");
-                        if n == 32 && act == Act::Relu && k <= 4 {
-                            let mut c3 = data(m * n, 6);
-                            match k {
-                                1 => mm_row_bias_relu_plain::<f32, 32, 1>(&a, &b, &bias, &mut c3, m),
-                                2 => mm_row_bias_relu_plain::<f32, 32, 2>(&a, &b, &bias, &mut c3, m),
-                                4 => mm_row_bias_relu_plain::<f32, 32, 4>(&a, &b, &bias, &mut c3, m),
-                                _ => c3.clone_from(&c2),
+                    // Zeros of both signs in the inputs and biases too, so a sum that is a zero
+                    // of the other sign would show.
+                    let zeros = |v: &[f32]| -> Vec<f32> {
+                        v.iter().enumerate().map(|(i, &x)| [x, 0.0, -0.0, x][i % 4]).collect()
+                    };
+                    for (a, b, bias) in
+                        [(a.clone(), b.clone(), bias.clone()), (zeros(&a), zeros(&b), zeros(&bias))]
+                    {
+                        for act in [Act::Identity, Act::Relu, Act::Sigmoid] {
+                            let (mut c1, mut c2) = (data(m * n, 4), data(m * n, 5));
+                            dense_forward(&a, &b, &bias, &mut c1, m, k, n, act);
+                            mm_dyn(&a, &b, &mut c2, m, k, n);
+                            bias_act_body(&mut c2, &bias, n, act);
+                            assert_eq!(bits(&c1), bits(&c2), "{m}×{k}·{k}×{n}, {act:?}");
+                            if n == 32 && act == Act::Relu && k <= 4 {
+                                let mut c3 = data(m * n, 6);
+                                match k {
+                                    1 => mm_row_bias_relu_plain::<f32, 32, 1>(&a, &b, &bias, &mut c3, m),
+                                    2 => mm_row_bias_relu_plain::<f32, 32, 2>(&a, &b, &bias, &mut c3, m),
+                                    4 => mm_row_bias_relu_plain::<f32, 32, 4>(&a, &b, &bias, &mut c3, m),
+                                    _ => c3.clone_from(&c2),
+                                }
+                                assert_eq!(bits(&c3), bits(&c2), "plain build, {m}×{k}·{k}×32");
                             }
-                            assert_eq!(c3, c2, "plain build, {m}×{k}·{k}×32");
                         }
                     }
                 }
