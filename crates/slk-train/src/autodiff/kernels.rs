@@ -66,6 +66,7 @@ twins! {
     mm_row_bias_relu => mm_row_bias_relu_plain, mm_row_bias_relu_avx2 (a: &[T], b: &[T], bias: &[T], c: &mut [T], m: usize);
     nt_row => nt_row_plain, nt_row_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize, add: bool);
     nt_rows8 => nt_rows8_plain, nt_rows8_avx2 (dc: &[T], b: &[T], da: &mut [T], m: usize, add: bool);
+    nt_row_relu => nt_row_relu_plain, nt_row_relu_avx2 (dc: &[T], b: &[T], y: &[T], da: &mut [T], db: Option<&mut [T]>, m: usize);
     tn_whole => tn_whole_plain, tn_whole_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     tn_lanes_k => tn_lanes_k_plain, tn_lanes_k_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
     tn_lanes_n => tn_lanes_n_plain, tn_lanes_n_avx2 (a: &[T], dc: &[T], db: &mut [T], m: usize);
@@ -188,6 +189,32 @@ pub(crate) fn matmul_nt<T: Real>(dc: &[T], b: &[T], da: &mut [T], m: usize, n: u
         ],
         nt_rows8_plain / nt_rows8_avx2 [(32, 1), (32, 2), (32, 4)],
     ], (dc, b, da, m, add))
+}
+
+/// da (m×k) = dc (m×n) · bᵀ zeroed where `y` (m×k, a ReLU layer's output) is not positive, and
+/// with `db` (1×k) db += its column sums: the gradient at that layer's pre-activation and its
+/// bias's gradient when this product is its output's only contribution. One pass instead of
+/// [`matmul_nt`] (`add = false`) then [`relu_back_col_sums`] (or [`relu_mask`]); the same bits.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn matmul_nt_relu<T: Real>(
+    dc: &[T],
+    b: &[T],
+    y: &[T],
+    da: &mut [T],
+    db: Option<&mut [T]>,
+    m: usize,
+    n: usize,
+    k: usize,
+) {
+    dispatch!(n, k, {
+        matmul_nt(dc, b, da, m, n, k, false);
+        match db {
+            Some(db) => relu_back_col_sums(da, y, db, m, k),
+            None => relu_mask(&mut da[..m * k], &y[..m * k]),
+        }
+    }, [
+        nt_row_relu_plain / nt_row_relu_avx2 [(1, 32), (2, 32), (4, 32)],
+    ], (dc, b, y, da, db, m))
 }
 
 /// db (k×n) += aᵀ · dc, a (m×k), dc (m×n); `scratch` holds the runtime-shape path's sums.
@@ -400,6 +427,42 @@ fn nt_rows8<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut
         }
     }
     nt_row::<T, N, K>(&dc[blocked * N..], b, &mut da[blocked * K..], m - blocked, add);
+}
+
+/// [`nt_row`] storing each row's K sums masked where `y` is not positive, their column sums
+/// added to `db` at the end (rows in order from zero, as [`relu_back_sums`] adds them).
+#[inline(always)]
+fn nt_row_relu<T: Real, const N: usize, const K: usize>(
+    dc: &[T],
+    b: &[T],
+    y: &[T],
+    da: &mut [T],
+    db: Option<&mut [T]>,
+    m: usize,
+) {
+    let bt = transposed::<T, N, K>(b);
+    let mut col = [T::ZERO; K];
+    for ((darow, drow), yrow) in da.chunks_exact_mut(K).zip(dc.chunks_exact(N)).zip(y.chunks_exact(K)).take(m)
+    {
+        let mut acc = [T::ZERO; K];
+        for (j, btj) in bt.iter().enumerate() {
+            let d = drow[j];
+            for l in 0..K {
+                acc[l] += d * btj[l];
+            }
+        }
+        for l in 0..K {
+            // A select, not a branch, so that it vectorises.
+            let v = if yrow[l] > T::ZERO { acc[l] } else { T::ZERO };
+            darow[l] = v;
+            col[l] += v;
+        }
+    }
+    if let Some(db) = db {
+        for (g, s) in db.iter_mut().zip(col) {
+            *g += s;
+        }
+    }
 }
 
 /// `dst += sums` (`add`) or `dst = sums`.
@@ -793,6 +856,45 @@ pub(crate) mod tests {
                     let (mut g3, mut db3) = (g.clone(), data(n, 3));
                     relu_back_sums_plain::<f32, 32, 1>(&mut g3, &y, &mut db3, m);
                     assert_eq!((&g3, &db3), (&g2, &db2), "plain build, {m}×32");
+                }
+            }
+        }
+    }
+
+    /// The product into a ReLU layer's gradient with its mask and bias sums in the store
+    /// against the product, then the mask and the column sums: every width (the blocked ones
+    /// and the runtime-shape path), with and without the bias, both builds, bit for bit.
+    #[test]
+    fn the_product_with_the_relu_backward_in_its_store_equals_the_two_passes() {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for m in [1usize, 7, 9, 256] {
+            for n in [1usize, 2, 4, 32, 3] {
+                for k in [32usize, 4, 3] {
+                    let (dc, b, y) = (data(m * n, 1), data(k * n, 2), data(m * k, 3));
+                    let (mut da2, mut db2) = (data(m * k, 4), data(k, 5));
+                    matmul_nt(&dc, &b, &mut da2, m, n, k, false);
+                    let mut da_mask = da2.clone();
+                    relu_back_col_sums(&mut da2, &y, &mut db2, m, k);
+                    relu_mask(&mut da_mask, &y);
+                    let (mut da1, mut db1) = (data(m * k, 6), data(k, 5));
+                    matmul_nt_relu(&dc, &b, &y, &mut da1, Some(&mut db1), m, n, k);
+                    assert_eq!((bits(&da1), bits(&db1)), (bits(&da2), bits(&db2)), "{m}×{n}·({k}×{n})ᵀ");
+                    let mut da3 = data(m * k, 7);
+                    matmul_nt_relu(&dc, &b, &y, &mut da3, None, m, n, k);
+                    assert_eq!(bits(&da3), bits(&da_mask), "{m}×{n}·({k}×{n})ᵀ, no bias");
+                    if k == 32 && n <= 4 && n != 3 {
+                        let (mut da4, mut db4) = (data(m * k, 8), data(k, 5));
+                        match n {
+                            1 => nt_row_relu_plain::<f32, 1, 32>(&dc, &b, &y, &mut da4, Some(&mut db4), m),
+                            2 => nt_row_relu_plain::<f32, 2, 32>(&dc, &b, &y, &mut da4, Some(&mut db4), m),
+                            _ => nt_row_relu_plain::<f32, 4, 32>(&dc, &b, &y, &mut da4, Some(&mut db4), m),
+                        }
+                        assert_eq!(
+                            (bits(&da4), bits(&db4)),
+                            (bits(&da2), bits(&db2)),
+                            "plain build, {m}×{n}"
+                        );
+                    }
                 }
             }
         }

@@ -9,7 +9,8 @@ use crate::autodiff::Real;
 #[cfg(target_arch = "x86_64")]
 use crate::autodiff::kernels::avx2;
 use crate::autodiff::kernels::{
-    column_sums_acc, dense_forward, matmul, matmul_nt, matmul_tn_acc, relu_back_col_sums, relu_mask, wide,
+    column_sums_acc, dense_forward, matmul, matmul_nt, matmul_nt_relu, matmul_tn_acc, relu_back_col_sums,
+    relu_mask, wide,
 };
 
 /// A handle to a node of a tape.
@@ -70,6 +71,8 @@ struct Node<T> {
     op: Op<T>,
     /// Whether any leaf below it asks for a gradient (data inputs do not).
     needs_grad: bool,
+    /// How many operand slots of later nodes name it.
+    uses: u32,
 }
 
 /// The tape: nodes, their values and (after [`Tape::backward`]) their gradients.
@@ -84,6 +87,9 @@ pub struct Tape<T> {
     scratch: Vec<T>,
     /// Per node in backward: whether its gradient buffer has been cleared for this graph.
     cleared: Vec<bool>,
+    /// Per ReLU [`Op::Dense`] node in backward: whether its consumer already turned its gradient
+    /// into the pre-activation's and added the bias gradient (see [`Tape::backward`]).
+    premasked: Vec<bool>,
 }
 
 /// The operands of an operation (at most three).
@@ -221,7 +227,10 @@ impl<T: Real> Tape<T> {
         if self.vals.len() < self.used {
             self.vals.resize(self.used, T::ZERO);
         }
-        self.nodes.push(Node { rows, cols, off, op, needs_grad });
+        for o in operands(&op).into_iter().flatten() {
+            self.nodes[o.0].uses += 1;
+        }
+        self.nodes.push(Node { rows, cols, off, op, needs_grad, uses: 0 });
         Var(self.nodes.len() - 1)
     }
 
@@ -400,8 +409,10 @@ impl<T: Real> Tape<T> {
     }
 
     /// Fills every gradient by reverse accumulation from `out` (seeded with 1 everywhere, so
-    /// a 1×1 loss gives its gradient). (Over 80 lines on purpose: one arm per operation, each
-    /// calling its kernel.)
+    /// a 1×1 loss gives its gradient). A ReLU layer read only by the [`Op::Dense`] layer just
+    /// above it gets its pre-activation's and its bias's gradients in that layer's product
+    /// store, one pass instead of two, the same bits. (Over 80 lines on purpose: one arm per
+    /// operation, each calling its kernel.)
     pub fn backward(&mut self, out: Var) {
         #[cfg(target_arch = "x86_64")]
         if avx2() {
@@ -432,6 +443,8 @@ impl<T: Real> Tape<T> {
         }
         self.cleared.clear();
         self.cleared.resize(self.nodes.len(), false);
+        self.premasked.clear();
+        self.premasked.resize(self.nodes.len(), false);
         let r = self.range(out);
         self.grads[r].iter_mut().for_each(|g| *g = T::ONE);
         self.cleared[out.0] = true;
@@ -472,6 +485,8 @@ impl<T: Real> Tape<T> {
                     let mut bias_done = false;
                     match act {
                         Act::Identity => {}
+                        // Done by this layer's consumer (below), the bias gradient with it.
+                        Act::Relu if self.premasked[i] => bias_done = true,
                         // The mask and the bias gradient in one pass.
                         Act::Relu if bias_grad => {
                             relu_back_col_sums(dpre, y, &mut g_lo[rb.clone()], m, n);
@@ -488,7 +503,31 @@ impl<T: Real> Tape<T> {
                     if bias_grad && !bias_done {
                         column_sums_acc(dpre, &mut g_lo[rb], m, n);
                     }
-                    if self.nodes[x.0].needs_grad {
+                    // A ReLU layer feeding only this one, just below it, gets its pre-activation's
+                    // gradient and its bias's in this product's store: nothing runs between the
+                    // two arms, so every sum is added in the same order as unfused.
+                    let relu_below = match self.nodes[x.0].op {
+                        Op::Dense(_, _, hb, Act::Relu)
+                            if x.0 + 1 == i && self.nodes[x.0].uses == 1 && !add =>
+                        {
+                            Some(hb)
+                        }
+                        _ => None,
+                    };
+                    if let Some(hb) = relu_below.filter(|_| self.nodes[x.0].needs_grad) {
+                        let hn = self.nodes[hb.0];
+                        let (rhb, hb_grad) = (hn.off..hn.off + hn.cols, hn.needs_grad);
+                        if hb_grad && !self.cleared[hb.0] {
+                            g_lo[rhb.clone()].iter_mut().for_each(|g| *g = T::ZERO);
+                            self.cleared[hb.0] = true;
+                        }
+                        // The bias is an operand of x's layer, so its buffer lies before x's.
+                        let (below, from_x) = g_lo.split_at_mut(rx.start);
+                        let db = hb_grad.then(|| &mut below[rhb]);
+                        let y = &self.vals[rx.clone()];
+                        matmul_nt_relu(dpre, &self.vals[rw], y, &mut from_x[..rx.len()], db, m, n, k);
+                        self.premasked[x.0] = true;
+                    } else if self.nodes[x.0].needs_grad {
                         matmul_nt(dpre, &self.vals[rw], &mut g_lo[rx], m, n, k, add);
                     }
                 }
@@ -683,6 +722,55 @@ mod tests {
         let (rows, cols) = ([3.0, 7.0], [4.0, 6.0]);
         let want: Vec<f64> = (0..4).map(|e| rows[e % 2] + cols[e / 2] + 1.0).collect();
         assert_eq!(t.grad(a), &want[..]);
+    }
+
+    /// A ReLU layer read only by the layer just above it gets its gradients from that layer's
+    /// store (the fusion); a node between the two, a second reader, or a bias with no gradient
+    /// changes which path runs but not one bit of any gradient.
+    #[test]
+    fn the_relu_backward_fused_into_the_next_layer_gives_the_unfused_bits() {
+        use crate::autodiff::kernels::tests::data;
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let (m, nx) = (37, 3);
+        for d in [1usize, 2, 4, 3] {
+            // 0: fused; 1: a node between the layers; 2: the hidden layer also summed; 3: the
+            // hidden bias a constant (no gradient, so the mask alone in the store).
+            let mut runs = Vec::new();
+            for case in 0..4 {
+                let mut t: Tape<f32> = Tape::new();
+                let x = t.input_with(m, nx, |v| v.copy_from_slice(&data(m * nx, 1)));
+                let w1 = t.leaf(nx, 32, &data(nx * 32, 2));
+                let b1 = if case == 3 {
+                    t.input_with(1, 32, |v| v.copy_from_slice(&data(32, 3)))
+                } else {
+                    t.leaf(1, 32, &data(32, 3))
+                };
+                let w2 = t.leaf(32, d, &data(32 * d, 4));
+                let b2 = t.leaf(1, d, &data(d, 5));
+                let h = t.dense(x, w1, b1, Act::Relu);
+                let between = (case == 1).then(|| t.scale(b2, 1.0));
+                let z = t.dense(h, w2, b2, Act::Sigmoid);
+                let mut loss = t.sum(z);
+                if case == 2 {
+                    let sh = t.sum(h);
+                    loss = t.add(loss, sh);
+                }
+                if let Some(v) = between {
+                    let sv = t.sum(v);
+                    let zero = t.scale(sv, 0.0);
+                    loss = t.add(loss, zero);
+                }
+                t.backward(loss);
+                let fused = t.premasked[h.0];
+                assert_eq!(fused, case == 0 || case == 3, "d = {d}, case {case}: fused {fused}");
+                runs.push([w1, b1, w2, b2, h].map(|v| bits(t.grad(v))));
+            }
+            assert_eq!(runs[0], runs[1], "d = {d}: fused vs a node between");
+            assert_eq!(runs[0][..1], runs[3][..1], "d = {d}: the hidden weights without the bias");
+            assert_eq!(runs[0][2..], runs[3][2..], "d = {d}: the rest without the bias");
+            // A second reader adds 1 to h's gradient before the mask: a different (checked) path.
+            assert_ne!(runs[0][4], runs[2][4], "d = {d}: the second reader reached h");
+        }
     }
 
     /// The AVX2 build of the backward pass and of the partial sums gives the plain build's
