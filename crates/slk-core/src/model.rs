@@ -259,12 +259,8 @@ impl Model {
             *o = (xi - m) * s;
         }
         let mut h = [0f32; H];
-        dense(w1, b1, &xn[..p], &mut h[..h1]);
-        relu(&mut h[..h1]);
-        dense(w2, b2, &h[..h1], z);
-        for v in z.iter_mut() {
-            *v = sigmoid(*v);
-        }
+        dense(w1, b1, &xn[..p], &mut h[..h1], relu);
+        dense(w2, b2, &h[..h1], z, |_, v| sigmoid(v));
     }
 
     /// Ψ⁻¹: latent `z` (d) to state `x` (p) in physical units.
@@ -306,13 +302,13 @@ impl Model {
     #[inline(always)]
     fn decode_in<const H: usize>(&self, z: &[f32], x: &mut [f32], h1: usize) {
         let mut h = [0f32; H];
-        dense(self.section(Section::DecW1), self.section(Section::DecB1), z, &mut h[..h1]);
-        relu(&mut h[..h1]);
-        dense(self.section(Section::DecW2), self.section(Section::DecB2), &h[..h1], x);
+        dense(self.section(Section::DecW1), self.section(Section::DecB1), z, &mut h[..h1], relu);
+        // Back to physical units in the store: the output read back whole after its scalar
+        // stores waited for them to retire (no store forwarding), 3 % of the call.
         let (mean, std) = (self.section(Section::XMean), self.section(Section::XStd));
-        for (xi, (&s, &m)) in x.iter_mut().zip(std.iter().zip(mean)) {
-            *xi = *xi * s + m;
-        }
+        dense(self.section(Section::DecW2), self.section(Section::DecB2), &h[..h1], x, |o, v| {
+            v * std[o] + mean[o]
+        });
     }
 
     /// One latent step `z_next = K_A z + K_B u` (u in physical units).
@@ -465,7 +461,7 @@ impl Model {
             self.section(Section::XStd),
         );
         let mut pre = [0f32; MAX_H1];
-        dense(w1, b1, z, &mut pre[..h1]);
+        dense(w1, b1, z, &mut pre[..h1], |_, v| v);
         for i in 0..p {
             for j in 0..d {
                 let mut acc = 0f32;
@@ -485,22 +481,23 @@ impl Model {
 /// multiply-add per input. Common widths get a fixed-size accumulator (unrolled, vectorised);
 /// a narrow output (≤ 4) over many inputs sums in [`PARTIAL`] interleaved partial sums, so its
 /// dependency chain is a quarter as long. Every path is a fixed order of additions, so a
-/// model's outputs are the same bits on every target.
+/// model's outputs are the same bits on every target. `then(o, v)` is applied to output `o`
+/// before it is stored (the layer's activation, or a rescaling).
 #[inline(always)]
-fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32], then: impl Fn(usize, f32) -> f32 + Copy) {
     let long = x.len() >= 2 * PARTIAL;
     match y.len() {
-        1 if long => dense_narrow::<1>(w, b, x, y),
-        2 if long => dense_narrow::<2>(w, b, x, y),
-        4 if long => dense_narrow::<4>(w, b, x, y),
-        1 => dense_fixed::<1>(w, b, x, y),
-        2 => dense_fixed::<2>(w, b, x, y),
-        3 => dense_fixed::<3>(w, b, x, y),
-        4 => dense_fixed::<4>(w, b, x, y),
-        8 => dense_fixed::<8>(w, b, x, y),
-        16 => dense_fixed::<16>(w, b, x, y),
-        32 => dense_fixed::<32>(w, b, x, y),
-        64 => dense_fixed::<64>(w, b, x, y),
+        1 if long => dense_narrow::<1>(w, b, x, y, then),
+        2 if long => dense_narrow::<2>(w, b, x, y, then),
+        4 if long => dense_narrow::<4>(w, b, x, y, then),
+        1 => dense_fixed::<1>(w, b, x, y, then),
+        2 => dense_fixed::<2>(w, b, x, y, then),
+        3 => dense_fixed::<3>(w, b, x, y, then),
+        4 => dense_fixed::<4>(w, b, x, y, then),
+        8 => dense_fixed::<8>(w, b, x, y, then),
+        16 => dense_fixed::<16>(w, b, x, y, then),
+        32 => dense_fixed::<32>(w, b, x, y, then),
+        64 => dense_fixed::<64>(w, b, x, y, then),
         n => {
             y.copy_from_slice(b);
             for (col, &xi) in w.chunks_exact(n).zip(x) {
@@ -508,12 +505,22 @@ fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
                     *yo += wo * xi;
                 }
             }
+            for (o, yo) in y.iter_mut().enumerate() {
+                *yo = then(o, *yo);
+            }
         }
     }
 }
 
+/// [`dense`] for N outputs with their sums in registers.
 #[inline(always)]
-fn dense_fixed<const N: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+fn dense_fixed<const N: usize>(
+    w: &[f32],
+    b: &[f32],
+    x: &[f32],
+    y: &mut [f32],
+    then: impl Fn(usize, f32) -> f32,
+) {
     let mut acc = [0f32; N];
     acc.copy_from_slice(b);
     for (col, &xi) in w.chunks_exact(N).zip(x) {
@@ -521,7 +528,9 @@ fn dense_fixed<const N: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
             acc[o] += col[o] * xi;
         }
     }
-    y.copy_from_slice(&acc);
+    for o in 0..N {
+        y[o] = then(o, acc[o]);
+    }
 }
 
 /// Partial sums of a narrow layer: input i goes into sum i mod `PARTIAL`.
@@ -530,7 +539,13 @@ const PARTIAL: usize = 4;
 /// [`dense`] for N ≤ 4 outputs: `PARTIAL` sums per output, each over every `PARTIAL`-th input
 /// in order, then `y = b + ((s0 + s1) + (s2 + s3))`.
 #[inline(always)]
-fn dense_narrow<const N: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+fn dense_narrow<const N: usize>(
+    w: &[f32],
+    b: &[f32],
+    x: &[f32],
+    y: &mut [f32],
+    then: impl Fn(usize, f32) -> f32,
+) {
     let mut acc = [[0f32; N]; PARTIAL];
     let whole = x.len() / PARTIAL * PARTIAL;
     for (cols, xs) in w.chunks_exact(N * PARTIAL).zip(x[..whole].chunks_exact(PARTIAL)) {
@@ -546,15 +561,14 @@ fn dense_narrow<const N: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) 
         }
     }
     for o in 0..N {
-        y[o] = b[o] + ((acc[0][o] + acc[1][o]) + (acc[2][o] + acc[3][o]));
+        y[o] = then(o, b[o] + ((acc[0][o] + acc[1][o]) + (acc[2][o] + acc[3][o])));
     }
 }
 
-#[inline]
-fn relu(h: &mut [f32]) {
-    for v in h {
-        *v = v.max(0.0);
-    }
+/// The ReLU as a [`dense`] store step.
+#[inline(always)]
+fn relu(_: usize, v: f32) -> f32 {
+    v.max(0.0)
 }
 
 /// Logistic sigmoid of the input clamped to [−30, 30] (so no subnormal ever appears; in f32
@@ -734,7 +748,7 @@ mod tests {
                 let b: std::vec::Vec<f32> = (0..n).map(|i| 0.3 - i as f32 * 0.2).collect();
                 let x: std::vec::Vec<f32> = (0..k).map(|i| ((i * 5 % 11) as f32 - 5.0) * 0.07).collect();
                 let mut y = [0f32; 4];
-                dense(&w, &b, &x, &mut y[..n]);
+                dense(&w, &b, &x, &mut y[..n], |_, v| v);
                 for o in 0..n {
                     let want: f64 = f64::from(b[o])
                         + (0..k).map(|i| f64::from(w[i * n + o]) * f64::from(x[i])).sum::<f64>();
@@ -743,6 +757,14 @@ mod tests {
                         "n = {n}, k = {k}, o = {o}: {} vs {want}",
                         y[o]
                     );
+                    // The documented order, bit for bit: input i into sum i mod 4 in order,
+                    // then b + ((s0 + s1) + (s2 + s3)).
+                    let mut part = [0f32; PARTIAL];
+                    for i in 0..k {
+                        part[i % PARTIAL] += w[i * n + o] * x[i];
+                    }
+                    let bits = b[o] + ((part[0] + part[1]) + (part[2] + part[3]));
+                    assert_eq!(y[o].to_bits(), bits.to_bits(), "n = {n}, k = {k}, o = {o}: the order");
                 }
             }
         }
