@@ -395,15 +395,21 @@ pub(crate) fn mm_dyn<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 fn nt_row<T: Real, const N: usize, const K: usize>(dc: &[T], b: &[T], da: &mut [T], m: usize, add: bool) {
     let bt = transposed::<T, N, K>(b);
     for (darow, drow) in da.chunks_exact_mut(K).zip(dc.chunks_exact(N)).take(m) {
-        let mut acc = [T::ZERO; K];
-        for (j, btj) in bt.iter().enumerate() {
-            let d = drow[j];
-            for l in 0..K {
-                acc[l] += d * btj[l];
-            }
-        }
-        store(darow, &acc, add);
+        store(darow, &row_times_t(drow, &bt), add);
     }
+}
+
+/// One row of `dc·bᵀ`: its K sums, each from zero over the N products in order.
+#[inline(always)]
+fn row_times_t<T: Real, const N: usize, const K: usize>(drow: &[T], bt: &[[T; K]; N]) -> [T; K] {
+    let mut acc = [T::ZERO; K];
+    for (j, btj) in bt.iter().enumerate() {
+        let d = drow[j];
+        for l in 0..K {
+            acc[l] += d * btj[l];
+        }
+    }
+    acc
 }
 
 /// `da += dc·bᵀ` for a wide dc (N = 32) and a narrow da (K ≤ 4): eight rows at a time, so
@@ -444,13 +450,7 @@ fn nt_row_relu<T: Real, const N: usize, const K: usize>(
     let mut col = [T::ZERO; K];
     for ((darow, drow), yrow) in da.chunks_exact_mut(K).zip(dc.chunks_exact(N)).zip(y.chunks_exact(K)).take(m)
     {
-        let mut acc = [T::ZERO; K];
-        for (j, btj) in bt.iter().enumerate() {
-            let d = drow[j];
-            for l in 0..K {
-                acc[l] += d * btj[l];
-            }
-        }
+        let acc = row_times_t(drow, &bt);
         for l in 0..K {
             // A select, not a branch, so that it vectorises.
             let v = if yrow[l] > T::ZERO { acc[l] } else { T::ZERO };
