@@ -725,8 +725,9 @@ mod tests {
     }
 
     /// A ReLU layer read only by the layer just above it gets its gradients from that layer's
-    /// store (the fusion); a node between the two, a second reader, or a bias with no gradient
-    /// changes which path runs but not one bit of any gradient.
+    /// store (the fusion): a node between the two takes the unfused path with the same bits, a
+    /// bias with no gradient fuses the mask alone with the same bits, and a second reader of
+    /// the layer takes the unfused path (its contribution reaches the layer's gradient).
     #[test]
     fn the_relu_backward_fused_into_the_next_layer_gives_the_unfused_bits() {
         use crate::autodiff::kernels::tests::data;
