@@ -224,12 +224,14 @@ impl Model {
     }
 
     /// [`Model::encode`] after the checks; the common hidden width gets a buffer of its own
-    /// size (no 128-float scratch to clear).
+    /// size (no 128-float scratch to clear), and the common state width (4) a normalised input
+    /// of its own size.
     #[inline(always)]
     fn encode_any(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
-        match h1 {
-            32 => self.encode_in::<32>(x, z, p, h1),
-            _ => self.encode_in::<MAX_H1>(x, z, p, h1),
+        match (h1, p) {
+            (32, 4) => self.encode_in::<32, 4>(x, z, p, h1),
+            (32, _) => self.encode_in::<32, MAX_P>(x, z, p, h1),
+            _ => self.encode_in::<MAX_H1, MAX_P>(x, z, p, h1),
         }
     }
 
@@ -246,7 +248,7 @@ impl Model {
 
     /// [`Model::encode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
     #[inline(always)]
-    fn encode_in<const H: usize>(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
+    fn encode_in<const H: usize, const P: usize>(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
         let (mean, w1, b1, w2, b2) = (
             self.section(Section::XMean),
             self.section(Section::EncW1),
@@ -254,7 +256,7 @@ impl Model {
             self.section(Section::EncW2),
             self.section(Section::EncB2),
         );
-        let mut xn = [0f32; MAX_P];
+        let mut xn = [0f32; P];
         for (o, ((&xi, &m), &s)) in xn[..p].iter_mut().zip(x.iter().zip(mean).zip(&self.inv_std)) {
             *o = (xi - m) * s;
         }
@@ -279,11 +281,14 @@ impl Model {
         Ok(())
     }
 
-    /// [`Model::decode`] after the checks.
+    /// [`Model::decode`] after the checks; the common sizes get slices of constant length, so
+    /// their loops are unrolled.
     #[inline(always)]
     fn decode_any(&self, z: &[f32], x: &mut [f32], h1: usize) {
-        match h1 {
-            32 => self.decode_in::<32>(z, x, h1),
+        match (h1, z.len(), x.len()) {
+            (32, 2, 4) => self.decode_in::<32>(&z[..2], &mut x[..4], 32),
+            (32, 4, 4) => self.decode_in::<32>(&z[..4], &mut x[..4], 32),
+            (32, _, _) => self.decode_in::<32>(z, x, h1),
             _ => self.decode_in::<MAX_H1>(z, x, h1),
         }
     }
