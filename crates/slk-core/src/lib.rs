@@ -3,8 +3,9 @@
 //! `mpc`) latent model-predictive control on Clarabel.
 //!
 //! Builds as `#![no_std]` with `--no-default-features`; `alloc` adds `Model::to_bytes`, `std` adds
-//! files and `std::error::Error`. Arithmetic is f32 with libm, so a model gives the same bits on a
-//! host and on a microcontroller with an IEEE single-precision FPU.
+//! files and `std::error::Error`. Arithmetic is f32 only, in a fixed order of operations (the
+//! sigmoid's exponential is our own, `exp.rs`), so a model gives the same bits on a host, in its
+//! AVX2 build and on a microcontroller with an IEEE single-precision FPU.
 //!
 //! ```
 //! use slk_core::{Dims, Model};
@@ -25,6 +26,7 @@ extern crate alloc;
 
 pub mod crc;
 pub mod error;
+mod exp;
 pub mod format;
 pub mod layout;
 pub mod model;

@@ -577,11 +577,12 @@ fn relu(_: usize, v: f32) -> f32 {
 }
 
 /// Logistic sigmoid of the input clamped to [−30, 30] (so no subnormal ever appears; in f32
-/// the value is exactly 1 from 17 on), via libm so the bits are the same with and without std.
-/// The trainer's sigmoid clamps the same way.
+/// the value is exactly 1 from 17 on), with an exponential of our own in f32 only
+/// ([`crate::exp`]), so the bits are the same on every target. The trainer's sigmoid clamps
+/// the same way.
 #[inline]
 fn sigmoid(v: f32) -> f32 {
-    1.0 / (1.0 + libm::expf(-v.clamp(-30.0, 30.0)))
+    1.0 / crate::exp::one_plus_exp(-v.clamp(-30.0, 30.0))
 }
 
 /// `c = a b` for row-major a (n × k), b (k × m).
