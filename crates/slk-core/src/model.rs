@@ -70,6 +70,9 @@ pub struct Model {
     layout: Layout,
     params: [f32; MAX_PARAMS],
     inv_std: [f32; MAX_P],
+    /// The narrow output layers' weights one output per row ([`NARROW`] rows of up to
+    /// [`MAX_H1`] for the encoder, then as many for the decoder), read in [`out_layer`].
+    narrow_t: [f32; 2 * NARROW * MAX_H1],
     /// Effective K_A: L_A D_A with an LSK block, D_A otherwise (d × d).
     k_a: [f32; MAX_D * MAX_D],
     /// Effective K_B in physical input units: (L_B D_B) diag(1 / u_scale) (d × q).
@@ -137,6 +140,7 @@ impl Model {
             layout,
             params,
             inv_std: [0.0; MAX_P],
+            narrow_t: [0.0; 2 * NARROW * MAX_H1],
             k_a: [0.0; MAX_D * MAX_D],
             k_b: [0.0; MAX_D * MAX_Q],
         };
@@ -152,9 +156,21 @@ impl Model {
     }
 
     fn derive(&mut self) {
-        let Dims { p, q, d, .. } = self.dims;
+        let Dims { p, q, d, h1 } = self.dims;
         for i in 0..p {
             self.inv_std[i] = 1.0 / self.section(Section::XStd)[i];
+        }
+        for (sec, n, at) in [(Section::EncW2, d, 0), (Section::DecW2, p, NARROW * MAX_H1)] {
+            if n <= NARROW {
+                let mut t = [0f32; NARROW * MAX_H1];
+                let w = self.section(sec);
+                for i in 0..h1 {
+                    for o in 0..n {
+                        t[o * h1 + i] = w[i * n + o];
+                    }
+                }
+                self.narrow_t[at..at + NARROW * MAX_H1].copy_from_slice(&t);
+            }
         }
         let (da, db) = (self.section(Section::DA), self.section(Section::DB));
         let mut ka = [0f32; MAX_D * MAX_D];
@@ -219,7 +235,7 @@ impl Model {
             unsafe { self.encode_avx2(x, z, p, h1) };
             return Ok(());
         }
-        self.encode_any(x, z, p, h1);
+        self.encode_any::<false>(x, z, p, h1);
         Ok(())
     }
 
@@ -227,11 +243,11 @@ impl Model {
     /// size (no 128-float scratch to clear), and the common state width (4) a normalised input
     /// of its own size.
     #[inline(always)]
-    fn encode_any(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
+    fn encode_any<const WIDE: bool>(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
         match (h1, p) {
-            (32, 4) => self.encode_in::<32, 4>(x, z, p, h1),
-            (32, _) => self.encode_in::<32, MAX_P>(x, z, p, h1),
-            _ => self.encode_in::<MAX_H1, MAX_P>(x, z, p, h1),
+            (32, 4) => self.encode_in::<32, 4, WIDE>(x, z, p, h1),
+            (32, _) => self.encode_in::<32, MAX_P, WIDE>(x, z, p, h1),
+            _ => self.encode_in::<MAX_H1, MAX_P, WIDE>(x, z, p, h1),
         }
     }
 
@@ -243,12 +259,18 @@ impl Model {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     unsafe fn encode_avx2(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
-        self.encode_any(x, z, p, h1);
+        self.encode_any::<true>(x, z, p, h1);
     }
 
     /// [`Model::encode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
     #[inline(always)]
-    fn encode_in<const H: usize, const P: usize>(&self, x: &[f32], z: &mut [f32], p: usize, h1: usize) {
+    fn encode_in<const H: usize, const P: usize, const WIDE: bool>(
+        &self,
+        x: &[f32],
+        z: &mut [f32],
+        p: usize,
+        h1: usize,
+    ) {
         let (mean, w1, b1, w2, b2) = (
             self.section(Section::XMean),
             self.section(Section::EncW1),
@@ -262,7 +284,7 @@ impl Model {
         }
         let mut h = [0f32; H];
         dense(w1, b1, &xn[..p], &mut h[..h1], relu);
-        dense(w2, b2, &h[..h1], z, |_, v| sigmoid(v));
+        out_layer::<WIDE>(w2, &self.narrow_t[..NARROW * MAX_H1], b2, &h[..h1], z, |_, v| sigmoid(v));
     }
 
     /// Ψ⁻¹: latent `z` (d) to state `x` (p) in physical units.
@@ -277,19 +299,19 @@ impl Model {
             unsafe { self.decode_avx2(z, x, h1) };
             return Ok(());
         }
-        self.decode_any(z, x, h1);
+        self.decode_any::<false>(z, x, h1);
         Ok(())
     }
 
     /// [`Model::decode`] after the checks; the common sizes get slices of constant length, so
     /// their loops are unrolled.
     #[inline(always)]
-    fn decode_any(&self, z: &[f32], x: &mut [f32], h1: usize) {
+    fn decode_any<const WIDE: bool>(&self, z: &[f32], x: &mut [f32], h1: usize) {
         match (h1, z.len(), x.len()) {
-            (32, 2, 4) => self.decode_in::<32>(&z[..2], &mut x[..4], 32),
-            (32, 4, 4) => self.decode_in::<32>(&z[..4], &mut x[..4], 32),
-            (32, _, _) => self.decode_in::<32>(z, x, h1),
-            _ => self.decode_in::<MAX_H1>(z, x, h1),
+            (32, 2, 4) => self.decode_in::<32, WIDE>(&z[..2], &mut x[..4], 32),
+            (32, 4, 4) => self.decode_in::<32, WIDE>(&z[..4], &mut x[..4], 32),
+            (32, _, _) => self.decode_in::<32, WIDE>(z, x, h1),
+            _ => self.decode_in::<MAX_H1, WIDE>(z, x, h1),
         }
     }
 
@@ -300,18 +322,19 @@ impl Model {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     unsafe fn decode_avx2(&self, z: &[f32], x: &mut [f32], h1: usize) {
-        self.decode_any(z, x, h1);
+        self.decode_any::<true>(z, x, h1);
     }
 
     /// [`Model::decode`] after the checks, with a hidden buffer of `H ≥ h1` floats.
     #[inline(always)]
-    fn decode_in<const H: usize>(&self, z: &[f32], x: &mut [f32], h1: usize) {
+    fn decode_in<const H: usize, const WIDE: bool>(&self, z: &[f32], x: &mut [f32], h1: usize) {
         let mut h = [0f32; H];
         dense(self.section(Section::DecW1), self.section(Section::DecB1), z, &mut h[..h1], relu);
         // Back to physical units in the store: the output read back whole after its scalar
         // stores waited for them to retire (no store forwarding), 3 % of the call.
         let (mean, std) = (self.section(Section::XMean), self.section(Section::XStd));
-        dense(self.section(Section::DecW2), self.section(Section::DecB2), &h[..h1], x, |o, v| {
+        let (w2, b2) = (self.section(Section::DecW2), self.section(Section::DecB2));
+        out_layer::<WIDE>(w2, &self.narrow_t[NARROW * MAX_H1..], b2, &h[..h1], x, |o, v| {
             v * std[o] + mean[o]
         });
     }
@@ -483,18 +506,13 @@ impl Model {
 }
 
 /// `y = b + Σ_i x_i W[i, :]` for input-major `W` (x.len() × y.len()), one contiguous
-/// multiply-add per input. Common widths get a fixed-size accumulator (unrolled, vectorised);
-/// a narrow output (≤ 4) over many inputs sums in [`PARTIAL`] interleaved partial sums, so its
-/// dependency chain is a quarter as long. Every path is a fixed order of additions, so a
-/// model's outputs are the same bits on every target. `then(o, v)` is applied to output `o`
-/// before it is stored (the layer's activation, or a rescaling).
+/// multiply-add per input. Common widths get a fixed-size accumulator (unrolled, vectorised).
+/// Every path is a fixed order of additions, so a model's outputs are the same bits on every
+/// target. `then(o, v)` is applied to output `o` before it is stored (the layer's activation,
+/// or a rescaling).
 #[inline(always)]
 fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32], then: impl Fn(usize, f32) -> f32 + Copy) {
-    let long = x.len() >= 2 * PARTIAL;
     match y.len() {
-        1 if long => dense_narrow::<1>(w, b, x, y, then),
-        2 if long => dense_narrow::<2>(w, b, x, y, then),
-        4 if long => dense_narrow::<4>(w, b, x, y, then),
         1 => dense_fixed::<1>(w, b, x, y, then),
         2 => dense_fixed::<2>(w, b, x, y, then),
         3 => dense_fixed::<3>(w, b, x, y, then),
@@ -538,35 +556,94 @@ fn dense_fixed<const N: usize>(
     }
 }
 
-/// Partial sums of a narrow layer: input i goes into sum i mod `PARTIAL`.
-const PARTIAL: usize = 4;
+/// Outputs up to which an output layer is narrow (its weights are also held one output per row).
+const NARROW: usize = 4;
 
-/// [`dense`] for N ≤ 4 outputs: `PARTIAL` sums per output, each over every `PARTIAL`-th input
-/// in order, then `y = b + ((s0 + s1) + (s2 + s3))`.
+/// Lanes of a narrow layer's sums.
+const LANES: usize = 8;
+
+/// An output layer: [`dense`] on the input-major `w`, or for a narrow one (≤ [`NARROW`] outputs
+/// over ≥ 2 · [`LANES`] inputs) one [`lane_dot`] per output on `wt`, its weights one output per
+/// row. `WIDE` is set only in the AVX2 builds, which then sum eight lanes at once in the same
+/// order (so the same bits).
 #[inline(always)]
-fn dense_narrow<const N: usize>(
+fn out_layer<const WIDE: bool>(
     w: &[f32],
+    wt: &[f32],
     b: &[f32],
     x: &[f32],
     y: &mut [f32],
-    then: impl Fn(usize, f32) -> f32,
+    then: impl Fn(usize, f32) -> f32 + Copy,
 ) {
-    let mut acc = [[0f32; N]; PARTIAL];
-    let whole = x.len() / PARTIAL * PARTIAL;
-    for (cols, xs) in w.chunks_exact(N * PARTIAL).zip(x[..whole].chunks_exact(PARTIAL)) {
-        for (k, acc) in acc.iter_mut().enumerate() {
-            for o in 0..N {
-                acc[o] += cols[k * N + o] * xs[k];
+    let n = x.len();
+    if y.len() > NARROW || n < 2 * LANES {
+        dense(w, b, x, y, then);
+        return;
+    }
+    for (o, (yo, row)) in y.iter_mut().zip(wt.chunks_exact(n)).enumerate() {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if WIDE && n.is_multiple_of(LANES) {
+            // SAFETY: `WIDE` is set only under `encode_avx2` and `decode_avx2`, whose callers
+            // checked that the core has AVX2.
+            *yo = then(o, b[o] + unsafe { lane_dot_avx2(row, x) });
+            continue;
+        }
+        *yo = then(o, b[o] + lane_dot(row, x));
+    }
+}
+
+/// `Σ_i w_i x_i` for n ≥ 2 · [`LANES`] in a fixed order: input i goes to lane i mod 8 of
+/// accumulator (i div 8) mod 2, the first two chunks start the accumulators, later ones add to
+/// them in order; then the two accumulators are added lane by lane to a_0…a_7, and
+/// ((a_0 + a_4) + (a_2 + a_6)) + ((a_1 + a_5) + (a_3 + a_7)) is the sum. The dependency chain
+/// is n / 16 multiply-adds and five additions long.
+#[inline(always)]
+fn lane_dot(w: &[f32], x: &[f32]) -> f32 {
+    let mut even: [f32; LANES] = core::array::from_fn(|l| w[l] * x[l]);
+    let mut odd: [f32; LANES] = core::array::from_fn(|l| w[LANES + l] * x[LANES + l]);
+    for (c, (ws, xs)) in w[2 * LANES..].chunks(LANES).zip(x[2 * LANES..].chunks(LANES)).enumerate() {
+        let acc = if c % 2 == 0 { &mut even } else { &mut odd };
+        for ((a, wi), xi) in acc.iter_mut().zip(ws).zip(xs) {
+            *a += wi * xi;
+        }
+    }
+    let a: [f32; LANES] = core::array::from_fn(|l| even[l] + odd[l]);
+    let t: [f32; 4] = core::array::from_fn(|l| a[l] + a[l + 4]);
+    (t[0] + t[2]) + (t[1] + t[3])
+}
+
+/// [`lane_dot`] for n a multiple of [`LANES`], eight lanes at once: the same operations in the
+/// same order, so the same bits.
+///
+/// # Safety
+/// The core must have AVX2.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn lane_dot_avx2(w: &[f32], x: &[f32]) -> f32 {
+    use core::arch::x86_64::{
+        _mm_add_ps, _mm_add_ss, _mm_cvtss_f32, _mm_movehdup_ps, _mm_movehl_ps, _mm256_add_ps,
+        _mm256_castps256_ps128, _mm256_extractf128_ps, _mm256_loadu_ps, _mm256_mul_ps,
+    };
+    let n = x.len();
+    assert!(n >= 2 * LANES && n.is_multiple_of(LANES) && w.len() == n, "lane_dot_avx2: {} and {n}", w.len());
+    let (wp, xp) = (w.as_ptr(), x.as_ptr());
+    // SAFETY: every load reads eight floats at an offset c ≤ n − 8 of slices of length n.
+    unsafe {
+        let prod = |c: usize| _mm256_mul_ps(_mm256_loadu_ps(wp.add(c)), _mm256_loadu_ps(xp.add(c)));
+        let (mut even, mut odd) = (prod(0), prod(LANES));
+        let mut c = 2 * LANES;
+        while c < n {
+            even = _mm256_add_ps(even, prod(c));
+            if c + LANES < n {
+                odd = _mm256_add_ps(odd, prod(c + LANES));
             }
+            c += 2 * LANES;
         }
-    }
-    for (k, (col, &xi)) in w[whole * N..].chunks_exact(N).zip(&x[whole..]).enumerate() {
-        for o in 0..N {
-            acc[k][o] += col[o] * xi;
-        }
-    }
-    for o in 0..N {
-        y[o] = then(o, b[o] + ((acc[0][o] + acc[1][o]) + (acc[2][o] + acc[3][o])));
+        let a = _mm256_add_ps(even, odd);
+        let t = _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps::<1>(a));
+        let u = _mm_add_ps(t, _mm_movehl_ps(t, t));
+        _mm_cvtss_f32(_mm_add_ss(u, _mm_movehdup_ps(u)))
     }
 }
 
@@ -726,19 +803,30 @@ mod tests {
             return;
         }
         let mut rng = crate::testing::SplitMix::new(3);
-        for (d, h1) in [(1usize, 32usize), (2, 32), (3, 32), (4, 32), (2, 16), (4, 7), (8, 64)] {
+        for (d, h1) in [
+            (1usize, 32usize),
+            (2, 32),
+            (3, 32),
+            (4, 32),
+            (2, 16),
+            (2, 24),
+            (4, 40),
+            (4, 7),
+            (4, 20),
+            (8, 64),
+        ] {
             let m = random_model(Dims { p: 4, q: 1, d, h1 }, false, 7 + d as u64);
             for _ in 0..500 {
                 // Magnitudes from 1e-3 to 1e3, so a changed order of additions would show.
                 let x: [f32; 4] =
                     core::array::from_fn(|_| rng.uniform(1.0) * 10f32.powi((rng.next_u64() % 7) as i32 - 3));
                 let (mut z1, mut z2) = ([0f32; 8], [0f32; 8]);
-                m.encode_any(&x, &mut z1[..d], 4, h1);
+                m.encode_any::<false>(&x, &mut z1[..d], 4, h1);
                 // SAFETY: the core has AVX2 (checked above).
                 unsafe { m.encode_avx2(&x, &mut z2[..d], 4, h1) };
                 assert_eq!(z1.map(f32::to_bits), z2.map(f32::to_bits), "encode, d = {d}, h1 = {h1}");
                 let (mut x1, mut x2) = ([0f32; 4], [0f32; 4]);
-                m.decode_any(&z1[..d], &mut x1, h1);
+                m.decode_any::<false>(&z1[..d], &mut x1, h1);
                 // SAFETY: as above.
                 unsafe { m.decode_avx2(&z1[..d], &mut x2, h1) };
                 assert_eq!(x1.map(f32::to_bits), x2.map(f32::to_bits), "decode, d = {d}, h1 = {h1}");
@@ -747,14 +835,20 @@ mod tests {
     }
 
     #[test]
-    fn narrow_layers_sum_in_partial_sums_to_the_plain_sum() {
-        for n in [1usize, 2, 4] {
-            for k in [8usize, 9, 10, 11, 32, 37] {
+    fn narrow_layers_sum_in_lane_order_to_the_plain_sum() {
+        for n in [1usize, 2, 3, 4] {
+            for k in [16usize, 17, 23, 24, 32, 37, 40, 64] {
                 let w: std::vec::Vec<f32> = (0..k * n).map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.11).collect();
                 let b: std::vec::Vec<f32> = (0..n).map(|i| 0.3 - i as f32 * 0.2).collect();
                 let x: std::vec::Vec<f32> = (0..k).map(|i| ((i * 5 % 11) as f32 - 5.0) * 0.07).collect();
+                let mut wt = std::vec![0f32; k * n];
+                for i in 0..k {
+                    for o in 0..n {
+                        wt[o * k + i] = w[i * n + o];
+                    }
+                }
                 let mut y = [0f32; 4];
-                dense(&w, &b, &x, &mut y[..n], |_, v| v);
+                out_layer::<false>(&w, &wt, &b, &x, &mut y[..n], |_, v| v);
                 for o in 0..n {
                     let want: f64 = f64::from(b[o])
                         + (0..k).map(|i| f64::from(w[i * n + o]) * f64::from(x[i])).sum::<f64>();
@@ -763,14 +857,21 @@ mod tests {
                         "n = {n}, k = {k}, o = {o}: {} vs {want}",
                         y[o]
                     );
-                    // The documented order, bit for bit: input i into sum i mod 4 in order,
-                    // then b + ((s0 + s1) + (s2 + s3)).
-                    let mut part = [0f32; PARTIAL];
+                    // The documented order, bit for bit: input i to lane i mod 8 of accumulator
+                    // (i div 8) mod 2, started by the first product, then the fixed tree.
+                    let mut acc = [[None::<f32>; 8]; 2];
                     for i in 0..k {
-                        part[i % PARTIAL] += w[i * n + o] * x[i];
+                        let slot = &mut acc[(i / 8) % 2][i % 8];
+                        let p = w[i * n + o] * x[i];
+                        *slot = Some(slot.map_or(p, |s| s + p));
                     }
-                    let bits = b[o] + ((part[0] + part[1]) + (part[2] + part[3]));
-                    assert_eq!(y[o].to_bits(), bits.to_bits(), "n = {n}, k = {k}, o = {o}: the order");
+                    let a: [f32; 8] = core::array::from_fn(|l| acc[0][l].unwrap() + acc[1][l].unwrap());
+                    let sum = ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]));
+                    assert_eq!(
+                        y[o].to_bits(),
+                        (b[o] + sum).to_bits(),
+                        "n = {n}, k = {k}, o = {o}: the order"
+                    );
                 }
             }
         }
