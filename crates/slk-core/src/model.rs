@@ -596,7 +596,7 @@ fn out_layer<const WIDE: bool>(
 /// accumulator (i div 8) mod 2, the first two chunks start the accumulators, later ones add to
 /// them in order; then the two accumulators are added lane by lane to a_0…a_7, and
 /// ((a_0 + a_4) + (a_2 + a_6)) + ((a_1 + a_5) + (a_3 + a_7)) is the sum. The dependency chain
-/// is n / 16 multiply-adds and five additions long.
+/// is a multiply and n / 16 + 3 additions (five for 32 inputs).
 #[inline(always)]
 fn lane_dot(w: &[f32], x: &[f32]) -> f32 {
     let mut even: [f32; LANES] = core::array::from_fn(|l| w[l] * x[l]);
