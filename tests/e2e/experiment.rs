@@ -99,6 +99,31 @@ fn quick_run_report_is_complete_sane_and_resumable() {
                 assert!(x.delivered.mean <= x.attempted.mean && x.delivered.mean > 0.8 * x.attempted.mean);
                 assert_eq!(x.bits.mean, x.attempted.mean * 128.0);
             }
+            // Training lengths: every learned method, the best epoch within the epochs run, the
+            // run within its phase's cap plus the polish; the proposed model's rule on a target.
+            let learned: Vec<Method> =
+                want.iter().copied().filter(|m| !matches!(m, Method::Persistence | Method::Dmdc)).collect();
+            assert_eq!(s.epochs.iter().map(|e| e.method).collect::<Vec<_>>(), learned, "system {}", s.system);
+            for e in &s.epochs {
+                let proposed_phase2 = s.system != cfg.reference
+                    && matches!(
+                        e.method,
+                        Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference
+                    );
+                let phase = if proposed_phase2 {
+                    (cfg.lsk.max_epochs, cfg.lsk.koopman_refit, cfg.lsk.polish_epochs)
+                } else {
+                    (cfg.dsk.max_epochs, cfg.dsk.koopman_refit, cfg.dsk.polish_epochs)
+                };
+                let most = phase.0 + if phase.1 { phase.2 } else { 0 };
+                assert!(e.best.n == cfg.seeds.len() && e.run.n == cfg.seeds.len(), "{e:?}");
+                assert!(e.best.mean >= 1.0 && e.best.mean <= e.run.mean, "{e:?}");
+                assert!(e.run.mean <= most as f64 && e.at_cap <= e.run.n, "{e:?}");
+                if e.run.n == 1 {
+                    assert_eq!(e.at_cap == 1, e.run.mean == most as f64, "{e:?}");
+                }
+            }
+            assert_eq!(s.latent_rule.is_some(), s.system != cfg.reference, "system {}", s.system);
             // Control: every learned method with both controllers, plus the floor, with the
             // config's loop (buffer, ack, tracking), without tracking, and without either.
             let learned = if cell.goal == 0.0 { 4 } else { 3 };
@@ -131,6 +156,8 @@ fn quick_run_report_is_complete_sane_and_resumable() {
     let details = std::fs::read_to_string(out.join("report-details.md")).unwrap();
     assert!(!md.contains("### Prediction NRMSE") && details.contains("### Prediction NRMSE (%), depth 1"));
     assert!(details.contains("## d = 2, 15 dB, L5 weight 0") && md.contains("(report-details.md)"));
+    assert!(details.contains("### Training epochs of each learned model's last phase"));
+    assert!(details.contains("The mined latent rules of the first seed") && details.contains("`always["));
     assert!(
         md.contains("## Score per transmitted bit") && md.contains("| 15 dB | 2 | 0 | dmdc / dmdc-mpc | 4 |")
     );

@@ -137,6 +137,25 @@ pub struct SystemSummary {
     /// phase (phase 2 for the proposed method on a target system).
     #[serde(default)]
     pub curves: Vec<(Method, crate::experiment::LossCurve)>,
+    /// Per learned method, the epochs of its last phase over seeds.
+    #[serde(default)]
+    pub epochs: Vec<EpochStat>,
+    /// The first seed's mined latent rule (STL text), when one was mined.
+    #[serde(default)]
+    pub latent_rule: Option<String>,
+}
+
+/// How long one learned method's last phase trained on one system, over seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochStat {
+    /// The method.
+    pub method: Method,
+    /// Epochs to the best validation loss (best epoch + 1).
+    pub best: Stat,
+    /// Epochs run, the polish after the Koopman refit included.
+    pub run: Stat,
+    /// Seeds whose fit stopped at the phase's epoch cap (still improving within its patience).
+    pub at_cap: usize,
 }
 
 /// The physical check of one method's models on one system, over seeds.
@@ -222,6 +241,24 @@ pub const INTERPRETATIONS: &[&str] = &[
     "Closed loop: the sensor encodes and sends z_k, lost uplink packets are bridged by the model's prediction, a lost command is held; scores use the paper's window and tolerances.",
     "Headline ratios: prediction improvement 1 − mean NRMSE(proposed)/mean NRMSE(baseline) at depth 1 over all systems; sample reduction 1 − Σ proposed/Σ baseline packets over the target systems (and over all); control improvement (score(proposed) − score(baseline))/score(baseline) per controller.",
 ];
+
+/// Whether `m`'s last phase on `system` is phase 2 (a proposed reading on a target system).
+fn is_phase2(config: &Config, system: u8, m: Method) -> bool {
+    system != config.reference
+        && matches!(m, Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference)
+}
+
+/// The most epochs `m`'s last phase on `system` can run: its cap, plus the polish when the
+/// Koopman refit runs.
+fn epoch_cap(config: &Config, system: u8, m: Method) -> usize {
+    let (l, d) = (&config.lsk, &config.dsk);
+    let (cap, refit, polish) = if is_phase2(config, system, m) {
+        (l.max_epochs, l.koopman_refit, l.polish_epochs)
+    } else {
+        (d.max_epochs, d.koopman_refit, d.polish_epochs)
+    };
+    cap + if refit { polish } else { 0 }
+}
 
 fn stat_of<T>(items: &[T], f: impl Fn(&T) -> Option<f64>) -> Stat {
     Stat::of(&items.iter().filter_map(f).collect::<Vec<_>>())
@@ -546,7 +583,28 @@ impl Report {
             s,
             "\n## Details\n\nThe per-cell tables (NRMSE at every depth, samples, every controller with its bits and loop error, the physical check, epochs and latent rules) are in [report-details.md](report-details.md)."
         );
+        let [[p2_cap, p2_all], [p1_cap, p1_all]] = self.stopped_at_cap();
+        if p2_all + p1_all > 0 {
+            let _ = writeln!(
+                s,
+                "\nTraining lengths: {p2_cap} of {p2_all} phase-2 fits (seed, cell, target system, proposed reading) and {p1_cap} of {p1_all} other fits (phase 1 and the baselines) stopped at their epoch cap with the validation loss still improving within the patience (the epochs tables in report-details.md)."
+            );
+        }
         s
+    }
+
+    /// Fits that stopped at their epoch cap, and all fits (over seeds, cells, systems and
+    /// learned methods): phase 2 of the proposed readings on target systems, then the rest.
+    fn stopped_at_cap(&self) -> [[usize; 2]; 2] {
+        let mut n = [[0; 2]; 2];
+        for sys in self.cells.iter().flat_map(|c| &c.systems) {
+            for e in &sys.epochs {
+                let k = usize::from(!is_phase2(&self.config, sys.system, e.method));
+                n[k][0] += e.at_cap;
+                n[k][1] += e.run.n;
+            }
+        }
+        n
     }
 
     /// The per-cell tables (the report's appendix, `report-details.md`).
@@ -567,6 +625,60 @@ impl Report {
             s += &cell_samples(cell);
             s += &cell_control(cell);
             s += &cell_physics_and_rules(cell);
+            s += &self.cell_epochs(cell);
+        }
+        s
+    }
+
+    /// A cell's training lengths: every learned method's epochs to its best validation loss
+    /// and epochs run, against the caps.
+    fn cell_epochs(&self, cell: &Cell) -> String {
+        let mut s = String::new();
+        let methods: Vec<Method> = Method::ALL
+            .iter()
+            .copied()
+            .filter(|m| cell.systems.iter().any(|sys| sys.epochs.iter().any(|e| e.method == *m)))
+            .collect();
+        if methods.is_empty() {
+            return s;
+        }
+        let (dsk, lsk) = (&self.config.dsk, &self.config.lsk);
+        let _ = writeln!(
+            s,
+            "\n### Training epochs of each learned model's last phase\n\nEpochs to the best validation loss (best epoch + 1), and in brackets the epochs run, the polish after the Koopman refit included; mean ± std over seeds. The proposed models' last phase is phase 2 on a target system and phase 1 on the reference. Caps: phase 1 and the baselines {} epochs (patience {}, polish {}), phase 2 {} (patience {}, polish {}); \"k at cap\": k seeds stopped at the cap, their validation loss still improving within the patience.\n",
+            dsk.max_epochs, dsk.patience, dsk.polish_epochs, lsk.max_epochs, lsk.patience, lsk.polish_epochs
+        );
+        let _ = write!(s, "| system |");
+        for m in &methods {
+            let _ = write!(s, " {} |", m.name());
+        }
+        let _ = writeln!(s, "\n|---|{}", "---|".repeat(methods.len()));
+        for sys in &cell.systems {
+            let _ = write!(s, "| {} |", sys.system);
+            for m in &methods {
+                let e = sys.epochs.iter().find(|e| e.method == *m);
+                let _ = write!(
+                    s,
+                    " {} |",
+                    e.map_or("—".into(), |e| match e.at_cap {
+                        0 => format!("{} ({})", e.best.md(0), e.run.md(0)),
+                        k => format!("{} ({}; {k} at cap)", e.best.md(0), e.run.md(0)),
+                    })
+                );
+            }
+            let _ = writeln!(s);
+        }
+        let rules: Vec<String> = cell
+            .systems
+            .iter()
+            .filter_map(|sys| sys.latent_rule.as_ref().map(|r| format!("system {}: `{r}`", sys.system)))
+            .collect();
+        if !rules.is_empty() {
+            let _ = writeln!(
+                s,
+                "\nThe mined latent rules of the first seed (s is the first latent component): {}.",
+                rules.join("; ")
+            );
         }
         s
     }
@@ -977,6 +1089,23 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
             latent_rule_robustness: (!rob.is_empty()).then(|| Stat::of(&rob)),
             physics,
             curves: per[0].curves.clone(),
+            epochs: per[0]
+                .epochs
+                .iter()
+                .map(|&(m, _)| {
+                    let run = |p: &&crate::experiment::SystemResult| {
+                        p.curves.iter().find(|x| x.0 == m).map(|x| x.1.validation.len())
+                    };
+                    let cap = epoch_cap(config, id, m);
+                    EpochStat {
+                        method: m,
+                        best: stat_of(&per, |p| p.epochs.iter().find(|x| x.0 == m).map(|x| x.1 as f64)),
+                        run: stat_of(&per, |p| run(p).map(|n| n as f64)),
+                        at_cap: per.iter().filter(|p| run(p).is_some_and(|n| n >= cap)).count(),
+                    }
+                })
+                .collect(),
+            latent_rule: per[0].latent_rule.clone(),
         });
     }
     Cell { latent_dim: d, snr_db: snr, goal, seeds: group.iter().map(|u| u.unit.seed).collect(), systems }
