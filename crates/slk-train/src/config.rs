@@ -21,7 +21,7 @@ pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// Train every phase until the validation loss plateaus (default): learning rate halved
-    /// on plateaus, epoch cap 400, patience 20.
+    /// on plateaus, epoch cap 400 (phase 2: 1000), patience 20.
     #[default]
     Converged,
     /// The paper's literal training: 50 epochs, patience 10, constant learning rate.

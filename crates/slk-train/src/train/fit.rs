@@ -106,6 +106,11 @@ impl Budget {
         polish_epochs: 10,
         state_scale: StateScale::Auto,
     };
+    /// Phase 2's default: [`Budget::CONVERGED`] with a cap of 1000 epochs. The adapted fits
+    /// train on a tenth of the data and converge slowly: with a cap of 400, 95 of the default
+    /// run's 320 phase-2 fits stopped at the cap still improving, at 1000 one did
+    /// (docs/method.md, "training presets").
+    pub const CONVERGED_PHASE2: Budget = Budget { max_epochs: 1000, ..Budget::CONVERGED };
     /// The paper's literal training: 50 epochs, patience 10, constant learning rate, no refit,
     /// each state scaled by its own standard deviation.
     pub const PAPER: Budget = Budget {

@@ -72,7 +72,7 @@ pub struct LskConfig {
     pub horizon: usize,
     /// Batch size of the windows (default 256).
     pub batch_size: usize,
-    /// Epoch cap (default 400; the paper's preset 50).
+    /// Epoch cap (default 1000; the paper's preset 50).
     pub max_epochs: usize,
     /// Early-stopping patience (default 20; paper 10).
     pub patience: usize,
@@ -99,7 +99,7 @@ pub struct LskConfig {
 
 impl Default for LskConfig {
     fn default() -> Self {
-        let b = crate::train::fit::Budget::CONVERGED;
+        let b = crate::train::fit::Budget::CONVERGED_PHASE2;
         LskConfig {
             weights: LossWeights::default(),
             logic_weight: 0.1,
