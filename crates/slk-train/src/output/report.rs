@@ -648,26 +648,12 @@ impl Report {
             "\n### Training epochs of each learned model's last phase\n\nEpochs to the best validation loss (best epoch + 1), and in brackets the epochs run, the polish after the Koopman refit included; mean ± std over seeds. The proposed models' last phase is phase 2 on a target system and phase 1 on the reference. Caps: phase 1 and the baselines {} epochs (patience {}, polish {}), phase 2 {} (patience {}, polish {}); \"k at cap\": k seeds stopped at the cap, their validation loss still improving within the patience.\n",
             dsk.max_epochs, dsk.patience, dsk.polish_epochs, lsk.max_epochs, lsk.patience, lsk.polish_epochs
         );
-        let _ = write!(s, "| system |");
-        for m in &methods {
-            let _ = write!(s, " {} |", m.name());
-        }
-        let _ = writeln!(s, "\n|---|{}", "---|".repeat(methods.len()));
-        for sys in &cell.systems {
-            let _ = write!(s, "| {} |", sys.system);
-            for m in &methods {
-                let e = sys.epochs.iter().find(|e| e.method == *m);
-                let _ = write!(
-                    s,
-                    " {} |",
-                    e.map_or("—".into(), |e| match e.at_cap {
-                        0 => format!("{} ({})", e.best.md(0), e.run.md(0)),
-                        k => format!("{} ({}; {k} at cap)", e.best.md(0), e.run.md(0)),
-                    })
-                );
-            }
-            let _ = writeln!(s);
-        }
+        s += &system_by_method(cell, &methods, |sys, m| {
+            sys.epochs.iter().find(|e| e.method == m).map_or("—".into(), |e| match e.at_cap {
+                0 => format!("{} ({})", e.best.md(0), e.run.md(0)),
+                k => format!("{} ({}; {k} at cap)", e.best.md(0), e.run.md(0)),
+            })
+        });
         let rules: Vec<String> = cell
             .systems
             .iter()
@@ -693,19 +679,10 @@ impl Report {
             .collect();
         for (di, depth) in self.depths.iter().enumerate() {
             let _ = writeln!(s, "### Prediction NRMSE (%), depth {depth} (Fig. 2)\n");
-            let _ = write!(s, "| system |");
-            for m in &methods {
-                let _ = write!(s, " {} |", m.name());
-            }
-            let _ = writeln!(s, "\n|---|{}", "---|".repeat(methods.len()));
-            for sys in &cell.systems {
-                let _ = write!(s, "| {} |", sys.system);
-                for m in &methods {
-                    let v = sys.nrmse.iter().find(|n| n.method == *m).map(|n| n.values[di]);
-                    let _ = write!(s, " {} |", v.map_or("—".into(), |v| v.md(3)));
-                }
-                let _ = writeln!(s);
-            }
+            s += &system_by_method(cell, &methods, |sys, m| {
+                let v = sys.nrmse.iter().find(|n| n.method == m).map(|n| n.values[di]);
+                v.map_or("—".into(), |v| v.md(3))
+            });
             if *depth == 1 {
                 let _ = writeln!(
                     s,
@@ -717,6 +694,28 @@ impl Report {
         }
         s
     }
+}
+
+/// A table of one row per system and one column per method, each entry `entry(system, method)`.
+fn system_by_method(
+    cell: &Cell,
+    methods: &[Method],
+    entry: impl Fn(&SystemSummary, Method) -> String,
+) -> String {
+    let mut s = String::new();
+    let _ = write!(s, "| system |");
+    for m in methods {
+        let _ = write!(s, " {} |", m.name());
+    }
+    let _ = writeln!(s, "\n|---|{}", "---|".repeat(methods.len()));
+    for sys in &cell.systems {
+        let _ = write!(s, "| {} |", sys.system);
+        for &m in methods {
+            let _ = write!(s, " {} |", entry(sys, m));
+        }
+        let _ = writeln!(s);
+    }
+    s
 }
 
 /// A cell's training samples (Fig. 3) and their reduction against the baselines.
