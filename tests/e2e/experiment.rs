@@ -105,11 +105,7 @@ fn quick_run_report_is_complete_sane_and_resumable() {
                 want.iter().copied().filter(|m| !matches!(m, Method::Persistence | Method::Dmdc)).collect();
             assert_eq!(s.epochs.iter().map(|e| e.method).collect::<Vec<_>>(), learned, "system {}", s.system);
             for e in &s.epochs {
-                let proposed_phase2 = s.system != cfg.reference
-                    && matches!(
-                        e.method,
-                        Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference
-                    );
+                let proposed_phase2 = s.system != cfg.reference && e.method.is_proposed();
                 let phase = if proposed_phase2 {
                     (cfg.lsk.max_epochs, cfg.lsk.koopman_refit, cfg.lsk.polish_epochs)
                 } else {

@@ -61,6 +61,11 @@ impl Method {
         Method::Dmdc,
     ];
 
+    /// Whether this is one of the proposed method's readings (trained by phase 2 on a target).
+    pub fn is_proposed(self) -> bool {
+        matches!(self, Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference)
+    }
+
     /// The name used in reports and file names.
     pub fn name(self) -> &'static str {
         match self {

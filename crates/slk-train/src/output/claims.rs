@@ -228,10 +228,7 @@ pub fn worth_using(units: &[UnitResult]) -> Vec<WorthRow> {
                         let e = floor.entry((c.summary.packet_inputs, c.summary.tracking)).or_default();
                         e.0.push(rel(&c.summary));
                         e.1 = kbit;
-                    } else if matches!(
-                        c.method,
-                        Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference
-                    ) {
+                    } else if c.method.is_proposed() {
                         let label = format!(
                             "d = {}, L5 = {}, {}, {}, M = {}{}",
                             u.unit.latent_dim,

@@ -244,8 +244,7 @@ pub const INTERPRETATIONS: &[&str] = &[
 
 /// Whether `m`'s last phase on `system` is phase 2 (a proposed reading on a target system).
 fn is_phase2(config: &Config, system: u8, m: Method) -> bool {
-    system != config.reference
-        && matches!(m, Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference)
+    system != config.reference && m.is_proposed()
 }
 
 /// The most epochs `m`'s last phase on `system` can run: its cap, plus the polish when the
