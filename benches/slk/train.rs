@@ -1,4 +1,5 @@
-//! slk-train: one phase-1 training epoch of 25,100 transitions (100 trajectories), batch 256.
+//! slk-train: one phase-1 training epoch of 25,100 transitions (100 trajectories), batch 256;
+//! an individual model's fit of six epochs, five of them with the logic loss on.
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
@@ -6,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::model::{NetDims, NetIds, Normaliser, StateScale};
 use slk_train::optim::Adam;
-use slk_train::train::{DskConfig, EpochScratch, Windows};
+use slk_train::train::{DskConfig, EpochScratch, LskConfig, Windows};
 
 pub fn bench(c: &mut Criterion) {
     let data = Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig::default(), 0).unwrap();
@@ -37,5 +38,19 @@ pub fn bench(c: &mut Criterion) {
             })
         });
     }
+    // The rule mined after the first epoch, so five of the six epochs carry the logic term;
+    // no refit or polish, so the fit is its epochs.
+    let cfg = DskConfig {
+        latent_dim: 4,
+        max_epochs: 6,
+        koopman_refit: false,
+        polish_epochs: 0,
+        ..Default::default()
+    };
+    let logic = LskConfig { mine_after: 1, ..Default::default() };
+    g.throughput(Throughput::Elements(6 * windows.len() as u64));
+    g.bench_function(BenchmarkId::new("individual_fit_6_epochs", 4), |b| {
+        b.iter(|| slk_train::train::train_individual(&cfg, &logic, &data).unwrap())
+    });
     g.finish();
 }
