@@ -121,6 +121,28 @@ impl Formula {
         max
     }
 
+    /// The first and the last sample after k that the value at k can depend on: outside
+    /// `k + first ..= k + last` no sample moves it (the last is [`Formula::horizon`]; for
+    /// `until` the first is that of φ or of ψ from a, whichever is earlier).
+    pub fn support(&self) -> (u64, u64) {
+        match self {
+            Formula::True | Formula::False | Formula::Pred { .. } => (0, 0),
+            Formula::Not(f) => f.support(),
+            Formula::And(a, b) | Formula::Or(a, b) | Formula::Implies(a, b) => {
+                let ((a0, a1), (b0, b1)) = (a.support(), b.support());
+                (a0.min(b0), a1.max(b1))
+            }
+            Formula::Always(a, b, f) | Formula::Eventually(a, b, f) => {
+                let (f0, f1) = f.support();
+                (a.saturating_add(f0), b.saturating_add(f1))
+            }
+            Formula::Until(a, b, f, g) => {
+                let ((f0, f1), (g0, g1)) = (f.support(), g.support());
+                (f0.min(a.saturating_add(g0)), b.saturating_add(f1.max(g1)))
+            }
+        }
+    }
+
     /// Samples after k that the value at k depends on.
     pub fn horizon(&self) -> u64 {
         match self {

@@ -454,6 +454,9 @@ mod tests {
         let g = parse("G[151, 251] (p >= 1.8 and p <= 2.2)").unwrap();
         assert_eq!(f, g);
         assert_eq!(f.horizon(), 251);
+        assert_eq!(f.support(), (151, 251));
+        assert_eq!(parse("F[2,3] (a > 0 && G[1,4] b > 0)").unwrap().support(), (2, 7));
+        assert_eq!(parse("(a > 0) until[3,5] (G[1,2] b > 0)").unwrap().support(), (0, 7));
         assert_eq!(parse("F[0,3] x[2] > 0").unwrap(), parse("eventually[0,3] (x[2] > 0)").unwrap());
         assert_eq!(parse("a > 0 U[1,2] b > 0").unwrap(), parse("(a > 0) until[1,2] (b > 0)").unwrap());
         assert_eq!(parse("not p > 0 or q < 1").unwrap(), parse("(!(p > 0)) || (q < 1)").unwrap());

@@ -252,6 +252,27 @@ proptest! {
     }
 
     #[test]
+    fn samples_outside_the_support_do_not_move_the_value(
+        f in formula(), cols in prop_oneof![trace(true), trace(false)], shift in -5.0f64..5.0,
+    ) {
+        let n = cols[0].len();
+        let (first, last) = f.support();
+        prop_assert_eq!(last, f.horizon());
+        let (first, last) = (first as usize, last as usize);
+        let value = robustness(&f, &to_trace(&cols), &Params::new()).unwrap()[0];
+        let mut moved = cols.clone();
+        for c in moved.iter_mut() {
+            for (j, v) in c.iter_mut().enumerate() {
+                if j < first || j > last {
+                    *v += shift;
+                }
+            }
+        }
+        let after = robustness(&f, &to_trace(&moved), &Params::new()).unwrap()[0];
+        prop_assert!(same(value, after), "{} vs {} for {} (support {}..={}, n {})", value, after, f, first, last, n);
+    }
+
+    #[test]
     fn online_monitor_equals_offline(f in formula(), cols in prop_oneof![trace(true), trace(false)]) {
         let n = cols[0].len();
         let offline = robustness(&f, &to_trace(&cols), &Params::new()).unwrap();
