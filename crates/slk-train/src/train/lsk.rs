@@ -9,6 +9,8 @@
 //! comes from slk-stl (exact sub-gradient or smooth) and enters the tape as the constant
 //! `∂L4/∂s` dotted with the predictions, whose gradient is exactly that.
 
+use core::ops::{Range, RangeInclusive};
+
 use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Stream, Trajectory};
 use slk_stl::{Formula, Params, Ties, Trace};
@@ -226,17 +228,29 @@ pub(crate) fn normalise(t: &Received, norm: &Normaliser) -> NormTraj {
     NormTraj { x, u, steps, src }
 }
 
-/// Builds the one-step latent predictions of a trajectory on the tape: rows k = 0..T−1 hold
-/// z̃_{k+1}; returns them and Ψ(x_0)'s first component.
-fn predictions<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj) -> (Var, T) {
-    let n = tr.steps;
+/// Builds the one-step latent predictions of rows `rows` of a trajectory on the tape: row
+/// k − rows.start holds z̃_{k+1}; returns them and the first component of Ψ(x_{rows.start}).
+fn predictions<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj, rows: Range<usize>) -> (Var, T) {
+    let n = rows.len();
     let conv =
         |d: &mut [T], s: &[f32]| d.iter_mut().zip(s).for_each(|(d, &s)| *d = T::from_f64(f64::from(s)));
-    let x = t.input_with(n, 4, |d| conv(d, &tr.x[..n * 4]));
-    let u = t.input_with(n, 1, |d| conv(d, &tr.u));
+    let x = t.input_with(n, 4, |d| conv(d, &tr.x[rows.start * 4..rows.end * 4]));
+    let u = t.input_with(n, 1, |d| conv(d, &tr.u[rows.clone()]));
     let z = encode(t, nv, x);
     let s0 = t.value(z)[0];
     (koopman_step(t, nv, z, u), s0)
+}
+
+/// The signal samples the rule's value at time 0 reads (`rule`'s support, cut at the
+/// trajectory's end) and the trajectory rows their one-step predictions come from.
+fn rule_rows(rule: &Formula, tr: &NormTraj) -> (RangeInclusive<usize>, Range<usize>) {
+    let (first, last) = rule.support();
+    let last = usize::try_from(last).unwrap_or(usize::MAX).min(tr.steps);
+    let first = usize::try_from(first).unwrap_or(usize::MAX).min(last);
+    let used = &tr.src[first..=last];
+    let (lo, hi) = used.iter().fold((usize::MAX, 0), |(lo, hi), &j| (lo.min(j), hi.max(j)));
+    // Sample j > 0 is the prediction from row j − 1; sample 0 is Ψ(x_0) of row 0.
+    (first..=last, lo.saturating_sub(1)..hi.max(1))
 }
 
 /// L4 = ReLU(−ρ) at time 0 and ∂L4/∂s for the signal s = (s_0, z̃_1[0], …, z̃_T[0]).
@@ -260,23 +274,25 @@ pub(crate) fn logic_term<T: Real>(
     rule: &Formula,
     cfg: &LskConfig,
 ) -> Result<(Var, f64)> {
-    let (pred, s0) = predictions(t, nv, tr);
+    // Only the samples the rule reads at time 0 go on the tape; the others of the signal are
+    // placeholders the value and its gradient do not depend on.
+    let (samples, rows) = rule_rows(rule, tr);
+    let (pred, s0) = predictions(t, nv, tr, rows.clone());
     let d = t.shape(pred).1;
-    let mut own = Vec::with_capacity(tr.steps + 1);
-    own.push(s0.to_f64());
-    own.extend(t.value(pred).chunks_exact(d).map(|row| row[0].to_f64()));
-    let s = tr.src.iter().map(|&j| own[j]).collect();
+    let p = t.value(pred);
+    let own = |j: usize| if j == 0 { s0.to_f64() } else { p[(j - 1 - rows.start) * d].to_f64() };
+    let s = (0..=*samples.end()).map(|i| if samples.contains(&i) { own(tr.src[i]) } else { 0.0 }).collect();
     let (l4, g) = logic_loss(rule, s, cfg.logic_gradient)?;
     // A held sample's gradient belongs to the sample it copies.
     let mut g_own = vec![0.0; tr.steps + 1];
-    for (i, &j) in tr.src.iter().enumerate() {
-        g_own[j] += g[i];
+    for i in samples {
+        g_own[tr.src[i]] += g[i];
     }
     let w = cfg.logic_weight;
-    let gleaf = t.input_with(tr.steps, d, |dst| {
+    let gleaf = t.input_with(rows.len(), d, |dst| {
         dst.iter_mut().for_each(|v| *v = T::ZERO);
-        for k in 0..tr.steps {
-            dst[k * d] = T::from_f64(w * g_own[k + 1]);
+        for (k, r) in rows.clone().enumerate() {
+            dst[k * d] = T::from_f64(w * g_own[r + 1]);
         }
     });
     let prod = t.mul(pred, gleaf);
@@ -492,6 +508,70 @@ mod tests {
         assert_eq!(normalise(&r, &norm).src, vec![2, 2, 2, 2, 2, 5]);
         let all = Received { delivered: vec![true; 6], ..r };
         assert_eq!(normalise(&all, &norm).src, (0..=5).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn logic_term_over_the_rules_support_equals_it_over_the_whole_trajectory() {
+        let data = Dataset::generate(
+            &Scenario::paper(2).unwrap(),
+            &DatasetConfig { trajectories: 3, ..Default::default() },
+            4,
+        )
+        .unwrap();
+        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
+        let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
+        let (store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(9));
+        let mut store = store;
+        let lsk = LskIds::add_identity(&mut store, 2);
+        let full = Received::complete(&data.train[0]);
+        let steps = full.inputs.len();
+        // Every third state lost, and the first few: held samples cross the support's edges.
+        let delivered = (0..=steps).map(|k| k > 3 && k % 3 != 0).collect();
+        for (received, text) in [
+            (full.clone(), "always[151,251]((s >= 0.9) && (s <= 0.95))"),
+            (Received { delivered, ..full.clone() }, "always[151,251]((s >= 0.9) && (s <= 0.95))"),
+            (full.clone(), "eventually[2,6]((s >= 0.9) && (s <= 0.95))"),
+            (full, "always[0,100000](s <= -5)"),
+        ] {
+            let tr = normalise(&received, &norm);
+            let rule = slk_stl::parse(text).unwrap();
+            for logic_gradient in [LogicGradient::Exact, LogicGradient::Smooth { temperature: 20.0 }] {
+                let cfg = LskConfig { logic_weight: 0.5, logic_gradient, ..Default::default() };
+                // The whole trajectory on the tape, as the term was built before it read the
+                // rule's support.
+                let mut t = Tape::<f64>::new();
+                let nv = ids.load_with(&mut t, &store, Some(&lsk));
+                let (pred, s0) = predictions(&mut t, &nv, &tr, 0..tr.steps);
+                let own: Vec<f64> =
+                    core::iter::once(s0).chain(t.value(pred).chunks_exact(2).map(|r| r[0])).collect();
+                let (l4_all, g) =
+                    logic_loss(&rule, tr.src.iter().map(|&j| own[j]).collect(), logic_gradient).unwrap();
+                let mut g_own = vec![0.0; tr.steps + 1];
+                tr.src.iter().zip(&g).for_each(|(&j, &g)| g_own[j] += g);
+                let gleaf = t.input_with(tr.steps, 2, |dst| {
+                    dst.iter_mut().for_each(|v| *v = 0.0);
+                    (0..tr.steps).for_each(|k| dst[k * 2] = 0.5 * g_own[k + 1]);
+                });
+                let prod = t.mul(pred, gleaf);
+                let surrogate = t.sum(prod);
+                t.backward(surrogate);
+                let leaves = |nv: &NetVars| [nv.enc_w2(), nv.a, nv.b, nv.lsk.unwrap().0];
+                let want: Vec<Vec<f64>> = leaves(&nv).iter().map(|&v| t.grad(v).to_vec()).collect();
+
+                let mut t = Tape::<f64>::new();
+                let nv = ids.load_with(&mut t, &store, Some(&lsk));
+                let (surrogate, l4) = logic_term(&mut t, &nv, &tr, &rule, &cfg).unwrap();
+                assert_eq!(l4.to_bits(), l4_all.to_bits(), "{text}: L4 {l4} vs {l4_all}");
+                assert!(l4 > 0.0, "{text}: the rule must be violated for this test");
+                t.backward(surrogate);
+                for (leaf, want) in leaves(&nv).iter().zip(&want) {
+                    for (got, want) in t.grad(*leaf).iter().zip(want) {
+                        assert!((got - want).abs() <= 1e-12 * (1.0 + want.abs()), "{text}: {got} vs {want}");
+                    }
+                }
+                assert!(want.iter().flatten().any(|g| *g != 0.0), "{text}: no gradient");
+            }
+        }
     }
 
     #[test]
