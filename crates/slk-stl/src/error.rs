@@ -89,6 +89,14 @@ pub enum Error {
         /// Signals expected.
         expected: usize,
     },
+    /// A compiled gradient given another number of columns than it was bound to.
+    #[error("{got} columns given, the formula was bound to {expected}")]
+    ColumnCount {
+        /// Columns given.
+        got: usize,
+        /// Columns bound.
+        expected: usize,
+    },
     /// A monitor sample value is NaN or infinite.
     #[error("sample value for `{0}` is not finite")]
     SampleNonFinite(String),

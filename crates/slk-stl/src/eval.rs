@@ -1,48 +1,25 @@
 //! Exact quantitative robustness at every time index, O(n) per operator whatever the window.
 
 use crate::ast::Formula;
-use crate::compile::{BTerm, Op, Program, check_finite, compile};
+use crate::compile::{BTerm, Lin, Op, Program, check_finite, compile};
 #[cfg(doc)]
 use crate::error::Error;
 use crate::error::Result;
 use crate::trace::{Params, Trace};
 use crate::window::{sliding_blocks, until};
 
-/// Robustness signals of every node of `prog` over `n` samples of `cols`.
-pub(crate) fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize) -> Result<Vec<Vec<f64>>> {
-    eval_with(prog, cols, n, false)
-}
-
-/// Evaluates the nodes in order. With `reuse`, a node takes over its children's buffers (each
-/// child has one parent), so only the root's signal is left; the others come back empty. A
-/// predicate that is not finite somewhere is an error naming it ([`Error::Overflow`]).
-pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) -> Result<Vec<Vec<f64>>> {
+/// Evaluates the nodes in order, each taking over its children's buffers (each child has one
+/// parent), so only the root's signal is left; the others come back empty. A predicate that
+/// is not finite somewhere is an error naming it ([`Error::Overflow`]).
+pub(crate) fn eval_root(prog: &Program, cols: &[&[f64]], n: usize) -> Result<Vec<Vec<f64>>> {
     let mut out: Vec<Vec<f64>> = Vec::with_capacity(prog.ops.len());
     let mut scratch = Vec::new();
-    let take =
-        |out: &mut Vec<Vec<f64>>, c: usize| if reuse { core::mem::take(&mut out[c]) } else { out[c].clone() };
+    let take = |out: &mut Vec<Vec<f64>>, c: usize| core::mem::take(&mut out[c]);
     for op in &prog.ops {
         let v = match op {
             Op::True => vec![f64::INFINITY; n],
             Op::False => vec![f64::NEG_INFINITY; n],
-            Op::Pred { lhs, rhs, flip, text } => {
-                let mut l = lhs.eval_all(cols, n);
-                match rhs.single() {
-                    // `l − t` with a one-term right side is the term subtracted in place.
-                    Some(t) if !*flip && !t.negative => {
-                        let t = BTerm { negative: true, ..*t };
-                        t.accumulate(&mut l, cols);
-                    }
-                    _ => {
-                        let r = rhs.eval_all(cols, n);
-                        for (l, r) in l.iter_mut().zip(&r) {
-                            *l = if *flip { r - *l } else { *l - r };
-                        }
-                    }
-                }
-                check_finite(text, &l)?;
-                l
-            }
+            Op::Pred { lhs, rhs, flip, text } => pred_values(lhs, rhs, *flip, text, cols, n)?,
             Op::Not(c) => {
                 let mut v = take(&mut out, *c);
                 v.iter_mut().for_each(|x| *x = -*x);
@@ -56,9 +33,7 @@ pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) 
                     Op::Or(..) => v.iter_mut().zip(w).for_each(|(a, b)| *a = a.max(*b)),
                     _ => v.iter_mut().zip(w).for_each(|(a, b)| *a = (-*a).max(*b)),
                 }
-                if reuse {
-                    out[*y] = Vec::new();
-                }
+                out[*y] = Vec::new();
                 v
             }
             Op::Always(a, b, c) => {
@@ -78,6 +53,34 @@ pub(crate) fn eval_with(prog: &Program, cols: &[&[f64]], n: usize, reuse: bool) 
     Ok(out)
 }
 
+/// A predicate's robustness `lhs − rhs` (`flip`: `rhs − lhs`) over `n` samples of `cols`; not
+/// finite somewhere is [`Error::Overflow`] naming it (`text`).
+pub(crate) fn pred_values(
+    lhs: &Lin,
+    rhs: &Lin,
+    flip: bool,
+    text: &str,
+    cols: &[&[f64]],
+    n: usize,
+) -> Result<Vec<f64>> {
+    let mut l = lhs.eval_all(cols, n);
+    match rhs.single() {
+        // `l − t` with a one-term right side is the term subtracted in place.
+        Some(t) if !flip && !t.negative => {
+            let t = BTerm { negative: true, ..*t };
+            t.accumulate(&mut l, cols);
+        }
+        _ => {
+            let r = rhs.eval_all(cols, n);
+            for (l, r) in l.iter_mut().zip(&r) {
+                *l = if flip { r - *l } else { *l - r };
+            }
+        }
+    }
+    check_finite(text, &l)?;
+    Ok(l)
+}
+
 pub(crate) fn columns(trace: &Trace) -> Vec<&[f64]> {
     (0..trace.names().len()).filter_map(|i| trace.column_at(i)).collect()
 }
@@ -87,7 +90,7 @@ pub(crate) fn columns(trace: &Trace) -> Vec<&[f64]> {
 /// until).
 pub fn robustness(f: &Formula, trace: &Trace, params: &Params) -> Result<Vec<f64>> {
     let prog = compile(f, trace.names(), params)?;
-    let mut nodes = eval_with(&prog, &columns(trace), trace.len(), true)?;
+    let mut nodes = eval_root(&prog, &columns(trace), trace.len())?;
     Ok(nodes.pop().unwrap_or_default())
 }
 

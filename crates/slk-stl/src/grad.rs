@@ -2,10 +2,11 @@
 //! along the arg-min / arg-max path, to the first extreme or split evenly among ties.
 
 use crate::ast::Formula;
-use crate::compile::{Op, compile};
+use crate::compile::{Op, Program, compile};
 use crate::error::{Error, Result};
-use crate::eval::{columns, eval_nodes};
+use crate::eval::{columns, pred_values};
 use crate::trace::{Params, Trace};
+use crate::window::{sliding_blocks, until};
 
 /// What a sub-gradient does where several arguments attain the min or max.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -17,7 +18,8 @@ pub enum Ties {
     Split,
 }
 
-/// Distributes `g` among the extreme candidates `(target node, time, sign, value)`.
+/// Distributes `g` among the extreme candidates `(target node, sample of its buffer, sign,
+/// value)`.
 fn distribute(adj: &mut [Vec<f64>], cands: &[(usize, usize, f64, f64)], want_min: bool, g: f64, ties: Ties) {
     let best =
         cands.iter().map(|c| c.3).fold(if want_min { f64::INFINITY } else { f64::NEG_INFINITY }, |m, v| {
@@ -26,18 +28,250 @@ fn distribute(adj: &mut [Vec<f64>], cands: &[(usize, usize, f64, f64)], want_min
     if !best.is_finite() {
         return;
     }
-    let hits: Vec<&(usize, usize, f64, f64)> = cands.iter().filter(|c| c.3 == best).collect();
+    let mut hits = cands.iter().filter(|c| c.3 == best);
     match ties {
         Ties::First => {
-            let (node, k, sign, _) = *hits[0];
-            adj[node][k] += sign * g;
+            if let Some(&(node, k, sign, _)) = hits.next() {
+                adj[node][k] += sign * g;
+            }
         }
         Ties::Split => {
-            let share = g / hits.len() as f64;
-            for &&(node, k, sign, _) in &hits {
+            let share = g / hits.clone().count() as f64;
+            for &(node, k, sign, _) in hits {
                 adj[node][k] += sign * share;
             }
         }
+    }
+}
+
+/// A formula bound once to named columns and parameters for [`robustness_gradient`]'s
+/// sub-gradient over many traces of those columns: its buffers are kept between calls, and
+/// above the predicates each node is evaluated only at the samples the value at the asked time
+/// reads ([`Formula::support`]; every sample under an `until`).
+#[derive(Debug, Clone)]
+pub struct CompiledGradient {
+    prog: Program,
+    names: Vec<String>,
+    has_until: bool,
+    /// Per node: first sample and number of samples of its buffer.
+    ranges: Vec<(usize, usize)>,
+    vals: Vec<Vec<f64>>,
+    adj: Vec<Vec<f64>>,
+    grad: Vec<Vec<f64>>,
+    cands: Vec<(usize, usize, f64, f64)>,
+    scratch: Vec<f64>,
+}
+
+impl CompiledGradient {
+    /// Binds `f` to the columns `names` (the order [`CompiledGradient::gradient`] takes them
+    /// in) and `params`; errors as [`robustness_gradient`]'s, and a name given twice.
+    pub fn new<S: AsRef<str>>(f: &Formula, names: &[S], params: &Params) -> Result<CompiledGradient> {
+        let mut owned: Vec<String> = Vec::with_capacity(names.len());
+        for n in names {
+            let n = n.as_ref();
+            if owned.iter().any(|o| o == n) {
+                return Err(Error::DuplicateColumn(n.to_string()));
+            }
+            owned.push(n.to_string());
+        }
+        let prog = compile(f, &owned, params)?;
+        let has_until = prog.ops.iter().any(|op| matches!(op, Op::Until(..)));
+        let m = prog.ops.len();
+        Ok(CompiledGradient {
+            prog,
+            names: owned,
+            has_until,
+            ranges: vec![(0, 0); m],
+            vals: vec![Vec::new(); m],
+            adj: vec![Vec::new(); m],
+            grad: Vec::new(),
+            cands: Vec::new(),
+            scratch: Vec::new(),
+        })
+    }
+
+    /// Exact robustness at `at` of the columns `cols` (one per name, equal lengths, finite)
+    /// and its sub-gradient as `grad[column][k]`: the values [`robustness_gradient`] gives.
+    pub fn gradient(&mut self, cols: &[&[f64]], at: usize, ties: Ties) -> Result<(f64, &[Vec<f64>])> {
+        if cols.len() != self.names.len() {
+            return Err(Error::ColumnCount { got: cols.len(), expected: self.names.len() });
+        }
+        let n = cols.first().map_or(0, |c| c.len());
+        for (name, c) in self.names.iter().zip(cols) {
+            if c.len() != n {
+                return Err(Error::TraceLength { column: name.clone(), len: c.len(), expected: n });
+            }
+            if let Some(index) = c.iter().position(|v| !v.is_finite()) {
+                return Err(Error::TraceNonFinite { column: name.clone(), index });
+            }
+        }
+        if at >= n {
+            return Err(Error::TimeIndex { index: at, len: n });
+        }
+        self.bind_ranges(n, at);
+        self.evaluate(cols, n)?;
+        let value = self.backward(n, at, ties);
+        Ok((value, &self.grad))
+    }
+
+    /// The samples each node's buffer holds: the root's at `at`, each child's those its parent
+    /// reads; a predicate every sample (so an overflow anywhere is the error it is offline),
+    /// and every node every sample under an `until`.
+    fn bind_ranges(&mut self, n: usize, at: usize) {
+        let root = self.prog.root();
+        if self.has_until {
+            self.ranges.fill((0, n));
+            return;
+        }
+        self.ranges[root] = (at, 1);
+        for node in (0..=root).rev() {
+            let (lo, len) = self.ranges[node];
+            if matches!(self.prog.ops[node], Op::Pred { .. }) {
+                self.ranges[node] = (0, n);
+            }
+            match self.prog.ops[node] {
+                Op::True | Op::False | Op::Pred { .. } | Op::Until(..) => {}
+                Op::Not(c) => self.ranges[c] = (lo, len),
+                Op::And(x, y) | Op::Or(x, y) | Op::Implies(x, y) => {
+                    self.ranges[x] = (lo, len);
+                    self.ranges[y] = (lo, len);
+                }
+                Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
+                    let first = lo.saturating_add(a);
+                    let last = (lo + len).saturating_sub(1).saturating_add(b).min(n - 1);
+                    self.ranges[c] =
+                        if len == 0 || first > last { (first.min(n), 0) } else { (first, last - first + 1) };
+                }
+            }
+        }
+    }
+
+    /// Every node's robustness over its buffer's samples, children first.
+    fn evaluate(&mut self, cols: &[&[f64]], n: usize) -> Result<()> {
+        for node in 0..self.prog.ops.len() {
+            let (lo, len) = self.ranges[node];
+            let mut v = core::mem::take(&mut self.vals[node]);
+            v.clear();
+            let child = |vals: &[Vec<f64>], c: usize, k: usize| vals[c][k - self.ranges[c].0];
+            match &self.prog.ops[node] {
+                Op::True => v.resize(len, f64::INFINITY),
+                Op::False => v.resize(len, f64::NEG_INFINITY),
+                Op::Pred { lhs, rhs, flip, text } => v = pred_values(lhs, rhs, *flip, text, cols, n)?,
+                Op::Not(c) => v.extend((lo..lo + len).map(|k| -child(&self.vals, *c, k))),
+                Op::And(x, y) => {
+                    v.extend((lo..lo + len).map(|k| child(&self.vals, *x, k).min(child(&self.vals, *y, k))))
+                }
+                Op::Or(x, y) => {
+                    v.extend((lo..lo + len).map(|k| child(&self.vals, *x, k).max(child(&self.vals, *y, k))))
+                }
+                Op::Implies(x, y) => v.extend(
+                    (lo..lo + len).map(|k| (-child(&self.vals, *x, k)).max(child(&self.vals, *y, k))),
+                ),
+                Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
+                    let is_min = matches!(self.prog.ops[node], Op::Always(..));
+                    // The samples the windows of lo..lo+len read, then each window's extreme
+                    // from its first sample on; windows past the end are empty.
+                    let first = lo.saturating_add(*a);
+                    let last = (lo + len).saturating_sub(1).saturating_add(*b).min(n - 1);
+                    if len > 0 && first <= last {
+                        let c0 = self.ranges[*c].0;
+                        v.extend_from_slice(&self.vals[*c][first - c0..=last - c0]);
+                        sliding_blocks(&mut v, 0, b - a, is_min, &mut self.scratch);
+                    }
+                    v.resize(len, if is_min { f64::INFINITY } else { f64::NEG_INFINITY });
+                }
+                Op::Until(a, b, x, y) => v = until(&self.vals[*x], &self.vals[*y], *a, *b),
+            }
+            self.vals[node] = v;
+        }
+        Ok(())
+    }
+
+    /// The sub-gradient of the root's value at `at` into `self.grad`; returns the value.
+    fn backward(&mut self, n: usize, at: usize, ties: Ties) -> f64 {
+        let root = self.prog.root();
+        for (adj, &(_, len)) in self.adj.iter_mut().zip(&self.ranges) {
+            adj.clear();
+            adj.resize(len, 0.0);
+        }
+        self.grad.resize_with(self.prog.columns, Vec::new);
+        for g in &mut self.grad {
+            g.clear();
+            g.resize(n, 0.0);
+        }
+        let at_root = at - self.ranges[root].0;
+        self.adj[root][at_root] = 1.0;
+        let (vals, ranges, adj, cands) = (&self.vals, &self.ranges, &mut self.adj, &mut self.cands);
+        // A child's buffer entry of sample k.
+        let idx = |c: usize, k: usize| k - ranges[c].0;
+        for node in (0..=root).rev() {
+            let lo = ranges[node].0;
+            let ad = core::mem::take(&mut adj[node]);
+            for (i, &g) in ad.iter().enumerate().filter(|(_, g)| **g != 0.0) {
+                if !vals[node][i].is_finite() {
+                    continue;
+                }
+                let k = lo + i;
+                cands.clear();
+                match &self.prog.ops[node] {
+                    Op::True | Op::False => {}
+                    Op::Pred { lhs, rhs, flip, .. } => {
+                        let s = if *flip { -g } else { g };
+                        lhs.add_gradient(s, k, &mut self.grad);
+                        rhs.add_gradient(-s, k, &mut self.grad);
+                    }
+                    Op::Not(c) => adj[*c][idx(*c, k)] -= g,
+                    Op::And(x, y) | Op::Or(x, y) => {
+                        let (ix, iy) = (idx(*x, k), idx(*y, k));
+                        cands.extend([(*x, ix, 1.0, vals[*x][ix]), (*y, iy, 1.0, vals[*y][iy])]);
+                        distribute(adj, cands, matches!(self.prog.ops[node], Op::And(..)), g, ties);
+                    }
+                    Op::Implies(x, y) => {
+                        let (ix, iy) = (idx(*x, k), idx(*y, k));
+                        cands.extend([(*x, ix, -1.0, -vals[*x][ix]), (*y, iy, 1.0, vals[*y][iy])]);
+                        distribute(adj, cands, false, g, ties);
+                    }
+                    Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
+                        let first = k.saturating_add(*a).min(n);
+                        let last = k.saturating_add(*b).min(n - 1);
+                        cands.extend(
+                            (first..=last)
+                                .filter(|_| first < n)
+                                .map(|j| (*c, idx(*c, j), 1.0, vals[*c][idx(*c, j)])),
+                        );
+                        distribute(adj, cands, matches!(self.prog.ops[node], Op::Always(..)), g, ties);
+                    }
+                    // Under an `until` every buffer holds every sample: indices are samples.
+                    Op::Until(a, b, x, y) => {
+                        let (phi, psi) = (&vals[*x], &vals[*y]);
+                        let lo = k.saturating_add(*a);
+                        let hi = k.saturating_add(*b).min(n - 1);
+                        // c_j = min(ψ_j, min φ over k..j); the value is the max of the c_j.
+                        let mut cs = Vec::new();
+                        let mut p = f64::INFINITY;
+                        let mut i = k;
+                        for j in lo..=hi {
+                            while i < j {
+                                p = p.min(phi[i]);
+                                i += 1;
+                            }
+                            cs.push((j, psi[j].min(p)));
+                        }
+                        let best = vals[node][k];
+                        let winners: Vec<usize> = cs.iter().filter(|c| c.1 == best).map(|c| c.0).collect();
+                        let chosen: &[usize] = if ties == Ties::First { &winners[..1] } else { &winners };
+                        let share = g / chosen.len() as f64;
+                        for &j in chosen {
+                            let mut inner = vec![(*y, j, 1.0, psi[j])];
+                            inner.extend((k..j).map(|i| (*x, i, 1.0, phi[i])));
+                            distribute(adj, &inner, true, share, ties);
+                        }
+                    }
+                }
+            }
+            adj[node] = ad;
+        }
+        vals[root][at_root]
     }
 }
 
@@ -54,70 +288,39 @@ pub fn robustness_gradient(
     if at >= n {
         return Err(Error::TimeIndex { index: at, len: n });
     }
-    let prog = compile(f, trace.names(), params)?;
-    let vals = eval_nodes(&prog, &columns(trace), n)?;
-    let mut adj = vec![vec![0.0; n]; prog.ops.len()];
-    let root = prog.root();
-    adj[root][at] = 1.0;
-    let mut grad = vec![vec![0.0; n]; prog.columns];
-    let mut cands = Vec::new();
-    for node in (0..prog.ops.len()).rev() {
-        let ad = core::mem::take(&mut adj[node]);
-        for k in (0..n).filter(|&k| ad[k] != 0.0) {
-            let g = ad[k];
-            if !vals[node][k].is_finite() {
-                continue;
-            }
-            cands.clear();
-            match &prog.ops[node] {
-                Op::True | Op::False => {}
-                Op::Pred { lhs, rhs, flip, .. } => {
-                    let s = if *flip { -g } else { g };
-                    lhs.add_gradient(s, k, &mut grad);
-                    rhs.add_gradient(-s, k, &mut grad);
-                }
-                Op::Not(c) => adj[*c][k] -= g,
-                Op::And(x, y) | Op::Or(x, y) => {
-                    cands.extend([(*x, k, 1.0, vals[*x][k]), (*y, k, 1.0, vals[*y][k])]);
-                    distribute(&mut adj, &cands, matches!(prog.ops[node], Op::And(..)), g, ties);
-                }
-                Op::Implies(x, y) => {
-                    cands.extend([(*x, k, -1.0, -vals[*x][k]), (*y, k, 1.0, vals[*y][k])]);
-                    distribute(&mut adj, &cands, false, g, ties);
-                }
-                Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
-                    let lo = k.saturating_add(*a).min(n);
-                    let hi = k.saturating_add(*b).min(n - 1);
-                    cands.extend((lo..=hi).filter(|_| lo < n).map(|j| (*c, j, 1.0, vals[*c][j])));
-                    distribute(&mut adj, &cands, matches!(prog.ops[node], Op::Always(..)), g, ties);
-                }
-                Op::Until(a, b, x, y) => {
-                    let (phi, psi) = (&vals[*x], &vals[*y]);
-                    let lo = k.saturating_add(*a);
-                    let hi = k.saturating_add(*b).min(n - 1);
-                    // c_j = min(ψ_j, min φ over k..j); the value is the max of the c_j.
-                    let mut cs = Vec::new();
-                    let mut p = f64::INFINITY;
-                    let mut i = k;
-                    for j in lo..=hi {
-                        while i < j {
-                            p = p.min(phi[i]);
-                            i += 1;
-                        }
-                        cs.push((j, psi[j].min(p)));
-                    }
-                    let best = vals[node][k];
-                    let winners: Vec<usize> = cs.iter().filter(|c| c.1 == best).map(|c| c.0).collect();
-                    let chosen: &[usize] = if ties == Ties::First { &winners[..1] } else { &winners };
-                    let share = g / chosen.len() as f64;
-                    for &j in chosen {
-                        let mut inner = vec![(*y, j, 1.0, psi[j])];
-                        inner.extend((k..j).map(|i| (*x, i, 1.0, phi[i])));
-                        distribute(&mut adj, &inner, true, share, ties);
-                    }
-                }
-            }
-        }
+    let mut g = CompiledGradient::new(f, trace.names(), params)?;
+    let (value, _) = g.gradient(&columns(trace), at, ties)?;
+    Ok((value, core::mem::take(&mut g.grad)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::parser::parse;
+
+    #[test]
+    fn bad_columns_and_times_are_errors_that_name_them() {
+        let f = parse("always[1,3](a > b)").unwrap();
+        assert_eq!(
+            CompiledGradient::new(&f, &["a", "a"], &Params::new()).err(),
+            Some(Error::DuplicateColumn("a".into()))
+        );
+        let mut g = CompiledGradient::new(&f, &["a", "b"], &Params::new()).unwrap();
+        let (a, b) = ([1.0, 2.0, 3.0], [0.0, 0.5, 1.0]);
+        assert_eq!(g.gradient(&[&a], 0, Ties::First).err(), Some(Error::ColumnCount { got: 1, expected: 2 }));
+        assert_eq!(
+            g.gradient(&[&a, &b[..2]], 0, Ties::First).err(),
+            Some(Error::TraceLength { column: "b".into(), len: 2, expected: 3 })
+        );
+        let nan = [0.0, f64::NAN, 1.0];
+        assert_eq!(
+            g.gradient(&[&a, &nan], 0, Ties::First).err(),
+            Some(Error::TraceNonFinite { column: "b".into(), index: 1 })
+        );
+        assert_eq!(g.gradient(&[&a, &b], 3, Ties::First).err(), Some(Error::TimeIndex { index: 3, len: 3 }));
+        // Still usable after the errors: min over samples 1..=2 of a − b is 1.5, at sample 1.
+        let (value, grad) = g.gradient(&[&a, &b], 0, Ties::First).unwrap();
+        assert_eq!(value, 1.5);
+        assert_eq!(grad, &[vec![0.0, 1.0, 0.0], vec![0.0, -1.0, 0.0]][..]);
     }
-    Ok((vals[root][at], grad))
 }

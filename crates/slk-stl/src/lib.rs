@@ -27,7 +27,7 @@ mod window;
 pub use ast::{Atom, Cmp, Coef, Expr, Formula, Term};
 pub use error::{Error, Result};
 pub use eval::robustness;
-pub use grad::{Ties, robustness_gradient};
+pub use grad::{CompiledGradient, Ties, robustness_gradient};
 pub use monitor::Monitor;
 pub use parser::parse;
 pub use smooth::{smooth_gradient, smooth_robustness};

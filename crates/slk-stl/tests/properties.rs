@@ -5,7 +5,7 @@
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 use slk_stl::{
-    Atom, Cmp, Coef, Expr, Formula, Monitor, Params, Term, Ties, Trace, parse, robustness,
+    Atom, Cmp, Coef, CompiledGradient, Expr, Formula, Monitor, Params, Term, Ties, Trace, parse, robustness,
     robustness_gradient, smooth_gradient, smooth_robustness,
 };
 
@@ -230,11 +230,12 @@ proptest! {
     }
 
     #[test]
-    fn exact_gradient_is_the_arg_extreme_sample(f in formula(), cols in trace(false)) {
+    fn exact_gradient_is_the_arg_extreme_sample(f in formula(), cols in trace(false), pick in any::<u64>()) {
         // Continuous values: no ties, so robustness is locally linear and its finite
         // difference picks out the one sample that decides it.
         let n = cols[0].len();
-        let (value, grad) = robustness_gradient(&f, &to_trace(&cols), &Params::new(), 0, Ties::First).unwrap();
+        let t = (pick as usize) % n;
+        let (value, grad) = robustness_gradient(&f, &to_trace(&cols), &Params::new(), t, Ties::First).unwrap();
         prop_assume!(value.is_finite());
         let h = 1e-7;
         for c in 0..2 {
@@ -242,11 +243,39 @@ proptest! {
                 let at = |delta: f64| {
                     let mut cs = cols.clone();
                     cs[c][j] += delta;
-                    robustness(&f, &to_trace(&cs), &Params::new()).unwrap()[0]
+                    robustness(&f, &to_trace(&cs), &Params::new()).unwrap()[t]
                 };
                 let fd = (at(h) - at(-h)) / (2.0 * h);
                 prop_assert!((fd - grad[c][j]).abs() <= 1e-6 * (1.0 + fd.abs()),
-                    "d/d{}[{}]: fd {} vs grad {} for {}", SIGNALS[c], j, fd, grad[c][j], f);
+                    "d/d{}[{}] at {}: fd {} vs grad {} for {}", SIGNALS[c], j, t, fd, grad[c][j], f);
+            }
+        }
+    }
+
+    #[test]
+    fn a_compiled_gradient_reused_over_traces_gives_the_offline_value_and_a_gradient_on_the_support(
+        f in formula(), traces in proptest::collection::vec(prop_oneof![trace(true), trace(false)], 3),
+        pick in any::<u64>(), split in any::<bool>(),
+    ) {
+        let ties = if split { Ties::Split } else { Ties::First };
+        let mut compiled = CompiledGradient::new(&f, &SIGNALS, &Params::new()).unwrap();
+        for cols in &traces {
+            let n = cols[0].len();
+            let at = (pick as usize) % n;
+            let offline = robustness(&f, &to_trace(cols), &Params::new()).unwrap();
+            let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
+            let (value, grad) = compiled.gradient(&refs, at, ties).unwrap();
+            prop_assert!(same(value, offline[at]), "at {}: {} vs offline {} for {}", at, value, offline[at], f);
+            // A fresh binding gives the same bits: nothing of the last trace stays behind.
+            let (fresh_value, fresh) = robustness_gradient(&f, &to_trace(cols), &Params::new(), at, ties).unwrap();
+            prop_assert!(same(value, fresh_value));
+            prop_assert_eq!(grad, &fresh[..]);
+            let (first, last) = f.support();
+            for c in grad {
+                for (k, g) in c.iter().enumerate() {
+                    let inside = k >= at + first as usize && k <= at.saturating_add(last as usize);
+                    prop_assert!(inside || *g == 0.0, "gradient {} at {} outside the support of {} at {}", g, k, f, at);
+                }
             }
         }
     }

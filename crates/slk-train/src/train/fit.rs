@@ -243,7 +243,7 @@ fn validation(
     store: &ParamStore,
     windows: &Windows,
     cfg: &FitSettings,
-    logic: &Option<LogicLoss<'_>>,
+    logic: &mut Option<LogicLoss<'_>>,
 ) -> Result<f64> {
     let idx = s.take_in_order(windows.len());
     let mut total = 0.0;

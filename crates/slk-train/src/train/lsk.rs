@@ -13,7 +13,7 @@ use core::ops::{Range, RangeInclusive};
 
 use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Stream, Trajectory};
-use slk_stl::{Formula, Params, Ties, Trace};
+use slk_stl::{CompiledGradient, Formula, Params, Ties, Trace};
 
 use crate::autodiff::{Real, Tape, Var};
 use crate::error::{Error, Result};
@@ -253,16 +253,37 @@ fn rule_rows(rule: &Formula, tr: &NormTraj) -> (RangeInclusive<usize>, Range<usi
     (first..=last, lo.saturating_sub(1)..hi.max(1))
 }
 
+/// A mined rule as the logic loss reads it: the formula and its exact sub-gradient, bound
+/// once to the signal `s`.
+#[derive(Debug, Clone)]
+pub(crate) struct BoundRule {
+    formula: Formula,
+    exact: CompiledGradient,
+}
+
+impl BoundRule {
+    /// Binds `formula` to the signal `s`.
+    pub(crate) fn new(formula: Formula) -> Result<BoundRule> {
+        let exact = CompiledGradient::new(&formula, &["s"], &Params::new())?;
+        Ok(BoundRule { formula, exact })
+    }
+}
+
 /// L4 = ReLU(−ρ) at time 0 and ∂L4/∂s for the signal s = (s_0, z̃_1[0], …, z̃_T[0]).
-fn logic_loss(rule: &Formula, s: Vec<f64>, grad_mode: LogicGradient) -> Result<(f64, Vec<f64>)> {
-    let trace = Trace::new([("s", s)])?;
+fn logic_loss(rule: &mut BoundRule, s: Vec<f64>, grad_mode: LogicGradient) -> Result<(f64, Vec<f64>)> {
+    let n = s.len();
     let (rho, g) = match grad_mode {
-        LogicGradient::Exact => slk_stl::robustness_gradient(rule, &trace, &Params::new(), 0, Ties::First),
-        LogicGradient::Smooth { temperature } => {
-            slk_stl::smooth_gradient(rule, &trace, &Params::new(), temperature, 0)
+        LogicGradient::Exact => {
+            let (rho, g) = rule.exact.gradient(&[&s], 0, Ties::First)?;
+            (rho, if rho < 0.0 { g[0].iter().map(|v| -v).collect() } else { Vec::new() })
         }
-    }?;
-    if rho < 0.0 { Ok((-rho, g[0].iter().map(|v| -v).collect())) } else { Ok((0.0, vec![0.0; trace.len()])) }
+        LogicGradient::Smooth { temperature } => {
+            let trace = Trace::new([("s", s)])?;
+            let (rho, g) = slk_stl::smooth_gradient(&rule.formula, &trace, &Params::new(), temperature, 0)?;
+            (rho, if rho < 0.0 { g[0].iter().map(|v| -v).collect() } else { Vec::new() })
+        }
+    };
+    if rho < 0.0 { Ok((-rho, g)) } else { Ok((0.0, vec![0.0; n])) }
 }
 
 /// Adds `w · L4` of one trajectory to the tape as `w · Σ_k (∂L4/∂s_k) z̃_k[0]` and returns
@@ -271,12 +292,12 @@ pub(crate) fn logic_term<T: Real>(
     t: &mut Tape<T>,
     nv: &NetVars,
     tr: &NormTraj,
-    rule: &Formula,
+    rule: &mut BoundRule,
     cfg: &LskConfig,
 ) -> Result<(Var, f64)> {
     // Only the samples the rule reads at time 0 go on the tape; the others of the signal are
     // placeholders the value and its gradient do not depend on.
-    let (samples, rows) = rule_rows(rule, tr);
+    let (samples, rows) = rule_rows(&rule.formula, tr);
     let (pred, s0) = predictions(t, nv, tr, rows.clone());
     let d = t.shape(pred).1;
     let p = t.value(pred);
@@ -341,7 +362,7 @@ pub(crate) struct LogicLoss<'a> {
     raw_train: &'a [Received],
     train: Vec<NormTraj>,
     val: Vec<NormTraj>,
-    rule: Option<(LatentRule, Formula)>,
+    rule: Option<(LatentRule, BoundRule)>,
     next: usize,
 }
 
@@ -374,7 +395,7 @@ impl<'a> LogicLoss<'a> {
             return Ok(false);
         }
         let r = mine(&model()?, self.raw_train, self.cfg)?;
-        let f = r.formula();
+        let f = BoundRule::new(r.formula())?;
         self.rule = Some((r, f));
         Ok(true)
     }
@@ -382,7 +403,7 @@ impl<'a> LogicLoss<'a> {
     /// Adds w · L4 of the next training trajectory to `total` (once mined); returns the new
     /// total and the added value.
     pub(crate) fn add(&mut self, t: &mut Tape<f32>, nv: &NetVars, total: Var) -> Result<(Var, f64)> {
-        let Some((_, f)) = &self.rule else { return Ok((total, 0.0)) };
+        let Some((_, f)) = &mut self.rule else { return Ok((total, 0.0)) };
         let tr = &self.train[self.next % self.train.len()];
         self.next += 1;
         let (surrogate, l4) = logic_term(t, nv, tr, f, self.cfg)?;
@@ -392,11 +413,11 @@ impl<'a> LogicLoss<'a> {
     /// w × the mean L4 over the validation trajectories (0 before mining); `load` puts the
     /// network on a fresh tape.
     pub(crate) fn validation(
-        &self,
+        &mut self,
         t: &mut Tape<f32>,
         mut load: impl FnMut(&mut Tape<f32>) -> NetVars,
     ) -> Result<f64> {
-        let Some((_, f)) = &self.rule else { return Ok(0.0) };
+        let Some((_, f)) = &mut self.rule else { return Ok(0.0) };
         let mut l4 = 0.0;
         for tr in &self.val {
             let nv = load(t);
@@ -535,6 +556,7 @@ mod tests {
         ] {
             let tr = normalise(&received, &norm);
             let rule = slk_stl::parse(text).unwrap();
+            let mut bound = BoundRule::new(rule.clone()).unwrap();
             for logic_gradient in [LogicGradient::Exact, LogicGradient::Smooth { temperature: 20.0 }] {
                 let cfg = LskConfig { logic_weight: 0.5, logic_gradient, ..Default::default() };
                 // The whole trajectory on the tape, as the term was built before it read the
@@ -545,7 +567,7 @@ mod tests {
                 let own: Vec<f64> =
                     core::iter::once(s0).chain(t.value(pred).chunks_exact(2).map(|r| r[0])).collect();
                 let (l4_all, g) =
-                    logic_loss(&rule, tr.src.iter().map(|&j| own[j]).collect(), logic_gradient).unwrap();
+                    logic_loss(&mut bound, tr.src.iter().map(|&j| own[j]).collect(), logic_gradient).unwrap();
                 let mut g_own = vec![0.0; tr.steps + 1];
                 tr.src.iter().zip(&g).for_each(|(&j, &g)| g_own[j] += g);
                 let gleaf = t.input_with(tr.steps, 2, |dst| {
@@ -560,7 +582,8 @@ mod tests {
 
                 let mut t = Tape::<f64>::new();
                 let nv = ids.load_with(&mut t, &store, Some(&lsk));
-                let (surrogate, l4) = logic_term(&mut t, &nv, &tr, &rule, &cfg).unwrap();
+                let (surrogate, l4) =
+                    logic_term(&mut t, &nv, &tr, &mut BoundRule::new(rule.clone()).unwrap(), &cfg).unwrap();
                 assert_eq!(l4.to_bits(), l4_all.to_bits(), "{text}: L4 {l4} vs {l4_all}");
                 assert!(l4 > 0.0, "{text}: the rule must be violated for this test");
                 t.backward(surrogate);
@@ -597,11 +620,12 @@ mod tests {
         let value = |store: &ParamStore| -> f64 {
             let mut t = Tape::<f64>::new();
             let nv = ids.load_with(&mut t, store, Some(&lsk));
-            logic_term(&mut t, &nv, &tr, &rule, &cfg).unwrap().1
+            logic_term(&mut t, &nv, &tr, &mut BoundRule::new(rule.clone()).unwrap(), &cfg).unwrap().1
         };
         let mut t = Tape::<f64>::new();
         let nv = ids.load_with(&mut t, &store, Some(&lsk));
-        let (surrogate, l4) = logic_term(&mut t, &nv, &tr, &rule, &cfg).unwrap();
+        let (surrogate, l4) =
+            logic_term(&mut t, &nv, &tr, &mut BoundRule::new(rule.clone()).unwrap(), &cfg).unwrap();
         assert!(l4 > 0.0, "the rule must be violated for this test: {l4}");
         t.backward(surrogate);
         let (qa, _) = nv.lsk.unwrap();
