@@ -53,8 +53,10 @@ pub struct CompiledGradient {
     prog: Program,
     names: Vec<String>,
     has_until: bool,
-    /// Per node: first sample and number of samples of its buffer.
+    /// Per node: first sample and number of the samples its parent reads (its gradient's).
     ranges: Vec<(usize, usize)>,
+    /// Per node: the sample its values start at (a predicate's hold every sample).
+    starts: Vec<usize>,
     vals: Vec<Vec<f64>>,
     adj: Vec<Vec<f64>>,
     grad: Vec<Vec<f64>>,
@@ -82,6 +84,7 @@ impl CompiledGradient {
             names: owned,
             has_until,
             ranges: vec![(0, 0); m],
+            starts: vec![0; m],
             vals: vec![Vec::new(); m],
             adj: vec![Vec::new(); m],
             grad: Vec::new(),
@@ -114,21 +117,21 @@ impl CompiledGradient {
         Ok((value, &self.grad))
     }
 
-    /// The samples each node's buffer holds: the root's at `at`, each child's those its parent
-    /// reads; a predicate every sample (so an overflow anywhere is the error it is offline),
-    /// and every node every sample under an `until`.
+    /// The samples each node is read at: the root's at `at`, each child's those its parent
+    /// reads, every sample under an `until`. A node's values start at its first such sample,
+    /// a predicate's at 0 (it is evaluated everywhere, so an overflow anywhere is the error it
+    /// is offline).
     fn bind_ranges(&mut self, n: usize, at: usize) {
         let root = self.prog.root();
         if self.has_until {
             self.ranges.fill((0, n));
+            self.starts.fill(0);
             return;
         }
         self.ranges[root] = (at, 1);
         for node in (0..=root).rev() {
             let (lo, len) = self.ranges[node];
-            if matches!(self.prog.ops[node], Op::Pred { .. }) {
-                self.ranges[node] = (0, n);
-            }
+            self.starts[node] = if matches!(self.prog.ops[node], Op::Pred { .. }) { 0 } else { lo };
             match self.prog.ops[node] {
                 Op::True | Op::False | Op::Pred { .. } | Op::Until(..) => {}
                 Op::Not(c) => self.ranges[c] = (lo, len),
@@ -152,7 +155,7 @@ impl CompiledGradient {
             let (lo, len) = self.ranges[node];
             let mut v = core::mem::take(&mut self.vals[node]);
             v.clear();
-            let child = |vals: &[Vec<f64>], c: usize, k: usize| vals[c][k - self.ranges[c].0];
+            let child = |vals: &[Vec<f64>], c: usize, k: usize| vals[c][k - self.starts[c]];
             match &self.prog.ops[node] {
                 Op::True => v.resize(len, f64::INFINITY),
                 Op::False => v.resize(len, f64::NEG_INFINITY),
@@ -174,7 +177,7 @@ impl CompiledGradient {
                     let first = lo.saturating_add(*a);
                     let last = (lo + len).saturating_sub(1).saturating_add(*b).min(n - 1);
                     if len > 0 && first <= last {
-                        let c0 = self.ranges[*c].0;
+                        let c0 = self.starts[*c];
                         v.extend_from_slice(&self.vals[*c][first - c0..=last - c0]);
                         sliding_blocks(&mut v, 0, b - a, is_min, &mut self.scratch);
                     }
@@ -199,19 +202,20 @@ impl CompiledGradient {
             g.clear();
             g.resize(n, 0.0);
         }
-        let at_root = at - self.ranges[root].0;
-        self.adj[root][at_root] = 1.0;
-        let (vals, ranges, adj, cands) = (&self.vals, &self.ranges, &mut self.adj, &mut self.cands);
-        // A child's buffer entry of sample k.
+        self.adj[root][at - self.ranges[root].0] = 1.0;
+        let (vals, ranges, starts) = (&self.vals, &self.ranges, &self.starts);
+        let (adj, cands) = (&mut self.adj, &mut self.cands);
+        // Node c's gradient entry and value of sample k.
         let idx = |c: usize, k: usize| k - ranges[c].0;
+        let val = |c: usize, k: usize| vals[c][k - starts[c]];
         for node in (0..=root).rev() {
             let lo = ranges[node].0;
             let ad = core::mem::take(&mut adj[node]);
             for (i, &g) in ad.iter().enumerate().filter(|(_, g)| **g != 0.0) {
-                if !vals[node][i].is_finite() {
+                let k = lo + i;
+                if !val(node, k).is_finite() {
                     continue;
                 }
-                let k = lo + i;
                 cands.clear();
                 match &self.prog.ops[node] {
                     Op::True | Op::False => {}
@@ -222,22 +226,19 @@ impl CompiledGradient {
                     }
                     Op::Not(c) => adj[*c][idx(*c, k)] -= g,
                     Op::And(x, y) | Op::Or(x, y) => {
-                        let (ix, iy) = (idx(*x, k), idx(*y, k));
-                        cands.extend([(*x, ix, 1.0, vals[*x][ix]), (*y, iy, 1.0, vals[*y][iy])]);
+                        cands.extend([(*x, idx(*x, k), 1.0, val(*x, k)), (*y, idx(*y, k), 1.0, val(*y, k))]);
                         distribute(adj, cands, matches!(self.prog.ops[node], Op::And(..)), g, ties);
                     }
                     Op::Implies(x, y) => {
-                        let (ix, iy) = (idx(*x, k), idx(*y, k));
-                        cands.extend([(*x, ix, -1.0, -vals[*x][ix]), (*y, iy, 1.0, vals[*y][iy])]);
+                        cands
+                            .extend([(*x, idx(*x, k), -1.0, -val(*x, k)), (*y, idx(*y, k), 1.0, val(*y, k))]);
                         distribute(adj, cands, false, g, ties);
                     }
                     Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
                         let first = k.saturating_add(*a).min(n);
                         let last = k.saturating_add(*b).min(n - 1);
                         cands.extend(
-                            (first..=last)
-                                .filter(|_| first < n)
-                                .map(|j| (*c, idx(*c, j), 1.0, vals[*c][idx(*c, j)])),
+                            (first..=last).filter(|_| first < n).map(|j| (*c, idx(*c, j), 1.0, val(*c, j))),
                         );
                         distribute(adj, cands, matches!(self.prog.ops[node], Op::Always(..)), g, ties);
                     }
@@ -271,7 +272,7 @@ impl CompiledGradient {
             }
             adj[node] = ad;
         }
-        vals[root][at_root]
+        val(root, at)
     }
 }
 
