@@ -272,18 +272,20 @@ impl BoundRule {
 /// L4 = ReLU(−ρ) at time 0 and ∂L4/∂s for the signal s = (s_0, z̃_1[0], …, z̃_T[0]).
 fn logic_loss(rule: &mut BoundRule, s: Vec<f64>, grad_mode: LogicGradient) -> Result<(f64, Vec<f64>)> {
     let n = s.len();
-    let (rho, g) = match grad_mode {
+    let relu = |rho: f64, g: &[f64]| {
+        if rho < 0.0 { (-rho, g.iter().map(|v| -v).collect()) } else { (0.0, vec![0.0; n]) }
+    };
+    match grad_mode {
         LogicGradient::Exact => {
             let (rho, g) = rule.exact.gradient(&[&s], 0, Ties::First)?;
-            (rho, if rho < 0.0 { g[0].iter().map(|v| -v).collect() } else { Vec::new() })
+            Ok(relu(rho, &g[0]))
         }
         LogicGradient::Smooth { temperature } => {
             let trace = Trace::new([("s", s)])?;
             let (rho, g) = slk_stl::smooth_gradient(&rule.formula, &trace, &Params::new(), temperature, 0)?;
-            (rho, if rho < 0.0 { g[0].iter().map(|v| -v).collect() } else { Vec::new() })
+            Ok(relu(rho, &g[0]))
         }
-    };
-    if rho < 0.0 { Ok((-rho, g)) } else { Ok((0.0, vec![0.0; n])) }
+    }
 }
 
 /// Adds `w · L4` of one trajectory to the tape as `w · Σ_k (∂L4/∂s_k) z̃_k[0]` and returns
@@ -547,14 +549,17 @@ mod tests {
         let full = Received::complete(&data.train[0]);
         let steps = full.inputs.len();
         // Every third state lost, and the first few: held samples cross the support's edges.
-        let delivered = (0..=steps).map(|k| k > 3 && k % 3 != 0).collect();
+        let lossy =
+            Received { delivered: (0..=steps).map(|k| k > 3 && k % 3 != 0).collect(), ..full.clone() };
         for (received, text) in [
-            (full.clone(), "always[151,251]((s >= 0.9) && (s <= 0.95))"),
-            (Received { delivered, ..full.clone() }, "always[151,251]((s >= 0.9) && (s <= 0.95))"),
-            (full.clone(), "eventually[2,6]((s >= 0.9) && (s <= 0.95))"),
-            (full, "always[0,100000](s <= -5)"),
+            (&full, "always[151,251]((s >= 0.9) && (s <= 0.95))"),
+            (&lossy, "always[151,251]((s >= 0.9) && (s <= 0.95))"),
+            (&full, "eventually[2,6]((s >= 0.9) && (s <= 0.95))"),
+            (&full, "always[0,100000](s <= -5)"),
+            // Sample 0 held from a later one: no row 0 on the tape.
+            (&lossy, "always[0,100000](s <= -5)"),
         ] {
-            let tr = normalise(&received, &norm);
+            let tr = normalise(received, &norm);
             let rule = slk_stl::parse(text).unwrap();
             let mut bound = BoundRule::new(rule.clone()).unwrap();
             for logic_gradient in [LogicGradient::Exact, LogicGradient::Smooth { temperature: 20.0 }] {
