@@ -44,6 +44,14 @@ fn distribute(adj: &mut [Vec<f64>], cands: &[(usize, usize, f64, f64)], want_min
     }
 }
 
+/// The first and last sample the windows `[k + a, k + b]` of `k` in `lo..lo + len` read in a
+/// trace of `n` samples (windows cut at its end), or `None` when they read none.
+fn window_span(lo: usize, len: usize, a: usize, b: usize, n: usize) -> Option<(usize, usize)> {
+    let first = lo.saturating_add(a);
+    let last = (lo + len).saturating_sub(1).saturating_add(b).min(n - 1);
+    (len > 0 && first <= last).then_some((first, last))
+}
+
 /// A formula bound once to named columns and parameters for [`robustness_gradient`]'s
 /// sub-gradient over many traces of those columns: its buffers are kept between calls, and
 /// above the predicates each node is evaluated only at the samples the value at the asked time
@@ -140,10 +148,10 @@ impl CompiledGradient {
                     self.ranges[y] = (lo, len);
                 }
                 Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
-                    let first = lo.saturating_add(a);
-                    let last = (lo + len).saturating_sub(1).saturating_add(b).min(n - 1);
-                    self.ranges[c] =
-                        if len == 0 || first > last { (first.min(n), 0) } else { (first, last - first + 1) };
+                    self.ranges[c] = match window_span(lo, len, a, b, n) {
+                        Some((first, last)) => (first, last - first + 1),
+                        None => (lo.saturating_add(a).min(n), 0),
+                    };
                 }
             }
         }
@@ -174,9 +182,7 @@ impl CompiledGradient {
                     let is_min = matches!(self.prog.ops[node], Op::Always(..));
                     // The samples the windows of lo..lo+len read, then each window's extreme
                     // from its first sample on; windows past the end are empty.
-                    let first = lo.saturating_add(*a);
-                    let last = (lo + len).saturating_sub(1).saturating_add(*b).min(n - 1);
-                    if len > 0 && first <= last {
+                    if let Some((first, last)) = window_span(lo, len, *a, *b, n) {
                         let c0 = self.starts[*c];
                         v.extend_from_slice(&self.vals[*c][first - c0..=last - c0]);
                         sliding_blocks(&mut v, 0, b - a, is_min, &mut self.scratch);
@@ -235,11 +241,9 @@ impl CompiledGradient {
                         distribute(adj, cands, false, g, ties);
                     }
                     Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
-                        let first = k.saturating_add(*a).min(n);
-                        let last = k.saturating_add(*b).min(n - 1);
-                        cands.extend(
-                            (first..=last).filter(|_| first < n).map(|j| (*c, idx(*c, j), 1.0, val(*c, j))),
-                        );
+                        if let Some((first, last)) = window_span(k, 1, *a, *b, n) {
+                            cands.extend((first..=last).map(|j| (*c, idx(*c, j), 1.0, val(*c, j))));
+                        }
                         distribute(adj, cands, matches!(self.prog.ops[node], Op::Always(..)), g, ties);
                     }
                     // Under an `until` every buffer holds every sample: indices are samples.
