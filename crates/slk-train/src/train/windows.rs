@@ -122,3 +122,60 @@ impl Windows {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::StateScale;
+
+    fn trajectories() -> Vec<Trajectory> {
+        (0..3)
+            .map(|i| {
+                let steps = 7 + 3 * i;
+                let states = (0..=steps)
+                    .map(|k| core::array::from_fn(|j| (100 * i + 10 * k + j) as f64 * 0.37 - 4.0))
+                    .collect();
+                let inputs = (0..steps).map(|k| (50 * i + k) as f64 * 0.11 - 1.0).collect();
+                Trajectory { states, inputs }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn batch_rows_are_the_windows_normalised_samples() {
+        let trajs = trajectories();
+        let norm = Normaliser::fit(&trajs, StateScale::PerState).unwrap();
+        for h in [1, 3] {
+            let w = Windows::new(&trajs, &norm, h);
+            let all: Vec<(usize, usize)> = trajs
+                .iter()
+                .enumerate()
+                .flat_map(|(i, t)| (0..=t.inputs.len() - h).map(move |k| (i, k)))
+                .collect();
+            assert_eq!(w.len(), all.len());
+            // Out of order, with a repeat, and twice on one tape (the second batch's leaves follow).
+            let idx = [5, 0, all.len() - 1, 9, 5, 2];
+            let mut tape = Tape::<f32>::new();
+            let (mut xs, mut us) = (Vec::new(), Vec::new());
+            w.batch(&mut tape, &idx[..2], &mut xs, &mut us);
+            w.batch(&mut tape, &idx, &mut xs, &mut us);
+            assert_eq!((xs.len(), us.len()), (h + 1, h));
+            for (r, &i) in idx.iter().enumerate() {
+                let (ti, k) = all[i];
+                for (t, &v) in xs.iter().enumerate() {
+                    assert_eq!(tape.shape(v), (idx.len(), P));
+                    assert!(!tape.needs_grad(v));
+                    let want: Vec<f32> = (0..P)
+                        .map(|j| ((trajs[ti].states[k + t][j] - norm.x_mean[j]) / norm.x_std[j]) as f32)
+                        .collect();
+                    assert_eq!(&tape.value(v)[r * P..(r + 1) * P], &want[..], "x row {r} step {t}");
+                }
+                for (t, &v) in us.iter().enumerate() {
+                    assert_eq!(tape.shape(v), (idx.len(), Q));
+                    let want = (trajs[ti].inputs[k + t] / norm.u_scale[0]) as f32;
+                    assert_eq!(tape.value(v)[r], want, "u row {r} step {t}");
+                }
+            }
+        }
+    }
+}
