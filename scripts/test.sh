@@ -3,6 +3,8 @@
 # Run from anywhere; installs nothing beyond the Rust components it checks for.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Each step's heading carries the UTC time it starts, so a log tells where the minutes go.
+step() { echo "== $* ($(date -u +%H:%M:%S))"; }
 
 have_component() { rustup component list --installed 2>/dev/null | grep -q "^$1"; }
 for c in rustfmt clippy; do
@@ -11,13 +13,13 @@ for c in rustfmt clippy; do
   fi
 done
 
-echo "== cargo fmt --check"
+step "cargo fmt --check"
 cargo fmt --all -- --check
-echo "== cargo clippy --all-targets -D warnings"
+step "cargo clippy --all-targets -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
-echo "== cargo doc (warnings are errors)"
+step "cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked --quiet
-echo "== slk-core as no_std (host, then a Cortex-M4F target when rustup can add it)"
+step "slk-core as no_std (host, then a Cortex-M4F target when rustup can add it)"
 cargo clippy -p slk-core --no-default-features --locked -- -D warnings
 cargo build -p slk-core --no-default-features --locked
 if timeout 120 rustup target add thumbv7em-none-eabihf >/dev/null 2>&1; then
@@ -25,15 +27,18 @@ if timeout 120 rustup target add thumbv7em-none-eabihf >/dev/null 2>&1; then
 else
   echo "skip: rustup could not add thumbv7em-none-eabihf here; no embedded build"
 fi
-echo "== cargo test (the firmware test runs under qemu-system-arm when it is installed)"
+step "cargo test (the firmware test runs under qemu-system-arm when it is installed)"
 cargo test --workspace --locked
-echo "== Python package: wheel into a fresh virtual environment, pytest, mypy, stubtest"
+step "Python package: wheel into a fresh virtual environment, pytest, mypy, stubtest"
 venv="target/py-venv"
 rm -rf "$venv"
 python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "./crates/slk-py[test,ray]"
+step "pytest"
 # The Ray and Gymnasium tests must run here, not skip.
 SLK_REQUIRE_OPTIONAL=1 "$venv/bin/python" -m pytest -q crates/slk-py/tests
+step "mypy --strict, stubtest"
 "$venv/bin/python" -m mypy --strict crates/slk-py/python/slk
 "$venv/bin/python" -m mypy --strict crates/slk-py/tests/typed_usage.py
 "$venv/bin/python" -m mypy.stubtest slk._slk
+step "done"
