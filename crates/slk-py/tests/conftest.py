@@ -14,8 +14,9 @@ MODEL = ROOT / "crates" / "slk-core" / "models" / "sensor_d2.slk"
 def rust_reference(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """Values the Rust crates compute (the `parity` example of slk-train)."""
     out = tmp_path_factory.mktemp("parity") / "parity.json"
+    # The test profile: after `cargo test` (scripts/test.sh) the example is already built.
     subprocess.run(
-        ["cargo", "run", "--quiet", "-p", "slk-train", "--example", "parity", "--", str(out)],
+        ["cargo", "run", "--quiet", "--profile", "test", "-p", "slk-train", "--example", "parity", "--", str(out)],
         cwd=ROOT,
         check=True,
     )

@@ -34,8 +34,9 @@ def differing(a: Path, b: Path) -> list:
 @pytest.fixture(scope="module")
 def binary_quick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bin") / "run"
+    # The test profile: after `cargo test` (scripts/test.sh) the binary is already built.
     subprocess.run(
-        ["cargo", "run", "--quiet", "-p", "slk-train", "--bin", "slk-train", "--",
+        ["cargo", "run", "--quiet", "--profile", "test", "-p", "slk-train", "--bin", "slk-train", "--",
          "--quick", "--out", str(out), "--quiet"],
         cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
     )
