@@ -35,6 +35,12 @@ rm -rf "$venv"
 python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "./crates/slk-py[test,ray]"
 step "pytest"
+# The binaries pytest compares with (the Rust reference values, a `--quick` run) are the ones
+# `cargo test` built above; without these, pytest's `cargo run` would build them once more
+# with other features.
+if [ -x target/debug/slk-train ] && [ -x target/debug/examples/parity ]; then
+  export SLK_TRAIN_BIN="$PWD/target/debug/slk-train" SLK_PARITY_BIN="$PWD/target/debug/examples/parity"
+fi
 # The Ray and Gymnasium tests must run here, not skip.
 SLK_REQUIRE_OPTIONAL=1 "$venv/bin/python" -m pytest -q crates/slk-py/tests
 step "mypy --strict, stubtest"

@@ -10,7 +10,7 @@ import pytest
 
 import slk
 import slk.experiment as ex
-from conftest import ROOT
+from conftest import ROOT, rust_binary
 
 # CI installs the `ray` extra and sets SLK_REQUIRE_OPTIONAL=1, so there this cannot skip.
 if os.environ.get("SLK_REQUIRE_OPTIONAL") == "1":
@@ -34,10 +34,9 @@ def differing(a: Path, b: Path) -> list:
 @pytest.fixture(scope="module")
 def binary_quick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bin") / "run"
-    # The test profile: after `cargo test` (scripts/test.sh) the binary is already built.
     subprocess.run(
-        ["cargo", "run", "--quiet", "--profile", "test", "-p", "slk-train", "--bin", "slk-train", "--",
-         "--quick", "--out", str(out), "--quiet"],
+        rust_binary("SLK_TRAIN_BIN", ["-p", "slk-train", "--bin", "slk-train"])
+        + ["--quick", "--out", str(out), "--quiet"],
         cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
     )
     return out
