@@ -38,8 +38,10 @@ step "pytest"
 # The binaries pytest compares with (the Rust reference values, a `--quick` run) are the ones
 # `cargo test` built above; without these, pytest's `cargo run` would build them once more
 # with other features.
-if [ -x target/debug/slk-train ] && [ -x target/debug/examples/parity ]; then
-  export SLK_TRAIN_BIN="$PWD/target/debug/slk-train" SLK_PARITY_BIN="$PWD/target/debug/examples/parity"
+built="$(cargo metadata --no-deps --format-version 1 --locked \
+  | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')/debug"
+if [ -x "$built/slk-train" ] && [ -x "$built/examples/parity" ]; then
+  export SLK_TRAIN_BIN="$built/slk-train" SLK_PARITY_BIN="$built/examples/parity"
 fi
 # The Ray and Gymnasium tests must run here, not skip.
 SLK_REQUIRE_OPTIONAL=1 "$venv/bin/python" -m pytest -q crates/slk-py/tests
