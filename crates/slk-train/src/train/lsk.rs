@@ -543,8 +543,7 @@ mod tests {
         .unwrap();
         let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
         let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
-        let (store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(9));
-        let mut store = store;
+        let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(9));
         let lsk = LskIds::add_identity(&mut store, 2);
         let full = Received::complete(&data.train[0]);
         let steps = full.inputs.len();
