@@ -214,7 +214,8 @@ pub(crate) fn epoch(
     epoch: usize,
 ) -> Result<f64> {
     let mut sum = 0.0;
-    for chunk in order.chunks(cfg.batch_size) {
+    let mut chunks = order.chunks(cfg.batch_size).peekable();
+    while let Some(chunk) = chunks.next() {
         let nv = net.load(&mut s.tape, store);
         windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
         let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
@@ -229,6 +230,9 @@ pub(crate) fn epoch(
         }
         sum += loss * chunk.len() as f64;
         s.tape.backward(total);
+        if let Some(next) = chunks.peek() {
+            windows.prefetch(next);
+        }
         store.zero_grad();
         net.ids.accumulate_with(&s.tape, &nv, store, net.lsk);
         adam.step(store);

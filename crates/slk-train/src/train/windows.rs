@@ -42,15 +42,15 @@ impl Normaliser {
     }
 }
 
-/// Every window (trajectory, start k) with k + H within the trajectory, over normalised data.
+/// Every window (trajectory, start k) with k + H within the trajectory, over normalised data:
+/// one record per window holding its H + 1 states and H inputs, so a shuffled batch reads one
+/// place per window and the next batch's windows can be fetched ahead ([`Windows::prefetch`]).
 #[derive(Debug, Clone)]
 pub struct Windows {
     horizon: usize,
-    states: Vec<f32>,
-    inputs: Vec<f32>,
-    state_off: Vec<usize>,
-    input_off: Vec<usize>,
-    starts: Vec<(u32, u32)>,
+    /// Floats per record: (H + 1)·p states, then H·q inputs.
+    width: usize,
+    records: Vec<f32>,
 }
 
 const P: usize = 4;
@@ -59,40 +59,58 @@ const Q: usize = 1;
 impl Windows {
     /// The windows of horizon `horizon` over `trajs`, normalised by `norm`.
     pub fn new(trajs: &[Trajectory], norm: &Normaliser, horizon: usize) -> Windows {
-        let mut w = Windows {
-            horizon,
-            states: Vec::new(),
-            inputs: Vec::new(),
-            state_off: Vec::new(),
-            input_off: Vec::new(),
-            starts: Vec::new(),
-        };
-        for (ti, t) in trajs.iter().enumerate() {
-            w.state_off.push(w.states.len());
-            w.input_off.push(w.inputs.len());
+        let width = (horizon + 1) * P + horizon * Q;
+        let mut records = Vec::new();
+        let (mut states, mut inputs) = (Vec::new(), Vec::new());
+        for t in trajs {
+            states.clear();
             for x in &t.states {
-                for i in 0..P {
-                    w.states.push(((x[i] - norm.x_mean[i]) / norm.x_std[i]) as f32);
-                }
+                states.extend((0..P).map(|i| ((x[i] - norm.x_mean[i]) / norm.x_std[i]) as f32));
             }
-            for u in &t.inputs {
-                w.inputs.push((u / norm.u_scale[0]) as f32);
-            }
+            inputs.clear();
+            inputs.extend(t.inputs.iter().map(|u| (u / norm.u_scale[0]) as f32));
             for k in 0..t.inputs.len().saturating_sub(horizon - 1) {
-                w.starts.push((ti as u32, k as u32));
+                records.extend_from_slice(&states[k * P..(k + horizon + 1) * P]);
+                records.extend_from_slice(&inputs[k * Q..(k + horizon) * Q]);
             }
         }
-        w
+        Windows { horizon, width, records }
     }
 
     /// Number of windows.
     pub fn len(&self) -> usize {
-        self.starts.len()
+        self.records.len() / self.width
     }
 
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
-        self.starts.is_empty()
+        self.records.is_empty()
+    }
+
+    fn record(&self, w: usize) -> &[f32] {
+        &self.records[w * self.width..][..self.width]
+    }
+
+    /// Asks the core to bring the windows `idx` into cache: the next batch's, issued before
+    /// this batch's optimiser step, so the batch's gather does not wait on memory the tape's
+    /// traffic has evicted them to. A hint only: nothing is read or changed.
+    pub fn prefetch(&self, idx: &[usize]) {
+        #[cfg(target_arch = "x86_64")]
+        for &w in idx {
+            let rec = self.record(w);
+            // A record may straddle two cache lines: its first and last float name both.
+            for at in [&rec[0], &rec[rec.len() - 1]] {
+                // SAFETY: `at` is a reference into `records`; a prefetch reads nothing
+                // architecturally and cannot fault.
+                unsafe {
+                    core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(
+                        core::ptr::from_ref(at).cast(),
+                    );
+                }
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = idx;
     }
 
     /// Puts the batch `idx` on the tape: `xs[t]` (B × p) for t = 0..=H, `us[t]` (B × q) for
@@ -104,19 +122,18 @@ impl Windows {
         for t in 0..=self.horizon {
             xs.push(tape.input_with(b, P, |dst| {
                 for (row, &w) in dst.chunks_exact_mut(P).zip(idx) {
-                    let (ti, k) = self.starts[w];
-                    let at = self.state_off[ti as usize] + (k as usize + t) * P;
-                    for (d, s) in row.iter_mut().zip(&self.states[at..at + P]) {
+                    let src: &[f32; P] = self.record(w)[t * P..][..P].try_into().expect("P floats");
+                    for (d, s) in row.iter_mut().zip(src) {
                         *d = T::from_f64(f64::from(*s));
                     }
                 }
             }));
         }
+        let inputs = (self.horizon + 1) * P;
         for t in 0..self.horizon {
             us.push(tape.input_with(b, Q, |dst| {
                 for (d, &w) in dst.iter_mut().zip(idx) {
-                    let (ti, k) = self.starts[w];
-                    *d = T::from_f64(f64::from(self.inputs[self.input_off[ti as usize] + k as usize + t]));
+                    *d = T::from_f64(f64::from(self.record(w)[inputs + t * Q]));
                 }
             }));
         }
