@@ -122,10 +122,7 @@ impl Windows {
         for t in 0..=self.horizon {
             xs.push(tape.input_with(b, P, |dst| {
                 for (row, &w) in dst.chunks_exact_mut(P).zip(idx) {
-                    let src: &[f32; P] = self.record(w)[t * P..][..P].try_into().expect("P floats");
-                    for (d, s) in row.iter_mut().zip(src) {
-                        *d = T::from_f64(f64::from(*s));
-                    }
+                    put(row, &self.record(w)[t * P..][..P]);
                 }
             }));
         }
@@ -137,6 +134,14 @@ impl Windows {
                 }
             }));
         }
+    }
+}
+
+/// `dst = src` in `T`: one copy when `T` is f32 (a row in one store, not one per float).
+fn put<T: Real>(dst: &mut [T], src: &[f32]) {
+    match T::as_f32_mut(dst) {
+        Some(d) => d.copy_from_slice(src),
+        None => dst.iter_mut().zip(src).for_each(|(d, s)| *d = T::from_f64(f64::from(*s))),
     }
 }
 
