@@ -1,8 +1,10 @@
-//! slk-train: one phase-1 training epoch of 25,100 transitions (100 trajectories), batch 256;
+//! slk-train: one phase-1 training epoch of 25,100 transitions (100 trajectories), batch 256,
+//! in order and (d = 4) in a shuffled order as a fit visits them;
 //! an individual model's fit of six epochs, five of them with the logic loss on.
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
+use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 use slk_train::model::{NetDims, NetIds, Normaliser, StateScale};
@@ -38,6 +40,29 @@ pub fn bench(c: &mut Criterion) {
             })
         });
     }
+    // As a fit visits them: one shuffled order (the shuffle itself not timed).
+    let mut order: Vec<usize> = (0..windows.len()).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(1));
+    let d = 4;
+    let cfg = DskConfig { latent_dim: d, ..Default::default() };
+    let (mut store, ids) = NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
+    let mut adam = Adam::new(cfg.adam);
+    let mut scratch = EpochScratch::default();
+    g.bench_function(BenchmarkId::new("epoch_25k_shuffled", d), |b| {
+        b.iter(|| {
+            slk_train::train::train_epoch_in(
+                &cfg,
+                &windows,
+                &order,
+                &mut store,
+                &ids,
+                &mut adam,
+                &norm,
+                &mut scratch,
+            )
+            .unwrap()
+        })
+    });
     // The rule mined after the first epoch, so five of the six epochs carry the logic term;
     // no refit or polish, so the fit is its epochs.
     let cfg = DskConfig {

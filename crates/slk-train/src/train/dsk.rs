@@ -289,12 +289,31 @@ pub fn train_epoch(
     norm: &Normaliser,
     scratch: &mut EpochScratch,
 ) -> Result<f64> {
-    let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
-    let net = Net { ids, lsk: None, dims, norm, goal: None };
     let order = scratch.take_in_order(windows.len());
-    let loss = epoch(scratch, &net, store, adam, windows, &order, &cfg.fit_settings(), &mut None, 0);
+    let loss = train_epoch_in(cfg, windows, &order, store, ids, adam, norm, scratch);
     scratch.put_in_order(order);
     loss
+}
+
+/// [`train_epoch`] visiting the windows in `order` (a fit's epoch visits them shuffled);
+/// an index past the windows is an error.
+#[allow(clippy::too_many_arguments)] // train_epoch's pieces plus the order
+pub fn train_epoch_in(
+    cfg: &DskConfig,
+    windows: &Windows,
+    order: &[usize],
+    store: &mut ParamStore,
+    ids: &NetIds,
+    adam: &mut Adam,
+    norm: &Normaliser,
+    scratch: &mut EpochScratch,
+) -> Result<f64> {
+    if let Some(&bad) = order.iter().find(|&&w| w >= windows.len()) {
+        return Err(Error::Data(format!("window {bad} in the order, of {} windows", windows.len())));
+    }
+    let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
+    let net = Net { ids, lsk: None, dims, norm, goal: None };
+    epoch(scratch, &net, store, adam, windows, order, &cfg.fit_settings(), &mut None, 0)
 }
 
 /// Baseline 2 of docs/method.md: one model on the pooled data of several systems (train, validation
@@ -319,4 +338,70 @@ pub fn train_shared(cfg: &DskConfig, datasets: &[Dataset]) -> Result<DskOutcome>
         test: pool(|d| &d.test),
     };
     train_dsk(cfg, &pooled)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::seq::SliceRandom;
+    use rand_chacha::ChaCha8Rng;
+    use slk_sim::{DatasetConfig, Scenario};
+
+    fn setup() -> (DskConfig, Windows, Normaliser, ParamStore, NetIds) {
+        let data = Dataset::generate(
+            &Scenario::paper(3).unwrap(),
+            &DatasetConfig { trajectories: 4, ..Default::default() },
+            2,
+        )
+        .unwrap();
+        let norm = Normaliser::fit(&data.train, StateScale::PerState).unwrap();
+        let windows = Windows::new(&data.train, &norm, 1);
+        let cfg = DskConfig { latent_dim: 2, hidden: 8, batch_size: 64, ..Default::default() };
+        let (store, ids) =
+            NetIds::init(NetDims { p: 4, q: 1, d: 2, h1: 8 }, &mut ChaCha8Rng::seed_from_u64(5));
+        (cfg, windows, norm, store, ids)
+    }
+
+    #[test]
+    fn an_epoch_in_order_is_train_epoch_and_a_shuffled_one_differs() {
+        let (cfg, windows, norm, store0, ids) = setup();
+        let run = |order: Option<&[usize]>| {
+            let (mut store, mut adam, mut scratch) =
+                (store0.clone(), Adam::new(cfg.adam), EpochScratch::default());
+            let loss = match order {
+                None => train_epoch(&cfg, &windows, &mut store, &ids, &mut adam, &norm, &mut scratch),
+                Some(o) => {
+                    train_epoch_in(&cfg, &windows, o, &mut store, &ids, &mut adam, &norm, &mut scratch)
+                }
+            }
+            .unwrap();
+            (loss, store.snapshot())
+        };
+        let in_order: Vec<usize> = (0..windows.len()).collect();
+        let mut shuffled = in_order.clone();
+        shuffled.shuffle(&mut ChaCha8Rng::seed_from_u64(8));
+        let (plain, by_order, other) = (run(None), run(Some(&in_order)), run(Some(&shuffled)));
+        assert_eq!(plain.0.to_bits(), by_order.0.to_bits());
+        assert!(plain.1 == by_order.1, "the same order gives the same weights");
+        assert!(plain.1 != other.1, "another order updates the weights differently");
+    }
+
+    #[test]
+    fn an_order_naming_a_window_past_the_end_is_an_error() {
+        let (cfg, windows, norm, mut store, ids) = setup();
+        let order = [0, windows.len()];
+        let err = train_epoch_in(
+            &cfg,
+            &windows,
+            &order,
+            &mut store,
+            &ids,
+            &mut Adam::new(cfg.adam),
+            &norm,
+            &mut EpochScratch::default(),
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains(&format!("window {}", windows.len())), "{err}");
+    }
 }
