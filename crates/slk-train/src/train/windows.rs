@@ -180,6 +180,8 @@ mod tests {
             let mut tape = Tape::<f32>::new();
             let (mut xs, mut us) = (Vec::new(), Vec::new());
             w.batch(&mut tape, &idx[..2], &mut xs, &mut us);
+            // A hint only: the batch after it reads what it would have read.
+            w.prefetch(&idx);
             w.batch(&mut tape, &idx, &mut xs, &mut us);
             assert_eq!((xs.len(), us.len()), (h + 1, h));
             for (r, &i) in idx.iter().enumerate() {
