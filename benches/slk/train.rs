@@ -19,17 +19,23 @@ pub fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("train");
     g.sample_size(10);
     g.throughput(Throughput::Elements(windows.len() as u64));
-    for d in [2usize, 4] {
+    // In order, and (d = 4) as a fit visits them: one shuffled order (the shuffle not timed).
+    let mut shuffled: Vec<usize> = (0..windows.len()).collect();
+    shuffled.shuffle(&mut ChaCha8Rng::seed_from_u64(1));
+    for (name, d, order) in
+        [("epoch_25k", 2usize, None), ("epoch_25k", 4, None), ("epoch_25k_shuffled", 4, Some(&shuffled[..]))]
+    {
         let cfg = DskConfig { latent_dim: d, ..Default::default() };
         let (mut store, ids) =
             NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
         let mut adam = Adam::new(cfg.adam);
         let mut scratch = EpochScratch::default();
-        g.bench_function(BenchmarkId::new("epoch_25k", d), |b| {
+        g.bench_function(BenchmarkId::new(name, d), |b| {
             b.iter(|| {
                 slk_train::train::train_epoch(
                     &cfg,
                     &windows,
+                    order,
                     &mut store,
                     &ids,
                     &mut adam,
@@ -40,29 +46,6 @@ pub fn bench(c: &mut Criterion) {
             })
         });
     }
-    // As a fit visits them: one shuffled order (the shuffle itself not timed).
-    let mut order: Vec<usize> = (0..windows.len()).collect();
-    order.shuffle(&mut ChaCha8Rng::seed_from_u64(1));
-    let d = 4;
-    let cfg = DskConfig { latent_dim: d, ..Default::default() };
-    let (mut store, ids) = NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
-    let mut adam = Adam::new(cfg.adam);
-    let mut scratch = EpochScratch::default();
-    g.bench_function(BenchmarkId::new("epoch_25k_shuffled", d), |b| {
-        b.iter(|| {
-            slk_train::train::train_epoch_in(
-                &cfg,
-                &windows,
-                &order,
-                &mut store,
-                &ids,
-                &mut adam,
-                &norm,
-                &mut scratch,
-            )
-            .unwrap()
-        })
-    });
     // The rule mined after the first epoch, so five of the six epochs carry the logic term;
     // no refit or polish, so the fit is its epochs.
     let cfg = DskConfig {

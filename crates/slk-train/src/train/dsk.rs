@@ -278,42 +278,33 @@ fn train(
     Ok((DskOutcome { model, store, ids, dims, norm, history, best_epoch }, rule))
 }
 
-/// One phase-1 pass over `windows` in order with updates (the fit's epoch, for benchmarks):
-/// returns the mean loss.
+/// One phase-1 pass over `windows` with updates (the fit's epoch, for benchmarks), visiting
+/// them in `order` (a fit's epoch visits them shuffled) or, given `None`, in order; returns the
+/// mean loss. An index past the windows is an error.
+#[allow(clippy::too_many_arguments)] // the pieces of a fit's epoch; bundling them would hide which a caller keeps
 pub fn train_epoch(
     cfg: &DskConfig,
     windows: &Windows,
+    order: Option<&[usize]>,
     store: &mut ParamStore,
     ids: &NetIds,
     adam: &mut Adam,
     norm: &Normaliser,
     scratch: &mut EpochScratch,
 ) -> Result<f64> {
-    let order = scratch.take_in_order(windows.len());
-    let loss = train_epoch_in(cfg, windows, &order, store, ids, adam, norm, scratch);
-    scratch.put_in_order(order);
-    loss
-}
-
-/// [`train_epoch`] visiting the windows in `order` (a fit's epoch visits them shuffled);
-/// an index past the windows is an error.
-#[allow(clippy::too_many_arguments)] // train_epoch's pieces plus the order
-pub fn train_epoch_in(
-    cfg: &DskConfig,
-    windows: &Windows,
-    order: &[usize],
-    store: &mut ParamStore,
-    ids: &NetIds,
-    adam: &mut Adam,
-    norm: &Normaliser,
-    scratch: &mut EpochScratch,
-) -> Result<f64> {
+    let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
+    let net = Net { ids, lsk: None, dims, norm, goal: None };
+    let settings = cfg.fit_settings();
+    let Some(order) = order else {
+        let order = scratch.take_in_order(windows.len());
+        let loss = epoch(scratch, &net, store, adam, windows, &order, &settings, &mut None, 0);
+        scratch.put_in_order(order);
+        return loss;
+    };
     if let Some(&bad) = order.iter().find(|&&w| w >= windows.len()) {
         return Err(Error::Data(format!("window {bad} in the order, of {} windows", windows.len())));
     }
-    let dims = NetDims { p: 4, q: 1, d: cfg.latent_dim, h1: cfg.hidden };
-    let net = Net { ids, lsk: None, dims, norm, goal: None };
-    epoch(scratch, &net, store, adam, windows, order, &cfg.fit_settings(), &mut None, 0)
+    epoch(scratch, &net, store, adam, windows, order, &settings, &mut None, 0)
 }
 
 /// Baseline 2 of docs/method.md: one model on the pooled data of several systems (train, validation
@@ -364,18 +355,13 @@ mod tests {
     }
 
     #[test]
-    fn an_epoch_in_order_is_train_epoch_and_a_shuffled_one_differs() {
+    fn an_epoch_given_the_order_0_to_n_is_the_in_order_epoch_and_a_shuffled_one_differs() {
         let (cfg, windows, norm, store0, ids) = setup();
         let run = |order: Option<&[usize]>| {
             let (mut store, mut adam, mut scratch) =
                 (store0.clone(), Adam::new(cfg.adam), EpochScratch::default());
-            let loss = match order {
-                None => train_epoch(&cfg, &windows, &mut store, &ids, &mut adam, &norm, &mut scratch),
-                Some(o) => {
-                    train_epoch_in(&cfg, &windows, o, &mut store, &ids, &mut adam, &norm, &mut scratch)
-                }
-            }
-            .unwrap();
+            let loss =
+                train_epoch(&cfg, &windows, order, &mut store, &ids, &mut adam, &norm, &mut scratch).unwrap();
             (loss, store.snapshot())
         };
         let in_order: Vec<usize> = (0..windows.len()).collect();
@@ -391,10 +377,10 @@ mod tests {
     fn an_order_naming_a_window_past_the_end_is_an_error() {
         let (cfg, windows, norm, mut store, ids) = setup();
         let order = [0, windows.len()];
-        let err = train_epoch_in(
+        let err = train_epoch(
             &cfg,
             &windows,
-            &order,
+            Some(&order),
             &mut store,
             &ids,
             &mut Adam::new(cfg.adam),

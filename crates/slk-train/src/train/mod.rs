@@ -10,7 +10,7 @@ mod refit;
 mod windows;
 
 pub use dsk::{
-    DskConfig, DskOutcome, train_dsk, train_dsk_restart, train_epoch, train_epoch_in, train_individual,
+    DskConfig, DskOutcome, train_dsk, train_dsk_restart, train_epoch, train_individual,
     train_individual_linked, train_shared,
 };
 pub use fit::{EpochLog, EpochScratch};
