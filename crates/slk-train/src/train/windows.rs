@@ -45,6 +45,8 @@ impl Normaliser {
 /// Every window (trajectory, start k) with k + H within the trajectory, over normalised data:
 /// one record per window holding its H + 1 states and H inputs, so a shuffled batch reads one
 /// place per window and the next batch's windows can be fetched ahead ([`Windows::prefetch`]).
+/// The samples are thus held H + 1 times: 36 bytes a window at H = 1, 1 KB at the largest
+/// horizon (50), i.e. 25 MB for 100 trajectories of 251 steps.
 #[derive(Debug, Clone)]
 pub struct Windows {
     horizon: usize,
