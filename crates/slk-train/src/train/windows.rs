@@ -46,7 +46,7 @@ impl Normaliser {
 /// one record per window holding its H + 1 states and H inputs, so a shuffled batch reads one
 /// place per window and the next batch's windows can be fetched ahead ([`Windows::prefetch`]).
 /// The samples are thus held H + 1 times: 36 bytes a window at H = 1, 1 KB at the largest
-/// horizon (50), i.e. 25 MB for 100 trajectories of 251 steps.
+/// horizon (50), about 20 MB for 100 trajectories of 251 steps.
 #[derive(Debug, Clone)]
 pub struct Windows {
     horizon: usize,
