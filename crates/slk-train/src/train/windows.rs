@@ -93,9 +93,9 @@ impl Windows {
         &self.records[w * self.width..][..self.width]
     }
 
-    /// Asks the core to bring the windows `idx` into cache: the next batch's, issued before
-    /// this batch's optimiser step, so the batch's gather does not wait on memory the tape's
-    /// traffic has evicted them to. A hint only: nothing is read or changed.
+    /// Asks the core to bring the windows `idx` into cache (the epoch names the next batch's
+    /// before this batch's optimiser step, so their gather does not wait for the records the
+    /// tape's traffic pushed out of cache). A hint only: nothing is read or changed.
     pub fn prefetch(&self, idx: &[usize]) {
         #[cfg(target_arch = "x86_64")]
         for &w in idx {
