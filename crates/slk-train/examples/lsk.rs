@@ -8,7 +8,7 @@
 //! `cargo run --release -p slk-train --example lsk [-- --seed 0 --d 2 --preset paper
 //! --logic 0 --reference-norm --no-refit --polish N --out DIR]`
 //!
-//! `--preset paper` trains with the paper's preset (default the converged one); `--logic W`
+//! `--preset paper` (or `plateau`) trains with that preset (default the converged one); `--logic W`
 //! sets the phase-2 logic weight (default 0.1; the PyTorch side-by-side uses 0, as its script
 //! has no logic loss), and the individual baseline carries the same weight; `--reference-norm`
 //! keeps the reference's normalisation in phase 2 (default: refitted per system);
@@ -47,6 +47,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 preset = match value()?.as_str() {
                     "paper" => Preset::Paper,
                     "converged" => Preset::Converged,
+                    "plateau" => Preset::Plateau,
                     other => return Err(format!("unknown preset `{other}`").into()),
                 }
             }

@@ -20,10 +20,13 @@ pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
-    /// Train every phase until the validation loss plateaus (default): learning rate halved
-    /// on plateaus, epoch cap 400 (phase 2: 1000), patience 20.
+    /// Train every phase to convergence (default): Adam at 6e-3 annealed along a cosine to
+    /// 1e-5 over 150 epochs (phase 2: 300), stopped earlier after 20 flat epochs.
     #[default]
     Converged,
+    /// The default of sessions 13 to 19: Adam at 2e-3 halved on plateaus, until 20 flat
+    /// epochs or the cap of 400 (phase 2: 1000); about 1.5 times the training time of `converged`.
+    Plateau,
     /// The paper's literal training: 50 epochs, patience 10, constant learning rate.
     Paper,
 }
@@ -33,6 +36,7 @@ impl Preset {
     pub fn name(self) -> &'static str {
         match self {
             Preset::Converged => "converged",
+            Preset::Plateau => "plateau",
             Preset::Paper => "paper",
         }
     }
@@ -272,6 +276,11 @@ impl Config {
     pub fn preset(preset: Preset) -> Config {
         match preset {
             Preset::Converged => Config::default(),
+            Preset::Plateau => {
+                let dsk = DskConfig::default().with_budget(crate::train::Budget::PLATEAU);
+                let lsk = LskConfig::default().with_budget(crate::train::Budget::PLATEAU_PHASE2);
+                Config { preset, dsk, lsk, ..Config::default() }
+            }
             Preset::Paper => {
                 let dsk = DskConfig { restarts: 1, ..DskConfig::paper() };
                 Config { preset, dsk, lsk: LskConfig::paper(), ..Config::default() }
@@ -286,15 +295,12 @@ impl Config {
             |e: &dyn std::fmt::Display| Error::ConfigFile { path: origin.into(), message: e.to_string() };
         // Parsed once on the defaults, for errors with positions and field names ...
         let c: Config = toml::from_str(text).map_err(|e| file_err(&e))?;
-        let c = if c.preset == Preset::Converged {
-            c
-        } else {
-            // ... and, for another preset, the given fields laid over that preset's values.
-            let given: toml::Table = toml::from_str(text).map_err(|e| file_err(&e))?;
-            let mut base = toml::Table::try_from(Config::preset(c.preset)).map_err(|e| file_err(&e))?;
-            overlay(&mut base, given);
-            base.try_into().map_err(|e| file_err(&e))?
-        };
+        // ... and the given fields laid over the preset's values, so a partial table (an
+        // `[dsk.adam]` with only `beta1`) keeps the preset's other fields.
+        let given: toml::Table = toml::from_str(text).map_err(|e| file_err(&e))?;
+        let mut base = toml::Table::try_from(Config::preset(c.preset)).map_err(|e| file_err(&e))?;
+        overlay(&mut base, given);
+        let c: Config = base.try_into().map_err(|e| file_err(&e))?;
         c.validate()?;
         Ok(c)
     }
@@ -444,7 +450,12 @@ impl Config {
 fn overlay(base: &mut toml::Table, top: toml::Table) {
     for (k, v) in top {
         match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
+            // A tagged enum of another kind (a schedule) replaces the base's whole.
+            (Some(toml::Value::Table(b)), toml::Value::Table(t))
+                if t.get("kind").is_none_or(|k| b.get("kind") == Some(k)) =>
+            {
+                overlay(b, t)
+            }
             (_, v) => {
                 base.insert(k, v);
             }
@@ -490,6 +501,36 @@ mod tests {
         assert_eq!(StateScale::Auto.resolve(0.0, 4, 4), StateScale::PerState);
         assert_eq!(StateScale::Common.resolve(10.0, 4, 4), StateScale::Common);
         assert!(Config::from_toml("preset = \"fast\"", "p").unwrap_err().to_string().contains("preset"));
+    }
+
+    #[test]
+    fn the_plateau_preset_is_the_earlier_default_and_partial_tables_keep_the_preset() {
+        use crate::optim::Schedule;
+        let p = Config::from_toml("preset = \"plateau\"", "p").unwrap();
+        assert_eq!(p, Config::preset(Preset::Plateau));
+        assert_eq!((p.dsk.max_epochs, p.lsk.max_epochs, p.dsk.patience), (400, 1000, 20));
+        assert_eq!((p.dsk.schedule, p.lsk.schedule), (Schedule::PLATEAU, Schedule::PLATEAU));
+        assert_eq!((p.dsk.adam.lr, p.lsk.adam.lr), (2e-3, 2e-3));
+        assert!(p.dsk.koopman_refit && p.dsk.restarts == 3);
+        let c = Config::default();
+        assert_eq!((c.dsk.max_epochs, c.lsk.max_epochs), (150, 300));
+        assert_eq!((c.dsk.schedule, c.lsk.schedule), (Schedule::COSINE, Schedule::COSINE));
+        assert_eq!((c.dsk.adam.lr, c.lsk.adam.lr), (6e-3, 6e-3));
+        // A table that gives one field keeps the preset's others (the rate is the preset's,
+        // not the optimiser's own default) ...
+        let q = Config::from_toml("[dsk.adam]\nbeta1 = 0.8", "p").unwrap();
+        assert_eq!((q.dsk.adam.beta1, q.dsk.adam.lr), (0.8, 6e-3));
+        let q = Config::from_toml("preset = \"plateau\"\n[lsk.adam]\nbeta1 = 0.8", "p").unwrap();
+        assert_eq!((q.lsk.adam.beta1, q.lsk.adam.lr), (0.8, 2e-3));
+        // ... and a schedule of another kind replaces the preset's whole.
+        let q = Config::from_toml("[dsk.schedule]\nkind = \"constant\"", "p").unwrap();
+        assert_eq!((q.dsk.schedule, q.lsk.schedule), (Schedule::Constant, Schedule::COSINE));
+        let q =
+            Config::from_toml("preset = \"plateau\"\n[dsk.schedule]\nkind = \"cosine\"\nmin_lr = 0.0", "p")
+                .unwrap();
+        assert_eq!(q.dsk.schedule, Schedule::Cosine { min_lr: 0.0 });
+        let e = Config::from_toml("[dsk.schedule]\nkind = \"cosine\"\nmin_lr = -1.0", "p").unwrap_err();
+        assert!(e.to_string().contains("schedule"), "{e}");
     }
 
     #[test]

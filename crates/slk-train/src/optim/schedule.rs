@@ -21,16 +21,29 @@ pub enum Schedule {
         /// Lowest learning rate.
         min_lr: f64,
     },
+    /// Anneal from the optimiser's learning rate to `min_lr` along half a cosine over the
+    /// fit's epoch cap (SGDR without restarts, Loshchilov and Hutter).
+    Cosine {
+        /// Learning rate of the last epoch.
+        min_lr: f64,
+    },
 }
 
 impl Schedule {
-    /// The converged preset's schedule: halve after 5 flat epochs, down to 1e-5.
+    /// The converged preset's schedule: a cosine down to 1e-5.
+    pub const COSINE: Schedule = Schedule::Cosine { min_lr: 1e-5 };
+    /// The plateau preset's schedule: halve after 5 flat epochs, down to 1e-5.
     pub const PLATEAU: Schedule = Schedule::Plateau { factor: 0.5, patience: 5, min_lr: 1e-5 };
 
     /// Checks the fields; `field` names the schedule in errors.
     pub fn validate(&self, field: &'static str) -> Result<()> {
+        let bad = |reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
+        if let Schedule::Cosine { min_lr } = *self
+            && !(min_lr.is_finite() && min_lr >= 0.0)
+        {
+            return bad("cosine min_lr must be finite and >= 0");
+        }
         if let Schedule::Plateau { factor, patience, min_lr } = *self {
-            let bad = |reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
             if !(factor > 0.0 && factor < 1.0) {
                 return bad("plateau factor must be in (0, 1)");
             }
@@ -63,6 +76,9 @@ pub struct Plateau {
     patience: usize,
     min_delta: f64,
     lr: f64,
+    lr0: f64,
+    horizon: usize,
+    epochs: usize,
     best: f64,
     since_best: usize,
     since_cut: usize,
@@ -70,9 +86,20 @@ pub struct Plateau {
 
 impl Plateau {
     /// Starts at `lr`; stops after `patience` epochs whose validation loss is not below
-    /// `best × (1 − min_delta)`.
-    pub fn new(schedule: Schedule, lr: f64, patience: usize, min_delta: f64) -> Self {
-        Plateau { schedule, patience, min_delta, lr, best: f64::INFINITY, since_best: 0, since_cut: 0 }
+    /// `best × (1 − min_delta)`; a cosine schedule anneals over `horizon` epochs.
+    pub fn new(schedule: Schedule, lr: f64, patience: usize, min_delta: f64, horizon: usize) -> Self {
+        Plateau {
+            schedule,
+            patience,
+            min_delta,
+            lr,
+            lr0: lr,
+            horizon,
+            epochs: 0,
+            best: f64::INFINITY,
+            since_best: 0,
+            since_cut: 0,
+        }
     }
 
     /// Forgets the best loss (the loss itself changed, e.g. a rule was mined).
@@ -87,8 +114,14 @@ impl Plateau {
         self.lr
     }
 
-    /// Takes an epoch's validation loss.
+    /// Takes an epoch's validation loss; the learning rate of the next epoch is then
+    /// [`Plateau::lr`].
     pub fn observe(&mut self, val_loss: f64) -> Decision {
+        self.epochs += 1;
+        if let Schedule::Cosine { min_lr } = self.schedule {
+            let t = (self.epochs as f64 / self.horizon.max(1) as f64).min(1.0);
+            self.lr = min_lr + 0.5 * (self.lr0 - min_lr) * (1.0 + (core::f64::consts::PI * t).cos());
+        }
         if val_loss < self.best * (1.0 - self.min_delta) || self.best == f64::INFINITY {
             self.best = val_loss;
             self.since_best = 0;
@@ -117,7 +150,7 @@ mod tests {
 
     #[test]
     fn constant_stops_after_patience_flat_epochs() {
-        let mut p = Plateau::new(Schedule::Constant, 1e-3, 3, 0.0);
+        let mut p = Plateau::new(Schedule::Constant, 1e-3, 3, 0.0, 100);
         assert_eq!(p.observe(1.0), Decision::Improved);
         assert_eq!(p.observe(0.5), Decision::Improved);
         assert_eq!(p.observe(0.6), Decision::Continue(1e-3));
@@ -128,7 +161,7 @@ mod tests {
     #[test]
     fn plateau_cuts_the_rate_and_respects_the_floor_and_min_delta() {
         let s = Schedule::Plateau { factor: 0.5, patience: 2, min_lr: 0.3 };
-        let mut p = Plateau::new(s, 1.0, 10, 0.01);
+        let mut p = Plateau::new(s, 1.0, 10, 0.01, 100);
         assert_eq!(p.observe(1.0), Decision::Improved);
         // 0.995 is not 1 % better: it counts as flat.
         assert_eq!(p.observe(0.995), Decision::Continue(1.0));
@@ -139,5 +172,28 @@ mod tests {
         assert_eq!(p.lr(), 0.3);
         assert!(Schedule::Plateau { factor: 1.0, patience: 1, min_lr: 1e-6 }.validate("s").is_err());
         assert!(Schedule::PLATEAU.validate("s").is_ok());
+    }
+
+    #[test]
+    fn cosine_anneals_from_the_rate_to_its_floor_over_the_horizon() {
+        let mut p = Plateau::new(Schedule::Cosine { min_lr: 1e-4 }, 1e-2, 1000, 0.0, 10);
+        let mut lrs = vec![p.lr()];
+        // A loss that improves every epoch: the rate moves all the same.
+        for e in 0..12 {
+            assert_eq!(p.observe(1.0 / (e + 1) as f64), Decision::Improved);
+            lrs.push(p.lr());
+        }
+        assert_eq!(lrs[0], 1e-2);
+        assert!((lrs[5] - 0.5 * (1e-2 + 1e-4)).abs() < 1e-15, "half-way: {}", lrs[5]);
+        assert!(lrs.windows(2).take(10).all(|w| w[1] < w[0]), "{lrs:?}");
+        assert!((lrs[10] - 1e-4).abs() < 1e-15 && lrs[11] == lrs[10] && lrs[12] == lrs[10], "{lrs:?}");
+        // Flat epochs still stop it after the patience.
+        let mut q = Plateau::new(Schedule::Cosine { min_lr: 0.0 }, 1.0, 2, 0.0, 100);
+        assert_eq!(q.observe(1.0), Decision::Improved);
+        assert!(matches!(q.observe(1.0), Decision::Continue(lr) if lr < 1.0));
+        assert_eq!(q.observe(1.0), Decision::Stop);
+        assert!(Schedule::Cosine { min_lr: -1e-5 }.validate("s").is_err());
+        assert!(Schedule::Cosine { min_lr: f64::NAN }.validate("s").is_err());
+        assert!(Schedule::Cosine { min_lr: 0.0 }.validate("s").is_ok());
     }
 }

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::eval::ControllerKind;
 use crate::experiment::{Method, UnitResult};
+use crate::optim::Schedule;
 
 /// Mean, sample standard deviation and count of one quantity over seeds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -143,6 +144,24 @@ pub struct SystemSummary {
     /// The first seed's mined latent rule (STL text), when one was mined.
     #[serde(default)]
     pub latent_rule: Option<String>,
+}
+
+/// What reaching the epoch cap says of a fit under `schedule`, after "k of n fits".
+fn at_cap_words(schedule: &Schedule) -> &'static str {
+    match schedule {
+        Schedule::Cosine { .. } => {
+            "ran their whole cosine schedule to the epoch cap, the learning rate annealed to its floor; the others stopped earlier, after `patience` epochs without a better validation loss"
+        }
+        _ => "stopped at their epoch cap with the validation loss still improving within the patience",
+    }
+}
+
+/// What a fit at the cap means under `schedule`, in the epochs table's legend.
+fn at_cap_meaning(schedule: &Schedule) -> &'static str {
+    match schedule {
+        Schedule::Cosine { .. } => "ran the whole cosine schedule, the learning rate annealed to its floor",
+        _ => "stopped with the validation loss still improving within the patience",
+    }
 }
 
 /// How long one learned method's last phase trained on one system, over seeds.
@@ -584,10 +603,16 @@ impl Report {
         );
         let [[p2_cap, p2_all], [p1_cap, p1_all]] = self.stopped_at_cap();
         if p2_all + p1_all > 0 {
-            let _ = writeln!(
-                s,
-                "\nTraining lengths: {p2_cap} of {p2_all} phase-2 fits (seed, cell, target system, proposed reading) and {p1_cap} of {p1_all} other fits (phase 1 and the baselines) stopped at their epoch cap with the validation loss still improving within the patience (the epochs tables in report-details.md)."
-            );
+            let (p2, p1) = (at_cap_words(&self.config.lsk.schedule), at_cap_words(&self.config.dsk.schedule));
+            let phase2 =
+                format!("{p2_cap} of {p2_all} phase-2 fits (seed, cell, target system, proposed reading)");
+            let others = format!("{p1_cap} of {p1_all} other fits (phase 1 and the baselines)");
+            let lengths = if p2 == p1 {
+                format!("{phase2} and {others} {p1}")
+            } else {
+                format!("{phase2} {p2}; {others} {p1}")
+            };
+            let _ = writeln!(s, "\nTraining lengths: {lengths} (the epochs tables in report-details.md).");
         }
         s
     }
@@ -644,8 +669,15 @@ impl Report {
         let (dsk, lsk) = (&self.config.dsk, &self.config.lsk);
         let _ = writeln!(
             s,
-            "\n### Training epochs of each learned model's last phase\n\nEpochs to the best validation loss (best epoch + 1), and in brackets the epochs run, the polish after the Koopman refit included; mean ± std over seeds. The proposed models' last phase is phase 2 on a target system and phase 1 on the reference. Caps: phase 1 and the baselines {} epochs (patience {}, polish {}), phase 2 {} (patience {}, polish {}); \"k at cap\": k seeds stopped at the cap, their validation loss still improving within the patience.\n",
-            dsk.max_epochs, dsk.patience, dsk.polish_epochs, lsk.max_epochs, lsk.patience, lsk.polish_epochs
+            "\n### Training epochs of each learned model's last phase\n\nEpochs to the best validation loss (best epoch + 1), and in brackets the epochs run, the polish after the Koopman refit included; mean ± std over seeds. The proposed models' last phase is phase 2 on a target system and phase 1 on the reference. Caps: phase 1 and the baselines {} epochs (patience {}, polish {}), phase 2 {} (patience {}, polish {}); \"k at cap\": k seeds ran to the cap; phase 1 and the baselines: they {}; phase 2: they {}.\n",
+            dsk.max_epochs,
+            dsk.patience,
+            dsk.polish_epochs,
+            lsk.max_epochs,
+            lsk.patience,
+            lsk.polish_epochs,
+            at_cap_meaning(&dsk.schedule),
+            at_cap_meaning(&lsk.schedule),
         );
         s += &system_by_method(cell, &methods, |sys, m| {
             sys.epochs.iter().find(|e| e.method == m).map_or("—".into(), |e| match e.at_cap {

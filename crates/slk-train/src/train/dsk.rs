@@ -22,19 +22,21 @@ pub struct DskConfig {
     pub horizon: usize,
     /// Loss weights (default 0.1, 0.75, 0.75).
     pub weights: LossWeights,
-    /// Optimiser (default lr 2e-3, β (0.9, 0.999), ε 1e-8, λ 1e-6).
+    /// Optimiser (default lr 6e-3, the plateau and paper presets' 2e-3; β (0.9, 0.999), ε 1e-8,
+    /// λ 1e-6).
     pub adam: AdamConfig,
     /// Batch size (default 256).
     pub batch_size: usize,
-    /// Epoch cap (default 400; the paper's preset 50).
+    /// Epoch cap, over which a cosine schedule anneals (default 150; the plateau preset 400,
+    /// the paper's 50).
     pub max_epochs: usize,
     /// Epochs without a better validation loss before stopping (default 20; paper 10).
     pub patience: usize,
     /// Relative improvement of the validation loss that counts as better (default 1e-3;
     /// paper 0).
     pub min_delta: f64,
-    /// Learning-rate schedule (default halve after 5 flat epochs down to 1e-5; paper
-    /// constant).
+    /// Learning-rate schedule (default a cosine down to 1e-5; the plateau preset halves after
+    /// 5 flat epochs down to 1e-5; paper constant).
     pub schedule: Schedule,
     /// After the fit, replace the latent pair by the least-squares pair over the trained
     /// encoder's coordinates of the training data (default true; paper false).
@@ -62,7 +64,7 @@ impl Default for DskConfig {
             hidden: 32,
             horizon: 1,
             weights: LossWeights::default(),
-            adam: AdamConfig::default(),
+            adam: AdamConfig { lr: b.lr, ..AdamConfig::default() },
             batch_size: 256,
             max_epochs: b.max_epochs,
             patience: b.patience,

@@ -80,7 +80,7 @@ pub(crate) struct FitSettings {
     pub schedule: Schedule,
 }
 
-/// How long and how a fit trains: the fields the two presets set (docs/method.md, "training
+/// How long and how a fit trains: the fields the presets set (docs/method.md, "training
 /// presets"); the one place their values are written.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Budget {
@@ -88,36 +88,48 @@ pub(crate) struct Budget {
     pub patience: usize,
     pub min_delta: f64,
     pub schedule: Schedule,
+    pub lr: f64,
     pub koopman_refit: bool,
     pub polish_epochs: usize,
     pub state_scale: StateScale,
 }
 
 impl Budget {
-    /// The default: until the validation loss has plateaued, then the least-squares refit and
-    /// 10 epochs of polish;
-    /// the state scale by the fit's task ([`StateScale::Auto`]).
+    /// The default: Adam at 6e-3 annealed along a cosine to 1e-5 over 150 epochs (stopped
+    /// earlier after 20 flat ones), the best weights kept, then the least-squares refit and
+    /// 10 epochs of polish; the state scale by the fit's task ([`StateScale::Auto`]). Measured
+    /// against [`Budget::PLATEAU`] on the default grid: two thirds of the training time and a
+    /// lower mean NRMSE for every learned method (docs/method.md, "training presets").
     pub const CONVERGED: Budget = Budget {
-        max_epochs: 400,
+        max_epochs: 150,
         patience: 20,
         min_delta: 1e-3,
-        schedule: Schedule::PLATEAU,
+        schedule: Schedule::COSINE,
+        lr: 6e-3,
         koopman_refit: true,
         polish_epochs: 10,
         state_scale: StateScale::Auto,
     };
-    /// Phase 2's default: [`Budget::CONVERGED`] with a cap of 1000 epochs. The adapted fits
-    /// train on a tenth of the data and converge slowly: with a cap of 400, 95 of the default
-    /// run's 320 phase-2 fits stopped at the cap still improving, at 1000 one did
-    /// (docs/method.md, "training presets").
-    pub const CONVERGED_PHASE2: Budget = Budget { max_epochs: 1000, ..Budget::CONVERGED };
-    /// The paper's literal training: 50 epochs, patience 10, constant learning rate, no refit,
-    /// each state scaled by its own standard deviation.
+    /// Phase 2's default: [`Budget::CONVERGED`] over 300 epochs (a tenth of the data a
+    /// fit, so an epoch is a tenth of the batches).
+    pub const CONVERGED_PHASE2: Budget = Budget { max_epochs: 300, ..Budget::CONVERGED };
+    /// The `plateau` preset (the default of sessions 13 to 19): Adam at 2e-3, halved after 5
+    /// flat epochs down to 1e-5, until 20 epochs without a better validation loss or 400
+    /// epochs; then the refit and polish as [`Budget::CONVERGED`].
+    pub const PLATEAU: Budget =
+        Budget { max_epochs: 400, schedule: Schedule::PLATEAU, lr: 2e-3, ..Budget::CONVERGED };
+    /// Phase 2 in the `plateau` preset: a cap of 1000 epochs. The adapted fits train on a
+    /// tenth of the data and converge slowly there: with a cap of 400, 95 of the default
+    /// run's 320 phase-2 fits stopped at the cap still improving, at 1000 one did.
+    pub const PLATEAU_PHASE2: Budget = Budget { max_epochs: 1000, ..Budget::PLATEAU };
+    /// The paper's literal training: 50 epochs, patience 10, constant learning rate 2e-3, no
+    /// refit, each state scaled by its own standard deviation.
     pub const PAPER: Budget = Budget {
         max_epochs: 50,
         patience: 10,
         min_delta: 0.0,
         schedule: Schedule::Constant,
+        lr: 2e-3,
         koopman_refit: false,
         polish_epochs: 0,
         state_scale: StateScale::PerState,
@@ -141,6 +153,7 @@ macro_rules! fit_fields {
                     patience: b.patience,
                     min_delta: b.min_delta,
                     schedule: b.schedule,
+                    adam: crate::optim::AdamConfig { lr: b.lr, ..self.adam },
                     koopman_refit: b.koopman_refit,
                     polish_epochs: b.polish_epochs,
                     state_scale: b.state_scale,
@@ -294,7 +307,7 @@ fn fit_from(
     }
     let mut s = EpochScratch::default();
     let mut adam = Adam::new(cfg.adam);
-    let mut stop = Plateau::new(cfg.schedule, cfg.adam.lr, cfg.patience, cfg.min_delta);
+    let mut stop = Plateau::new(cfg.schedule, cfg.adam.lr, cfg.patience, cfg.min_delta, cfg.max_epochs);
     let mut order: Vec<usize> = (0..train.len()).collect();
     let mut history = Vec::new();
     let (mut best_epoch, mut best_snap) = (first, store.snapshot());
@@ -314,9 +327,10 @@ fn fit_from(
         history.push(EpochLog { epoch: e, train_loss, val_loss, lr });
         match stop.observe(val_loss) {
             Decision::Improved => (best_epoch, best_snap) = (e, store.snapshot()),
-            Decision::Continue(lr) => adam.set_lr(lr),
+            Decision::Continue(_) => {}
             Decision::Stop => break,
         }
+        adam.set_lr(stop.lr());
     }
     store.restore(&best_snap);
     Ok(Fitted { history, best_epoch })

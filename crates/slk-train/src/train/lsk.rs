@@ -68,21 +68,22 @@ pub struct LskConfig {
     pub quantile: f64,
     /// Epochs before the rule is mined and L4 switched on (default 3).
     pub mine_after: usize,
-    /// Optimiser (default docs/method.md's).
+    /// Optimiser (default lr 6e-3, the plateau and paper presets' 2e-3; docs/method.md).
     pub adam: AdamConfig,
     /// Prediction depth H of the losses (default 1, up to 50).
     pub horizon: usize,
     /// Batch size of the windows (default 256).
     pub batch_size: usize,
-    /// Epoch cap (default 1000; the paper's preset 50).
+    /// Epoch cap, over which a cosine schedule anneals (default 300; the plateau preset 1000,
+    /// the paper's 50).
     pub max_epochs: usize,
     /// Early-stopping patience (default 20; paper 10).
     pub patience: usize,
     /// Relative improvement of the validation loss that counts as better (default 1e-3;
     /// paper 0).
     pub min_delta: f64,
-    /// Learning-rate schedule (default halve after 5 flat epochs down to 1e-5; paper
-    /// constant).
+    /// Learning-rate schedule (default a cosine down to 1e-5; the plateau preset halves after
+    /// 5 flat epochs down to 1e-5; paper constant).
     pub schedule: Schedule,
     /// After the fit, replace the latent pair by the least-squares pair over the trained
     /// encoder's coordinates of the training data (default true; paper false).
@@ -109,7 +110,7 @@ impl Default for LskConfig {
             rule_window: (151, 251),
             quantile: 0.95,
             mine_after: 3,
-            adam: AdamConfig::default(),
+            adam: AdamConfig { lr: b.lr, ..AdamConfig::default() },
             horizon: 1,
             batch_size: 256,
             max_epochs: b.max_epochs,

@@ -13,6 +13,7 @@ pub use dsk::{
     DskConfig, DskOutcome, train_dsk, train_dsk_restart, train_epoch, train_individual,
     train_individual_linked, train_shared,
 };
+pub(crate) use fit::Budget;
 pub use fit::{EpochLog, EpochScratch};
 pub use link_data::{LinkedData, Received, collect_over_link};
 pub use lsk::{
