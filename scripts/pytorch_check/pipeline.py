@@ -2,8 +2,8 @@
 
 Not part of the test suite (PyTorch is large); it backs the side-by-side in README.md here:
 
-    cargo run --release -p slk-train --example lsk -- --seed 0 --d 2 --logic 0 --out /tmp/slk-lsk
-    python scripts/pytorch_check/pipeline.py /tmp/slk-lsk --seed 0 --d 2 --preset converged
+    cargo run --release -p slk-train --example lsk -- --seed 0 --d 2 --preset plateau --logic 0 --out /tmp/slk-lsk
+    python scripts/pytorch_check/pipeline.py /tmp/slk-lsk --seed 0 --d 2 --preset plateau
 
 It prints the table the `lsk` example prints for slk: one-step test NRMSE (%) per system of
 the reference model unadapted, the proposed model (phase 2 on the first 7 training and 2
@@ -18,7 +18,7 @@ weight matrices; Adam lr 2e-3, batch 256; best validation weights kept. The logi
 not written here: run slk with `--logic 0` beside it. Presets:
 - `paper`: 50 epochs, patience 10, constant learning rate, no refit, each state scaled by its
   own standard deviation;
-- `converged`: 400 epochs, patience 20 on a 0.1 % relative improvement, the learning rate
+- `plateau` (slk's `plateau` preset, its default until the cosine schedule replaced it): 400 epochs, patience 20 on a 0.1 % relative improvement, the learning rate
   halved after 5 flat epochs down to 1e-5, one common state scale (the root of the states'
   mean variance) for d < 4 and each state's own for d = 4 (slk's `auto` without L5), and the
   Koopman refit after the fit (ridge least squares of z_{k+1} on
@@ -104,7 +104,7 @@ class Net(nn.Module):
 PRESETS = {
     "paper": dict(epochs=50, patience=10, min_delta=0.0, plateau=False, refit=False, common=False),
     # "auto": one common scale when the latent is narrower than the state (d < 4), else per-state
-    "converged": dict(epochs=400, patience=20, min_delta=1e-3, plateau=True, refit=True, common="auto"),
+    "plateau": dict(epochs=400, patience=20, min_delta=1e-3, plateau=True, refit=True, common="auto"),
 }
 
 
@@ -198,7 +198,7 @@ def main():
     ap.add_argument("dir", help="folder the lsk example wrote with --out")
     ap.add_argument("--d", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--preset", choices=sorted(PRESETS), default="converged")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="plateau")
     args = ap.parse_args()
     torch.set_num_threads(1)
     sets = [load(f"{args.dir}/sys{k}_seed{args.seed}.json") for k in range(1, 6)]
