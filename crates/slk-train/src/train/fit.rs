@@ -110,8 +110,8 @@ impl Budget {
         polish_epochs: 10,
         state_scale: StateScale::Auto,
     };
-    /// Phase 2's default: [`Budget::CONVERGED`] over 300 epochs (a tenth of the data a
-    /// fit, so an epoch is a tenth of the batches).
+    /// Phase 2's default: [`Budget::CONVERGED`] over 300 epochs (phase 2 trains on a tenth of
+    /// the data, so each of its epochs is a tenth of the batches).
     pub const CONVERGED_PHASE2: Budget = Budget { max_epochs: 300, ..Budget::CONVERGED };
     /// The `plateau` preset (the default of sessions 13 to 19): Adam at 2e-3, halved after 5
     /// flat epochs down to 1e-5, until 20 epochs without a better validation loss or 400
