@@ -146,22 +146,20 @@ pub struct SystemSummary {
     pub latent_rule: Option<String>,
 }
 
-/// What reaching the epoch cap says of a fit under `schedule`, after "k of n fits".
-fn at_cap_words(schedule: &Schedule) -> &'static str {
+/// What a fit at its epoch cap means under `schedule`.
+fn at_cap_meaning(schedule: &Schedule) -> &'static str {
     match schedule {
         Schedule::Cosine { .. } => {
-            "ran their whole cosine schedule to the epoch cap, the learning rate annealed to its floor; the others stopped earlier, after `patience` epochs without a better validation loss"
+            "they ran the whole cosine schedule, the learning rate annealed to its floor"
         }
-        _ => "stopped at their epoch cap with the validation loss still improving within the patience",
+        _ => "their validation loss was still improving within the patience",
     }
 }
 
-/// What a fit at the cap means under `schedule`, in the epochs table's legend.
-fn at_cap_meaning(schedule: &Schedule) -> &'static str {
-    match schedule {
-        Schedule::Cosine { .. } => "ran the whole cosine schedule, the learning rate annealed to its floor",
-        _ => "stopped with the validation loss still improving within the patience",
-    }
+/// "(meaning)" of a fit at its cap when both phases' schedules say the same, else the two.
+fn at_cap_clause(dsk: &Schedule, lsk: &Schedule) -> String {
+    let (d, l) = (at_cap_meaning(dsk), at_cap_meaning(lsk));
+    if d == l { format!("({d})") } else { format!("(phase 1 and the baselines: {d}; phase 2: {l})") }
 }
 
 /// How long one learned method's last phase trained on one system, over seeds.
@@ -603,16 +601,11 @@ impl Report {
         );
         let [[p2_cap, p2_all], [p1_cap, p1_all]] = self.stopped_at_cap();
         if p2_all + p1_all > 0 {
-            let (p2, p1) = (at_cap_words(&self.config.lsk.schedule), at_cap_words(&self.config.dsk.schedule));
-            let phase2 =
-                format!("{p2_cap} of {p2_all} phase-2 fits (seed, cell, target system, proposed reading)");
-            let others = format!("{p1_cap} of {p1_all} other fits (phase 1 and the baselines)");
-            let lengths = if p2 == p1 {
-                format!("{phase2} and {others} {p1}")
-            } else {
-                format!("{phase2} {p2}; {others} {p1}")
-            };
-            let _ = writeln!(s, "\nTraining lengths: {lengths} (the epochs tables in report-details.md).");
+            let clause = at_cap_clause(&self.config.dsk.schedule, &self.config.lsk.schedule);
+            let _ = writeln!(
+                s,
+                "\nTraining lengths: {p2_cap} of {p2_all} phase-2 fits (seed, cell, target system, proposed reading) and {p1_cap} of {p1_all} other fits (phase 1 and the baselines) reached their epoch cap {clause}; the rest stopped after `patience` epochs without a better validation loss (the epochs tables in report-details.md)."
+            );
         }
         s
     }
@@ -669,15 +662,14 @@ impl Report {
         let (dsk, lsk) = (&self.config.dsk, &self.config.lsk);
         let _ = writeln!(
             s,
-            "\n### Training epochs of each learned model's last phase\n\nEpochs to the best validation loss (best epoch + 1), and in brackets the epochs run, the polish after the Koopman refit included; mean ± std over seeds. The proposed models' last phase is phase 2 on a target system and phase 1 on the reference. Caps: phase 1 and the baselines {} epochs (patience {}, polish {}), phase 2 {} (patience {}, polish {}); \"k at cap\": k seeds ran to the cap; phase 1 and the baselines: they {}; phase 2: they {}.\n",
+            "\n### Training epochs of each learned model's last phase\n\nEpochs to the best validation loss (best epoch + 1), and in brackets the epochs run, the polish after the Koopman refit included; mean ± std over seeds. The proposed models' last phase is phase 2 on a target system and phase 1 on the reference. Caps: phase 1 and the baselines {} epochs (patience {}, polish {}), phase 2 {} (patience {}, polish {}); \"k at cap\": k seeds reached the cap {}.\n",
             dsk.max_epochs,
             dsk.patience,
             dsk.polish_epochs,
             lsk.max_epochs,
             lsk.patience,
             lsk.polish_epochs,
-            at_cap_meaning(&dsk.schedule),
-            at_cap_meaning(&lsk.schedule),
+            at_cap_clause(&dsk.schedule, &lsk.schedule),
         );
         s += &system_by_method(cell, &methods, |sys, m| {
             sys.epochs.iter().find(|e| e.method == m).map_or("—".into(), |e| match e.at_cap {
