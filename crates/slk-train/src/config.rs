@@ -20,14 +20,16 @@ pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
-    /// Train every phase to convergence (default): Adam at 6e-3 annealed along a cosine to
-    /// 1e-5 over 150 epochs (phase 2: 300), stopped earlier after 20 flat epochs.
+    /// Train every phase to convergence (default): batches of 64, Adam at 6e-3 annealed along
+    /// a cosine to 1e-5 over 50 epochs (phase 2: 100), stopped earlier after 20 flat epochs.
     #[default]
     Converged,
-    /// The default of sessions 13 to 19: Adam at 2e-3 halved on plateaus, until 20 flat
-    /// epochs or the cap of 400 (phase 2: 1000); about 1.5 times the training time of `converged`.
+    /// The default of sessions 13 to 19: batches of 256, Adam at 2e-3 halved on plateaus,
+    /// until 20 flat epochs or the cap of 400 (phase 2: 1000); about 2.5 times the training
+    /// time of `converged`.
     Plateau,
-    /// The paper's literal training: 50 epochs, patience 10, constant learning rate.
+    /// The paper's literal training: batches of 256, 50 epochs, patience 10, constant
+    /// learning rate.
     Paper,
 }
 
@@ -494,7 +496,10 @@ mod tests {
         let q = Config::from_toml("preset = \"paper\"\n[dsk]\nmax_epochs = 7", "p").unwrap();
         assert_eq!((q.dsk.max_epochs, q.dsk.patience, q.lsk.max_epochs), (7, 10, 50));
         let c = Config::default();
-        assert!(c.dsk.max_epochs > 50 && c.lsk.max_epochs > 50);
+        // The default takes more Adam steps than the paper (epochs × windows / batch size).
+        let steps = |epochs: usize, batch: usize| epochs as f64 / batch as f64;
+        assert!(steps(c.dsk.max_epochs, c.dsk.batch_size) > steps(p.dsk.max_epochs, p.dsk.batch_size));
+        assert!(steps(c.lsk.max_epochs, c.lsk.batch_size) > steps(p.lsk.max_epochs, p.lsk.batch_size));
         assert_eq!((c.dsk.state_scale, c.lsk.state_scale), (StateScale::Auto, StateScale::Auto));
         assert_eq!(StateScale::Auto.resolve(0.0, 2, 4), StateScale::Common);
         assert_eq!(StateScale::Auto.resolve(10.0, 2, 4), StateScale::PerState);
@@ -512,8 +517,12 @@ mod tests {
         assert_eq!((p.dsk.schedule, p.lsk.schedule), (Schedule::PLATEAU, Schedule::PLATEAU));
         assert_eq!((p.dsk.adam.lr, p.lsk.adam.lr), (2e-3, 2e-3));
         assert!(p.dsk.koopman_refit && p.dsk.restarts == 3);
+        assert_eq!((p.dsk.batch_size, p.lsk.batch_size), (256, 256));
         let c = Config::default();
-        assert_eq!((c.dsk.max_epochs, c.lsk.max_epochs), (150, 300));
+        assert_eq!((c.dsk.max_epochs, c.lsk.max_epochs), (50, 100));
+        assert_eq!((c.dsk.batch_size, c.lsk.batch_size), (64, 64));
+        let paper = Config::preset(Preset::Paper);
+        assert_eq!((paper.dsk.batch_size, paper.lsk.batch_size, paper.dsk.max_epochs), (256, 256, 50));
         assert_eq!((c.dsk.schedule, c.lsk.schedule), (Schedule::COSINE, Schedule::COSINE));
         assert_eq!((c.dsk.adam.lr, c.lsk.adam.lr), (6e-3, 6e-3));
         // A table that gives one field keeps the preset's others (the rate is the preset's,

@@ -25,9 +25,9 @@ pub struct DskConfig {
     /// Optimiser (default lr 6e-3, the plateau and paper presets' 2e-3; β (0.9, 0.999), ε 1e-8,
     /// λ 1e-6).
     pub adam: AdamConfig,
-    /// Batch size (default 256).
+    /// Batch size (default 64; the plateau and paper presets 256).
     pub batch_size: usize,
-    /// Epoch cap, over which a cosine schedule anneals (default 150; the plateau preset 400,
+    /// Epoch cap, over which a cosine schedule anneals (default 50; the plateau preset 400,
     /// the paper's 50).
     pub max_epochs: usize,
     /// Epochs without a better validation loss before stopping (default 20; paper 10).
@@ -65,7 +65,7 @@ impl Default for DskConfig {
             horizon: 1,
             weights: LossWeights::default(),
             adam: AdamConfig { lr: b.lr, ..AdamConfig::default() },
-            batch_size: 256,
+            batch_size: b.batch_size,
             max_epochs: b.max_epochs,
             patience: b.patience,
             min_delta: b.min_delta,

@@ -84,6 +84,7 @@ pub(crate) struct FitSettings {
 /// presets"); the one place their values are written.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Budget {
+    pub batch_size: usize,
     pub max_epochs: usize,
     pub patience: usize,
     pub min_delta: f64,
@@ -95,13 +96,16 @@ pub(crate) struct Budget {
 }
 
 impl Budget {
-    /// The default: Adam at 6e-3 annealed along a cosine to 1e-5 over 150 epochs (stopped
-    /// earlier after 20 flat ones), the best weights kept, then the least-squares refit and
-    /// 10 epochs of polish; the state scale by the fit's task ([`StateScale::Auto`]). Measured
-    /// against [`Budget::PLATEAU`] on the default grid: two thirds of the training time and a
-    /// lower mean NRMSE for every learned method (docs/method.md, "training presets").
+    /// The default: mini-batches of 64, Adam at 6e-3 annealed along a cosine to 1e-5 over 50
+    /// epochs (stopped earlier after 20 flat ones), the best weights kept, then the
+    /// least-squares refit and 10 epochs of polish; the state scale by the fit's task
+    /// ([`StateScale::Auto`]). A quarter of the batch takes four times the Adam steps per
+    /// epoch, so a third of the epochs takes more steps than the 150 epochs of 256 before it,
+    /// for about 0.6 of their training time, at a mean NRMSE as low or lower (docs/method.md,
+    /// "training presets").
     pub const CONVERGED: Budget = Budget {
-        max_epochs: 150,
+        batch_size: 64,
+        max_epochs: 50,
         patience: 20,
         min_delta: 1e-3,
         schedule: Schedule::COSINE,
@@ -110,21 +114,27 @@ impl Budget {
         polish_epochs: 10,
         state_scale: StateScale::Auto,
     };
-    /// Phase 2's default: [`Budget::CONVERGED`] over 300 epochs (phase 2 trains on a tenth of
+    /// Phase 2's default: [`Budget::CONVERGED`] over 100 epochs (phase 2 trains on a tenth of
     /// the data, so each of its epochs is a tenth of the batches).
-    pub const CONVERGED_PHASE2: Budget = Budget { max_epochs: 300, ..Budget::CONVERGED };
-    /// The `plateau` preset (the default of sessions 13 to 19): Adam at 2e-3, halved after 5
-    /// flat epochs down to 1e-5, until 20 epochs without a better validation loss or 400
-    /// epochs; then the refit and polish as [`Budget::CONVERGED`].
-    pub const PLATEAU: Budget =
-        Budget { max_epochs: 400, schedule: Schedule::PLATEAU, lr: 2e-3, ..Budget::CONVERGED };
+    pub const CONVERGED_PHASE2: Budget = Budget { max_epochs: 100, ..Budget::CONVERGED };
+    /// The `plateau` preset (the default of sessions 13 to 19): mini-batches of 256, Adam at
+    /// 2e-3, halved after 5 flat epochs down to 1e-5, until 20 epochs without a better
+    /// validation loss or 400 epochs; then the refit and polish as [`Budget::CONVERGED`].
+    pub const PLATEAU: Budget = Budget {
+        batch_size: 256,
+        max_epochs: 400,
+        schedule: Schedule::PLATEAU,
+        lr: 2e-3,
+        ..Budget::CONVERGED
+    };
     /// Phase 2 in the `plateau` preset: a cap of 1000 epochs. The adapted fits train on a
     /// tenth of the data and converge slowly there: with a cap of 400, 95 of the default
     /// run's 320 phase-2 fits stopped at the cap still improving, at 1000 one did.
     pub const PLATEAU_PHASE2: Budget = Budget { max_epochs: 1000, ..Budget::PLATEAU };
-    /// The paper's literal training: 50 epochs, patience 10, constant learning rate 2e-3, no
-    /// refit, each state scaled by its own standard deviation.
+    /// The paper's literal training: mini-batches of 256, 50 epochs, patience 10, constant
+    /// learning rate 2e-3, no refit, each state scaled by its own standard deviation.
     pub const PAPER: Budget = Budget {
+        batch_size: 256,
         max_epochs: 50,
         patience: 10,
         min_delta: 0.0,
@@ -149,6 +159,7 @@ macro_rules! fit_fields {
             /// These settings with the budget `b`.
             pub(crate) const fn with_budget(self, b: crate::train::fit::Budget) -> Self {
                 $config {
+                    batch_size: b.batch_size,
                     max_epochs: b.max_epochs,
                     patience: b.patience,
                     min_delta: b.min_delta,
@@ -253,7 +264,12 @@ pub(crate) fn epoch(
     Ok(sum / order.len().max(1) as f64)
 }
 
-/// Mean L1–L3 (+ L5) over `windows` without gradients, plus the logic loss's validation term.
+/// Windows per pass of a validation: a fixed size, whatever the training batch, since no step
+/// follows a pass and larger passes spread the tape's fixed cost over more rows.
+pub(crate) const VALIDATION_CHUNK: usize = 256;
+
+/// Mean L1–L3 (+ L5) over `windows` without gradients (in passes of [`VALIDATION_CHUNK`]),
+/// plus the logic loss's validation term.
 fn validation(
     s: &mut EpochScratch,
     net: &Net<'_>,
@@ -264,7 +280,7 @@ fn validation(
 ) -> Result<f64> {
     let idx = s.take_in_order(windows.len());
     let mut total = 0.0;
-    for chunk in idx.chunks(cfg.batch_size) {
+    for chunk in idx.chunks(VALIDATION_CHUNK) {
         let nv = net.load(&mut s.tape, store);
         windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
         let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);

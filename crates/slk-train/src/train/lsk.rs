@@ -72,9 +72,9 @@ pub struct LskConfig {
     pub adam: AdamConfig,
     /// Prediction depth H of the losses (default 1, up to 50).
     pub horizon: usize,
-    /// Batch size of the windows (default 256).
+    /// Batch size of the windows (default 64; the plateau and paper presets 256).
     pub batch_size: usize,
-    /// Epoch cap, over which a cosine schedule anneals (default 300; the plateau preset 1000,
+    /// Epoch cap, over which a cosine schedule anneals (default 100; the plateau preset 1000,
     /// the paper's 50).
     pub max_epochs: usize,
     /// Early-stopping patience (default 20; paper 10).
@@ -112,7 +112,7 @@ impl Default for LskConfig {
             mine_after: 3,
             adam: AdamConfig { lr: b.lr, ..AdamConfig::default() },
             horizon: 1,
-            batch_size: 256,
+            batch_size: b.batch_size,
             max_epochs: b.max_epochs,
             patience: b.patience,
             min_delta: b.min_delta,
