@@ -1,6 +1,7 @@
 //! slk-train: one phase-1 training epoch of 25,100 transitions (100 trajectories), batch 256,
-//! in order and (d = 4) in a shuffled order as a fit visits them;
-//! an individual model's fit of six epochs, five of them with the logic loss on.
+//! in order and (d = 4) in a shuffled order as a fit visits them, and (d = 4, shuffled) in the
+//! default preset's batches of 64; an individual model's fit of six epochs, batch 256, five of
+//! them with the logic loss on.
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
@@ -22,10 +23,13 @@ pub fn bench(c: &mut Criterion) {
     // In order, and (d = 4) as a fit visits them: one shuffled order (the shuffle not timed).
     let mut shuffled: Vec<usize> = (0..windows.len()).collect();
     shuffled.shuffle(&mut ChaCha8Rng::seed_from_u64(1));
-    for (name, d, order) in
-        [("epoch_25k", 2usize, None), ("epoch_25k", 4, None), ("epoch_25k_shuffled", 4, Some(&shuffled[..]))]
-    {
-        let cfg = DskConfig { latent_dim: d, ..Default::default() };
+    for (name, d, order, batch_size) in [
+        ("epoch_25k", 2usize, None, 256),
+        ("epoch_25k", 4, None, 256),
+        ("epoch_25k_shuffled", 4, Some(&shuffled[..]), 256),
+        ("epoch_25k_shuffled_batch64", 4, Some(&shuffled[..]), 64),
+    ] {
+        let cfg = DskConfig { latent_dim: d, batch_size, ..Default::default() };
         let (mut store, ids) =
             NetIds::init(NetDims { p: 4, q: 1, d, h1: 32 }, &mut ChaCha8Rng::seed_from_u64(0));
         let mut adam = Adam::new(cfg.adam);
@@ -50,12 +54,13 @@ pub fn bench(c: &mut Criterion) {
     // no refit or polish, so the fit is its epochs.
     let cfg = DskConfig {
         latent_dim: 4,
+        batch_size: 256,
         max_epochs: 6,
         koopman_refit: false,
         polish_epochs: 0,
         ..Default::default()
     };
-    let logic = LskConfig { mine_after: 1, ..Default::default() };
+    let logic = LskConfig { mine_after: 1, batch_size: 256, ..Default::default() };
     g.throughput(Throughput::Elements(6 * windows.len() as u64));
     g.bench_function(BenchmarkId::new("individual_fit_6_epochs", 4), |b| {
         b.iter(|| slk_train::train::train_individual(&cfg, &logic, &data).unwrap())
