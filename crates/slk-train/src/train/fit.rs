@@ -394,3 +394,34 @@ pub(crate) fn polish(
     }
     Ok(history)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{NetDims, NetIds, Normaliser, StateScale};
+    use crate::train::DskConfig;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use slk_sim::{Dataset, DatasetConfig, Scenario};
+
+    #[test]
+    fn a_validation_pass_gives_the_same_bits_whatever_the_training_batch() {
+        let config = DatasetConfig { trajectories: 20, ..Default::default() };
+        let data = Dataset::generate(&Scenario::paper(2).unwrap(), &config, 3).unwrap();
+        let norm = Normaliser::fit(&data.train, StateScale::PerState).unwrap();
+        let val = Windows::new(&data.validation, &norm, 1);
+        assert!(val.len() > 2 * VALIDATION_CHUNK, "several passes: {}", val.len());
+        let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
+        let (store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(1));
+        let net = Net { ids: &ids, lsk: None, dims, norm: &norm, goal: None };
+        let loss = |batch_size| {
+            let cfg = DskConfig { latent_dim: 2, hidden: 8, batch_size, ..Default::default() }.fit_settings();
+            validation(&mut EpochScratch::default(), &net, &store, &val, &cfg, &mut None).unwrap()
+        };
+        let at_256 = loss(256);
+        assert!(at_256.is_finite() && at_256 > 0.0, "{at_256}");
+        for batch_size in [1, 64, 100, 1000] {
+            assert_eq!(loss(batch_size).to_bits(), at_256.to_bits(), "batch {batch_size}");
+        }
+    }
+}
