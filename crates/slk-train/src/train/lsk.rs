@@ -291,6 +291,13 @@ fn logic_loss(rule: &mut BoundRule, s: Vec<f64>, grad_mode: LogicGradient) -> Re
 
 /// Adds `w · L4` of one trajectory to the tape as `w · Σ_k (∂L4/∂s_k) z̃_k[0]` and returns
 /// (surrogate node, L4 value).
+///
+/// The predictions over the rule's rows give the signal's values; no gradient reaches those
+/// nodes, so the backward pass skips them. The surrogate is built again from the rows whose
+/// sample has a gradient alone: the exact robustness of the mined rule has one such row while
+/// it is violated and none while it holds (the smooth one has them all). The rows left out
+/// would add zeros to every parameter's gradient, so the gradients are the same bits as with
+/// every row on the tape, at the backward cost of one row instead of a hundred.
 pub(crate) fn logic_term<T: Real>(
     t: &mut Tape<T>,
     nv: &NetVars,
@@ -313,14 +320,39 @@ pub(crate) fn logic_term<T: Real>(
         g_own[tr.src[i]] += g[i];
     }
     let w = cfg.logic_weight;
-    let gleaf = t.input_with(rows.len(), d, |dst| {
+    let weight = |r: usize| T::from_f64(w * g_own[r + 1]);
+    let live: Vec<usize> = rows.filter(|&r| weight(r) != T::ZERO).collect();
+    if live.is_empty() {
+        return Ok((t.input_with(1, 1, |v| v[0] = T::ZERO), l4));
+    }
+    let pred = predictions_of_rows(t, nv, tr, &live);
+    let gleaf = t.input_with(live.len(), d, |dst| {
         dst.iter_mut().for_each(|v| *v = T::ZERO);
-        for (k, r) in rows.clone().enumerate() {
-            dst[k * d] = T::from_f64(w * g_own[r + 1]);
+        for (k, &r) in live.iter().enumerate() {
+            dst[k * d] = weight(r);
         }
     });
     let prod = t.mul(pred, gleaf);
     Ok((t.sum(prod), l4))
+}
+
+/// [`predictions`] of the trajectory rows `rows` (ascending, not necessarily adjacent): row i
+/// holds z̃ of row `rows[i]` + 1.
+fn predictions_of_rows<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj, rows: &[usize]) -> Var {
+    let x = t.input_with(rows.len(), 4, |d| {
+        for (dst, &r) in d.chunks_exact_mut(4).zip(rows) {
+            for (d, &s) in dst.iter_mut().zip(&tr.x[r * 4..r * 4 + 4]) {
+                *d = T::from_f64(f64::from(s));
+            }
+        }
+    });
+    let u = t.input_with(rows.len(), 1, |d| {
+        for (d, &r) in d.iter_mut().zip(rows) {
+            *d = T::from_f64(f64::from(tr.u[r]));
+        }
+    });
+    let z = encode(t, nv, x);
+    koopman_step(t, nv, z, u)
 }
 
 /// Mines β̃ and ε̃ from the first latent component of Ψ over the rule window of `trajs`.
@@ -600,6 +632,94 @@ mod tests {
                 assert!(want.iter().flatten().any(|g| *g != 0.0), "{text}: no gradient");
             }
         }
+    }
+
+    /// The logic term as it was built before it kept only the rows with a gradient: every row
+    /// of the rule's support on the tape.
+    fn logic_term_every_row(
+        t: &mut Tape<f32>,
+        nv: &NetVars,
+        tr: &NormTraj,
+        rule: &mut BoundRule,
+        cfg: &LskConfig,
+    ) -> Var {
+        let (samples, rows) = rule_rows(&rule.formula, tr);
+        let (pred, s0) = predictions(t, nv, tr, rows.clone());
+        let d = t.shape(pred).1;
+        let p = t.value(pred);
+        let own = |j: usize| if j == 0 { f64::from(s0) } else { f64::from(p[(j - 1 - rows.start) * d]) };
+        let s =
+            (0..=*samples.end()).map(|i| if samples.contains(&i) { own(tr.src[i]) } else { 0.0 }).collect();
+        let (_, g) = logic_loss(rule, s, cfg.logic_gradient).unwrap();
+        let mut g_own = vec![0.0; tr.steps + 1];
+        for i in samples {
+            g_own[tr.src[i]] += g[i];
+        }
+        let gleaf = t.input_with(rows.len(), d, |dst| {
+            dst.iter_mut().for_each(|v| *v = 0.0);
+            for (k, r) in rows.clone().enumerate() {
+                dst[k * d] = (cfg.logic_weight * g_own[r + 1]) as f32;
+            }
+        });
+        let prod = t.mul(pred, gleaf);
+        t.sum(prod)
+    }
+
+    #[test]
+    fn the_logic_terms_rows_with_a_gradient_give_the_gradients_of_every_row_bit_for_bit() {
+        let data = Dataset::generate(
+            &Scenario::paper(3).unwrap(),
+            &DatasetConfig { trajectories: 3, ..Default::default() },
+            7,
+        )
+        .unwrap();
+        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
+        // The default widths (d = 4, h1 = 32), so the AVX2 kernels run where the core has them.
+        let dims = NetDims { p: 4, q: 1, d: 4, h1: 32 };
+        let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(3));
+        let lsk = LskIds::add_identity(&mut store, 4);
+        let full = Received::complete(&data.train[1]);
+        let steps = full.inputs.len();
+        let lossy = Received { delivered: (0..=steps).map(|k| k % 4 != 1).collect(), ..full.clone() };
+        let mut live_rows = 0;
+        for received in [&full, &lossy] {
+            let tr = normalise(received, &norm);
+            // Violated by the initial predictions (one live row, or all with the smooth
+            // gradient), and one that holds (none).
+            for text in ["always[151,251]((s >= 0.9) && (s <= 0.95))", "always[151,251](s >= -10)"] {
+                let rule = slk_stl::parse(text).unwrap();
+                for logic_gradient in [LogicGradient::Exact, LogicGradient::Smooth { temperature: 20.0 }] {
+                    let cfg = LskConfig { logic_weight: 0.5, logic_gradient, ..Default::default() };
+                    let grads = |every_row: bool| {
+                        let (mut store, mut t) = (store.clone(), Tape::<f32>::new());
+                        let nv = ids.load_with(&mut t, &store, Some(&lsk));
+                        let mut bound = BoundRule::new(rule.clone()).unwrap();
+                        let surrogate = if every_row {
+                            logic_term_every_row(&mut t, &nv, &tr, &mut bound, &cfg)
+                        } else {
+                            logic_term(&mut t, &nv, &tr, &mut bound, &cfg).unwrap().0
+                        };
+                        let live = t.len();
+                        t.backward(surrogate);
+                        store.zero_grad();
+                        ids.accumulate_with(&t, &nv, &mut store, Some(&lsk));
+                        (store.params.iter().map(|p| p.grad.clone()).collect::<Vec<_>>(), live)
+                    };
+                    let ((want, every_len), (got, len)) = (grads(true), grads(false));
+                    live_rows += usize::from(len > every_len);
+                    for (w, g) in want.iter().flatten().zip(got.iter().flatten()) {
+                        assert!(w.to_bits() == g.to_bits() || (*w == 0.0 && *g == 0.0), "{text}: {g} vs {w}");
+                    }
+                    let any = want.iter().flatten().any(|g| *g != 0.0);
+                    assert_eq!(
+                        any,
+                        text.contains("0.9"),
+                        "{text}: a gradient only where the rule is violated"
+                    );
+                }
+            }
+        }
+        assert!(live_rows > 0, "some case put rows with a gradient on the tape");
     }
 
     #[test]
