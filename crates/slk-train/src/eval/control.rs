@@ -796,24 +796,79 @@ fn run_episode(
 
 /// The closed-loop prediction error at [`LOOP_DEPTHS`]: the median over every start of every
 /// episode of the controller's own model rolled from its estimate under the applied inputs.
+/// Each start is rolled once, to the deepest depth it reaches, and read at every depth on the
+/// way: the predictions and starts of [`loop_prediction_errors`] at each depth.
 fn loop_errors(controller: &Controller<'_>, episodes: &[EpisodeRun], range: f64) -> [Option<f64>; 2] {
-    LOOP_DEPTHS.map(|depth| {
-        let mut all = Vec::new();
+    let mut all: [Vec<f64>; 2] = Default::default();
+    if range > 0.0 {
         for EpisodeRun { states, estimates, applied, .. } in episodes {
-            let roll = |k: usize, us: &[f64]| -> Option<State> {
-                let est = estimates.get(k).filter(|v| !v.is_empty())?;
-                Some(match controller {
-                    Controller::DmdcMpc(dmdc) => dmdc.predict(&[est[0], est[1], est[2], est[3]], us),
-                    Controller::LatentMpc(m) | Controller::DecodedLqr(m) => {
-                        let z: Vec<f32> = est.iter().map(|&v| v as f32).collect();
-                        crate::eval::latent_rollout(m, &z, us)
+            for k in 0..applied.len() {
+                // The depths with their inputs applied and their true state recorded.
+                let reach = LOOP_DEPTHS.map(|depth| k + depth <= applied.len() && k + depth < states.len());
+                let Some(deepest) =
+                    LOOP_DEPTHS.iter().zip(reach).filter(|(_, r)| *r).map(|(d, _)| *d).next_back()
+                else {
+                    break; // a later start reaches no depth either
+                };
+                let Some(est) = estimates.get(k).filter(|v| !v.is_empty()) else { continue };
+                let preds = rollout_at(controller, est, &applied[k..k + deepest]);
+                for (j, depth) in LOOP_DEPTHS.into_iter().enumerate() {
+                    if !reach[j] {
+                        continue;
                     }
-                })
-            };
-            all.extend(loop_prediction_errors(states, applied, depth, range, roll));
+                    let (pred, truth) = (preds[j], states[k + depth]);
+                    let e = (0..4).map(|i| (pred[i] - truth[i]).powi(2)).sum::<f64>().sqrt();
+                    if e.is_finite() {
+                        all[j].push(100.0 * e / range);
+                    }
+                }
+            }
         }
-        median(all)
-    })
+    }
+    all.map(median)
+}
+
+/// The controller's predictions from its estimate `est` under `us`, at each of [`LOOP_DEPTHS`]
+/// that `us` reaches (NaN at the others): what [`crate::eval::latent_rollout`] and
+/// [`crate::eval::Dmdc::predict`] give for the first `depth` inputs, from one rollout.
+fn rollout_at(controller: &Controller<'_>, est: &[f64], us: &[f64]) -> [State; 2] {
+    let mut out = [[f64::NAN; 4]; 2];
+    let at = |steps: usize| LOOP_DEPTHS.iter().position(|&d| d == steps);
+    match controller {
+        Controller::DmdcMpc(dmdc) => {
+            let a = nalgebra::Matrix4::from_fn(|i, j| dmdc.a[i][j]);
+            let b = nalgebra::Vector4::from_column_slice(&dmdc.b);
+            let mut v = nalgebra::Vector4::from_column_slice(&est[..4]);
+            for (step, &u) in us.iter().enumerate() {
+                v = a * v + b * u;
+                if let Some(j) = at(step + 1) {
+                    out[j] = [v[0], v[1], v[2], v[3]];
+                }
+            }
+        }
+        Controller::LatentMpc(m) | Controller::DecodedLqr(m) => {
+            let d = m.dims().d;
+            if est.len() != d {
+                return out;
+            }
+            let (mut z, mut next, mut x) = ([0f32; 16], [0f32; 16], [0f32; 4]);
+            for (zi, &v) in z.iter_mut().zip(est) {
+                *zi = v as f32;
+            }
+            for (step, &u) in us.iter().enumerate() {
+                if m.predict(&z[..d], &[u as f32], &mut next[..d]).is_err() {
+                    return out;
+                }
+                z[..d].copy_from_slice(&next[..d]);
+                if let Some(j) = at(step + 1)
+                    && m.decode(&z[..d], &mut x).is_ok()
+                {
+                    out[j] = x.map(f64::from);
+                }
+            }
+        }
+    }
+    out
 }
 
 /// `‖max(x) − min(x)‖₂` over `states`.
