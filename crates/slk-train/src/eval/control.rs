@@ -828,47 +828,16 @@ fn loop_errors(controller: &Controller<'_>, episodes: &[EpisodeRun], range: f64)
     all.map(median)
 }
 
-/// The controller's predictions from its estimate `est` under `us`, at each of [`LOOP_DEPTHS`]
-/// that `us` reaches (NaN at the others): what [`crate::eval::latent_rollout`] and
-/// [`crate::eval::Dmdc::predict`] give for the first `depth` inputs, from one rollout.
+/// The controller's predictions from its estimate `est` under `us` at each of
+/// [`LOOP_DEPTHS`] (NaN where `us` is shorter), from one rollout.
 fn rollout_at(controller: &Controller<'_>, est: &[f64], us: &[f64]) -> [State; 2] {
-    let mut out = [[f64::NAN; 4]; 2];
-    let at = |steps: usize| LOOP_DEPTHS.iter().position(|&d| d == steps);
     match controller {
-        Controller::DmdcMpc(dmdc) => {
-            let a = nalgebra::Matrix4::from_fn(|i, j| dmdc.a[i][j]);
-            let b = nalgebra::Vector4::from_column_slice(&dmdc.b);
-            let mut v = nalgebra::Vector4::from_column_slice(&est[..4]);
-            for (step, &u) in us.iter().enumerate() {
-                v = a * v + b * u;
-                if let Some(j) = at(step + 1) {
-                    out[j] = [v[0], v[1], v[2], v[3]];
-                }
-            }
-        }
+        Controller::DmdcMpc(dmdc) => dmdc.predict_at(&[est[0], est[1], est[2], est[3]], us, LOOP_DEPTHS),
         Controller::LatentMpc(m) | Controller::DecodedLqr(m) => {
-            let d = m.dims().d;
-            if est.len() != d {
-                return out;
-            }
-            let (mut z, mut next, mut x) = ([0f32; 16], [0f32; 16], [0f32; 4]);
-            for (zi, &v) in z.iter_mut().zip(est) {
-                *zi = v as f32;
-            }
-            for (step, &u) in us.iter().enumerate() {
-                if m.predict(&z[..d], &[u as f32], &mut next[..d]).is_err() {
-                    return out;
-                }
-                z[..d].copy_from_slice(&next[..d]);
-                if let Some(j) = at(step + 1)
-                    && m.decode(&z[..d], &mut x).is_ok()
-                {
-                    out[j] = x.map(f64::from);
-                }
-            }
+            let z: Vec<f32> = est.iter().map(|&v| v as f32).collect();
+            crate::eval::latent_rollout_at(m, &z, us, LOOP_DEPTHS)
         }
     }
-    out
 }
 
 /// `‖max(x) − min(x)‖₂` over `states`.

@@ -52,24 +52,41 @@ pub fn latent_predict(model: &slk_core::Model, x: &State, us: &[f64]) -> State {
 /// The decoded state after rolling the latent `z` forward with the inputs `us` (NaN where
 /// the model refuses).
 pub fn latent_rollout(model: &slk_core::Model, z0: &[f32], us: &[f64]) -> State {
+    latent_rollout_at(model, z0, us, [us.len()])[0]
+}
+
+/// [`latent_rollout`] read after each of `steps` inputs, from one rollout: the decoded state
+/// after the first `steps[i]` inputs of `us` (NaN where the model refuses or `us` is shorter).
+pub fn latent_rollout_at<const N: usize>(
+    model: &slk_core::Model,
+    z0: &[f32],
+    us: &[f64],
+    steps: [usize; N],
+) -> [State; N] {
+    let mut out = [[f64::NAN; 4]; N];
     let d = model.dims().d;
     if z0.len() != d {
-        return [f64::NAN; 4];
+        return out;
     }
-    let mut z = [0f32; 16];
-    let mut next = [0f32; 16];
-    let mut out = [0f32; 4];
+    let (mut z, mut next) = ([0f32; 16], [0f32; 16]);
     z[..d].copy_from_slice(z0);
-    for &u in us {
+    let read = |z: &[f32], done: usize, out: &mut [State; N]| {
+        for (o, _) in out.iter_mut().zip(steps).filter(|(_, s)| *s == done) {
+            let mut x = [0f32; 4];
+            if model.decode(z, &mut x).is_ok() {
+                *o = x.map(f64::from);
+            }
+        }
+    };
+    read(&z[..d], 0, &mut out);
+    for (k, &u) in us.iter().enumerate() {
         if model.predict(&z[..d], &[u as f32], &mut next[..d]).is_err() {
-            return [f64::NAN; 4];
+            return out;
         }
         z[..d].copy_from_slice(&next[..d]);
+        read(&z[..d], k + 1, &mut out);
     }
-    if model.decode(&z[..d], &mut out).is_err() {
-        return [f64::NAN; 4];
-    }
-    out.map(f64::from)
+    out
 }
 
 /// A linear model `x_{k+1} = A x_k + B u_k` fitted by least squares on raw states (DMDc).
@@ -118,13 +135,27 @@ impl Dmdc {
 
     /// The rollout from `x` with inputs `us`.
     pub fn predict(&self, x: &State, us: &[f64]) -> State {
+        self.predict_at(x, us, [us.len()])[0]
+    }
+
+    /// [`Dmdc::predict`] read after each of `steps` inputs, from one rollout (NaN where `us`
+    /// is shorter).
+    pub fn predict_at<const N: usize>(&self, x: &State, us: &[f64], steps: [usize; N]) -> [State; N] {
         let a = Matrix4::from_fn(|i, j| self.a[i][j]);
         let b = Vector4::from_column_slice(&self.b);
         let mut v = Vector4::from_column_slice(x);
-        for &u in us {
+        let mut out = [[f64::NAN; 4]; N];
+        let read = |v: &Vector4<f64>, done: usize, out: &mut [State; N]| {
+            for (o, _) in out.iter_mut().zip(steps).filter(|(_, s)| *s == done) {
+                *o = [v[0], v[1], v[2], v[3]];
+            }
+        };
+        read(&v, 0, &mut out);
+        for (k, &u) in us.iter().enumerate() {
             v = a * v + b * u;
+            read(&v, k + 1, &mut out);
         }
-        [v[0], v[1], v[2], v[3]]
+        out
     }
 }
 

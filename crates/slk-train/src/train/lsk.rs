@@ -229,14 +229,22 @@ pub(crate) fn normalise(t: &Received, norm: &Normaliser) -> NormTraj {
     NormTraj { x, u, steps, src }
 }
 
-/// Builds the one-step latent predictions of rows `rows` of a trajectory on the tape: row
-/// k − rows.start holds z̃_{k+1}; returns them and the first component of Ψ(x_{rows.start}).
-fn predictions<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj, rows: Range<usize>) -> (Var, T) {
-    let n = rows.len();
-    let conv =
-        |d: &mut [T], s: &[f32]| d.iter_mut().zip(s).for_each(|(d, &s)| *d = T::from_f64(f64::from(s)));
-    let x = t.input_with(n, 4, |d| conv(d, &tr.x[rows.start * 4..rows.end * 4]));
-    let u = t.input_with(n, 1, |d| conv(d, &tr.u[rows.clone()]));
+/// Builds the one-step latent predictions of the trajectory rows `rows` (ascending, not
+/// necessarily adjacent, at least one) on the tape: row i holds z̃ of row `rows[i]` + 1;
+/// returns them and the first component of Ψ(x_{rows[0]}).
+fn predictions<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj, rows: &[usize]) -> (Var, T) {
+    let x = t.input_with(rows.len(), 4, |d| {
+        for (dst, &r) in d.chunks_exact_mut(4).zip(rows) {
+            for (d, &s) in dst.iter_mut().zip(&tr.x[r * 4..r * 4 + 4]) {
+                *d = T::from_f64(f64::from(s));
+            }
+        }
+    });
+    let u = t.input_with(rows.len(), 1, |d| {
+        for (d, &r) in d.iter_mut().zip(rows) {
+            *d = T::from_f64(f64::from(tr.u[r]));
+        }
+    });
     let z = encode(t, nv, x);
     let s0 = t.value(z)[0];
     (koopman_step(t, nv, z, u), s0)
@@ -308,7 +316,7 @@ pub(crate) fn logic_term<T: Real>(
     // Only the samples the rule reads at time 0 go on the tape; the others of the signal are
     // placeholders the value and its gradient do not depend on.
     let (samples, rows) = rule_rows(&rule.formula, tr);
-    let (pred, s0) = predictions(t, nv, tr, rows.clone());
+    let (pred, s0) = predictions(t, nv, tr, &rows.clone().collect::<Vec<_>>());
     let d = t.shape(pred).1;
     let p = t.value(pred);
     let own = |j: usize| if j == 0 { s0.to_f64() } else { p[(j - 1 - rows.start) * d].to_f64() };
@@ -325,7 +333,7 @@ pub(crate) fn logic_term<T: Real>(
     if live.is_empty() {
         return Ok((t.input_with(1, 1, |v| v[0] = T::ZERO), l4));
     }
-    let pred = predictions_of_rows(t, nv, tr, &live);
+    let (pred, _) = predictions(t, nv, tr, &live);
     let gleaf = t.input_with(live.len(), d, |dst| {
         dst.iter_mut().for_each(|v| *v = T::ZERO);
         for (k, &r) in live.iter().enumerate() {
@@ -334,25 +342,6 @@ pub(crate) fn logic_term<T: Real>(
     });
     let prod = t.mul(pred, gleaf);
     Ok((t.sum(prod), l4))
-}
-
-/// [`predictions`] of the trajectory rows `rows` (ascending, not necessarily adjacent): row i
-/// holds z̃ of row `rows[i]` + 1.
-fn predictions_of_rows<T: Real>(t: &mut Tape<T>, nv: &NetVars, tr: &NormTraj, rows: &[usize]) -> Var {
-    let x = t.input_with(rows.len(), 4, |d| {
-        for (dst, &r) in d.chunks_exact_mut(4).zip(rows) {
-            for (d, &s) in dst.iter_mut().zip(&tr.x[r * 4..r * 4 + 4]) {
-                *d = T::from_f64(f64::from(s));
-            }
-        }
-    });
-    let u = t.input_with(rows.len(), 1, |d| {
-        for (d, &r) in d.iter_mut().zip(rows) {
-            *d = T::from_f64(f64::from(tr.u[r]));
-        }
-    });
-    let z = encode(t, nv, x);
-    koopman_step(t, nv, z, u)
 }
 
 /// Mines β̃ and ε̃ from the first latent component of Ψ over the rule window of `trajs`.
@@ -600,7 +589,7 @@ mod tests {
                 // rule's support.
                 let mut t = Tape::<f64>::new();
                 let nv = ids.load_with(&mut t, &store, Some(&lsk));
-                let (pred, s0) = predictions(&mut t, &nv, &tr, 0..tr.steps);
+                let (pred, s0) = predictions(&mut t, &nv, &tr, &(0..tr.steps).collect::<Vec<_>>());
                 let own: Vec<f64> =
                     core::iter::once(s0).chain(t.value(pred).chunks_exact(2).map(|r| r[0])).collect();
                 let (l4_all, g) =
@@ -644,7 +633,7 @@ mod tests {
         cfg: &LskConfig,
     ) -> Var {
         let (samples, rows) = rule_rows(&rule.formula, tr);
-        let (pred, s0) = predictions(t, nv, tr, rows.clone());
+        let (pred, s0) = predictions(t, nv, tr, &rows.clone().collect::<Vec<_>>());
         let d = t.shape(pred).1;
         let p = t.value(pred);
         let own = |j: usize| if j == 0 { f64::from(s0) } else { f64::from(p[(j - 1 - rows.start) * d]) };
