@@ -25,7 +25,7 @@ pub enum Preset {
     #[default]
     Converged,
     /// The default of sessions 13 to 19: batches of 256, Adam at 2e-3 halved on plateaus,
-    /// until 20 flat epochs or the cap of 400 (phase 2: 1000); 2.4 to 2.9 times the training
+    /// until 20 flat epochs or the cap of 400 (phase 2: 1000); 2.4 to 2.6 times the training
     /// time of `converged` (benches/README.md, session 21).
     Plateau,
     /// The paper's literal training: batches of 256, 50 epochs, patience 10, constant

@@ -40,7 +40,7 @@ struct Cli {
     /// report rewritten. The config is the one saved in DIR.
     #[arg(long, requires = "out", conflicts_with_all = ["config", "quick", "preset", "seeds", "d", "snr", "goal", "mcap", "efficiency"])]
     resume: bool,
-    /// Training preset: `converged` (default), `plateau` (the earlier default, 1.5 times the
+    /// Training preset: `converged` (default), `plateau` (the earlier default, 2.5 times the
     /// training time) or `paper` (50 epochs, patience 10, constant learning rate); with --config,
     /// the file's own `preset` is used instead.
     #[arg(long, value_name = "NAME", conflicts_with = "config")]
