@@ -3,7 +3,7 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput};
-use slk_stl::{Monitor, Params, Trace, parse, robustness};
+use slk_stl::{CompiledGradient, Monitor, Params, Ties, Trace, parse, robustness};
 
 fn signal(n: usize) -> Vec<f64> {
     // A deterministic, wiggly signal around 2.0 (so the rule's predicates change sign).
@@ -45,6 +45,16 @@ pub fn bench(c: &mut Criterion) {
                 }
                 m.finish().len()
             })
+        });
+    }
+    {
+        // The logic loss's call in slk-train, once per training step: the mined rule's value at
+        // time 0 and its sub-gradient on a 252-sample signal (the rule reads samples 151-251).
+        let s = signal(252);
+        let mut bound = CompiledGradient::new(&rule, &["p"], &Params::new()).unwrap();
+        g.throughput(Throughput::Elements(1));
+        g.bench_function(BenchmarkId::new("gradient_paper_rule", 252), |b| {
+            b.iter(|| bound.gradient(&[black_box(&s)], 0, Ties::First).unwrap().0)
         });
     }
     for n in [1_000usize, 100_000, 1_000_000] {

@@ -20,9 +20,9 @@ pub(crate) struct BTerm {
 }
 
 impl BTerm {
-    /// `acc[k] = acc[k] ± coef · value[k]` (± by the term's sign) for every k.
+    /// `acc[k] = acc[k] ± coef · value[lo + k]` (± by the term's sign) for every k.
     #[inline]
-    pub fn accumulate(&self, acc: &mut [f64], cols: &[&[f64]]) {
+    pub fn accumulate(&self, acc: &mut [f64], cols: &[&[f64]], lo: usize) {
         let neg = self.negative;
         let op = |a: &mut f64, v: f64| *a = if neg { *a - v } else { *a + v };
         match (self.src, self.coef) {
@@ -30,9 +30,18 @@ impl BTerm {
                 let v = coef.map_or(c, |k| k * c);
                 acc.iter_mut().for_each(|a| op(a, v));
             }
-            (Src::Col(i), None) => acc.iter_mut().zip(cols[i]).for_each(|(a, &v)| op(a, v)),
-            (Src::Col(i), Some(k)) => acc.iter_mut().zip(cols[i]).for_each(|(a, &v)| op(a, k * v)),
+            (Src::Col(i), None) => acc.iter_mut().zip(&cols[i][lo..]).for_each(|(a, &v)| op(a, v)),
+            (Src::Col(i), Some(k)) => acc.iter_mut().zip(&cols[i][lo..]).for_each(|(a, &v)| op(a, k * v)),
         }
+    }
+
+    /// A bound on the term's magnitude at any sample, given each column's largest magnitude.
+    fn bound(&self, col_max: &[f64]) -> f64 {
+        let v = match self.src {
+            Src::Const(c) => c.abs(),
+            Src::Col(i) => col_max[i],
+        };
+        self.coef.map_or(v, |k| k.abs() * v)
     }
 }
 
@@ -64,21 +73,27 @@ impl Lin {
         acc
     }
 
-    /// Values at every sample 0..n, the same operations in the same order as [`Lin::eval`],
-    /// one term at a time over the whole signal.
-    pub fn eval_all(&self, cols: &[&[f64]], n: usize) -> Vec<f64> {
+    /// Values at the samples `lo..lo + len` into `acc` (cleared first), the same operations in
+    /// the same order as [`Lin::eval`], one term at a time over the whole range.
+    pub fn eval_into(&self, cols: &[&[f64]], lo: usize, len: usize, acc: &mut Vec<f64>) {
         let first = &self.terms[0];
-        let mut acc: Vec<f64> = Vec::with_capacity(n);
+        acc.clear();
         let sign = |v: f64| if first.negative { -v } else { v };
+        let range = lo..lo + len;
         match (first.src, first.coef) {
-            (Src::Const(c), coef) => acc.resize(n, sign(coef.map_or(c, |k| k * c))),
-            (Src::Col(i), None) => acc.extend(cols[i][..n].iter().map(|&v| sign(v))),
-            (Src::Col(i), Some(k)) => acc.extend(cols[i][..n].iter().map(|&v| sign(k * v))),
+            (Src::Const(c), coef) => acc.resize(len, sign(coef.map_or(c, |k| k * c))),
+            (Src::Col(i), None) => acc.extend(cols[i][range].iter().map(|&v| sign(v))),
+            (Src::Col(i), Some(k)) => acc.extend(cols[i][range].iter().map(|&v| sign(k * v))),
         }
         for t in &self.terms[1..] {
-            t.accumulate(&mut acc, cols);
+            t.accumulate(acc, cols, lo);
         }
-        acc
+    }
+
+    /// A bound on the expression's magnitude at any sample, given each column's largest
+    /// magnitude (finite), before rounding: not finite, or NaN, when none can be given.
+    pub fn bound(&self, col_max: &[f64]) -> f64 {
+        self.terms.iter().map(|t| t.bound(col_max)).sum()
     }
 
     /// The single term of a one-term expression.

@@ -63,22 +63,38 @@ pub(crate) fn pred_values(
     cols: &[&[f64]],
     n: usize,
 ) -> Result<Vec<f64>> {
-    let mut l = lhs.eval_all(cols, n);
+    let mut v = Vec::with_capacity(n);
+    pred_values_into(lhs, rhs, flip, cols, 0, n, &mut v);
+    check_finite(text, &v)?;
+    Ok(v)
+}
+
+/// [`pred_values`] at the samples `lo..lo + len` into `out`, not checked: each sample's value
+/// is the same operations on the same inputs as there.
+pub(crate) fn pred_values_into(
+    lhs: &Lin,
+    rhs: &Lin,
+    flip: bool,
+    cols: &[&[f64]],
+    lo: usize,
+    len: usize,
+    out: &mut Vec<f64>,
+) {
+    lhs.eval_into(cols, lo, len, out);
     match rhs.single() {
         // `l − t` with a one-term right side is the term subtracted in place.
         Some(t) if !flip && !t.negative => {
             let t = BTerm { negative: true, ..*t };
-            t.accumulate(&mut l, cols);
+            t.accumulate(out, cols, lo);
         }
         _ => {
-            let r = rhs.eval_all(cols, n);
-            for (l, r) in l.iter_mut().zip(&r) {
+            let mut r = Vec::with_capacity(len);
+            rhs.eval_into(cols, lo, len, &mut r);
+            for (l, r) in out.iter_mut().zip(&r) {
                 *l = if flip { r - *l } else { *l - r };
             }
         }
     }
-    check_finite(text, &l)?;
-    Ok(l)
 }
 
 pub(crate) fn columns(trace: &Trace) -> Vec<&[f64]> {

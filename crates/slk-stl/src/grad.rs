@@ -2,11 +2,11 @@
 //! along the arg-min / arg-max path, to the first extreme or split evenly among ties.
 
 use crate::ast::Formula;
-use crate::compile::{Op, Program, compile};
+use crate::compile::{Op, Program, check_finite, compile};
 use crate::error::{Error, Result};
-use crate::eval::{columns, pred_values};
+use crate::eval::{columns, pred_values_into};
 use crate::trace::{Params, Trace};
-use crate::window::{sliding_blocks, until};
+use crate::window::{block_extreme, sliding_blocks, until};
 
 /// What a sub-gradient does where several arguments attain the min or max.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -18,29 +18,80 @@ pub enum Ties {
     Split,
 }
 
-/// Distributes `g` among the extreme candidates `(target node, sample of its buffer, sign,
-/// value)`.
-fn distribute(adj: &mut [Vec<f64>], cands: &[(usize, usize, f64, f64)], want_min: bool, g: f64, ties: Ties) {
-    let best =
-        cands.iter().map(|c| c.3).fold(if want_min { f64::INFINITY } else { f64::NEG_INFINITY }, |m, v| {
-            if want_min { m.min(v) } else { m.max(v) }
-        });
-    if !best.is_finite() {
-        return;
+/// The gradient buffers of the nodes and, per node, the entries of its buffer that were given
+/// a share (in any order, maybe repeated).
+struct Adjoints<'a> {
+    adj: &'a mut [Vec<f64>],
+    touched: &'a mut [Vec<usize>],
+}
+
+impl Adjoints<'_> {
+    /// Adds `g` to entry `k` of `node`'s buffer.
+    fn add(&mut self, node: usize, k: usize, g: f64) {
+        self.adj[node][k] += g;
+        self.touched[node].push(k);
     }
-    let mut hits = cands.iter().filter(|c| c.3 == best);
+}
+
+/// The min (`want_min`) or the max of `values`; ±∞ for none.
+fn extreme(values: impl Iterator<Item = f64>, want_min: bool) -> f64 {
+    values.fold(if want_min { f64::INFINITY } else { f64::NEG_INFINITY }, |m, v| {
+        if want_min { m.min(v) } else { m.max(v) }
+    })
+}
+
+/// Gives `g` to the first of `hits` `(node, entry, sign)`, or splits it evenly among them.
+fn give(
+    adj: &mut Adjoints<'_>,
+    mut hits: impl Iterator<Item = (usize, usize, f64)> + Clone,
+    g: f64,
+    ties: Ties,
+) {
     match ties {
         Ties::First => {
-            if let Some(&(node, k, sign, _)) = hits.next() {
-                adj[node][k] += sign * g;
+            if let Some((node, k, sign)) = hits.next() {
+                adj.add(node, k, sign * g);
             }
         }
         Ties::Split => {
             let share = g / hits.clone().count() as f64;
-            for &(node, k, sign, _) in hits {
-                adj[node][k] += sign * share;
+            for (node, k, sign) in hits {
+                adj.add(node, k, sign * share);
             }
         }
+    }
+}
+
+/// Distributes `g` among the extreme candidates `(target node, sample of its buffer, sign,
+/// value)`.
+fn distribute(
+    adj: &mut Adjoints<'_>,
+    cands: &[(usize, usize, f64, f64)],
+    want_min: bool,
+    g: f64,
+    ties: Ties,
+) {
+    let best = extreme(cands.iter().map(|c| c.3), want_min);
+    if best.is_finite() {
+        give(adj, cands.iter().filter(|c| c.3 == best).map(|&(node, k, sign, _)| (node, k, sign)), g, ties);
+    }
+}
+
+/// [`distribute`] over the candidates `(node, first + i, 1, window[i])`.
+fn distribute_window(
+    adj: &mut Adjoints<'_>,
+    node: usize,
+    first: usize,
+    window: &[f64],
+    want_min: bool,
+    g: f64,
+    ties: Ties,
+) {
+    let best = extreme(window.iter().copied(), want_min);
+    if best.is_finite() {
+        let hits =
+            window.iter().enumerate().filter(|(_, v)| **v == best).map(|(i, _)| (node, first + i, 1.0));
+        give(adj, hits, g, ties);
     }
 }
 
@@ -55,7 +106,8 @@ fn window_span(lo: usize, len: usize, a: usize, b: usize, n: usize) -> Option<(u
 /// A formula bound once to named columns and parameters for [`robustness_gradient`]'s
 /// sub-gradient over many traces of those columns: its buffers are kept between calls, and
 /// above the predicates each node is evaluated only at the samples the value at the asked time
-/// reads ([`Formula::support`]; every sample under an `until`).
+/// reads ([`Formula::support`]; every sample under an `until`), predicates too where no
+/// value can overflow.
 #[derive(Debug, Clone)]
 pub struct CompiledGradient {
     prog: Program,
@@ -63,10 +115,14 @@ pub struct CompiledGradient {
     has_until: bool,
     /// Per node: first sample and number of the samples its parent reads (its gradient's).
     ranges: Vec<(usize, usize)>,
-    /// Per node: the sample its values start at (a predicate's hold every sample).
+    /// Per node: the sample its values start at.
     starts: Vec<usize>,
     vals: Vec<Vec<f64>>,
     adj: Vec<Vec<f64>>,
+    /// Per node: the entries of `adj` given a share, to visit in order.
+    touched: Vec<Vec<usize>>,
+    /// Per column: the largest magnitude of the trace's samples.
+    col_max: Vec<f64>,
     grad: Vec<Vec<f64>>,
     cands: Vec<(usize, usize, f64, f64)>,
     scratch: Vec<f64>,
@@ -95,6 +151,8 @@ impl CompiledGradient {
             starts: vec![0; m],
             vals: vec![Vec::new(); m],
             adj: vec![Vec::new(); m],
+            touched: vec![Vec::new(); m],
+            col_max: Vec::new(),
             grad: Vec::new(),
             cands: Vec::new(),
             scratch: Vec::new(),
@@ -119,6 +177,8 @@ impl CompiledGradient {
         if at >= n {
             return Err(Error::TimeIndex { index: at, len: n });
         }
+        self.col_max.clear();
+        self.col_max.extend(cols.iter().map(|c| c.iter().fold(0.0, |m: f64, v| m.max(v.abs()))));
         self.bind_ranges(n, at);
         self.evaluate(cols, n)?;
         let value = self.backward(n, at, ties);
@@ -126,9 +186,8 @@ impl CompiledGradient {
     }
 
     /// The samples each node is read at: the root's at `at`, each child's those its parent
-    /// reads, every sample under an `until`. A node's values start at its first such sample,
-    /// a predicate's at 0 (it is evaluated everywhere, so an overflow anywhere is the error it
-    /// is offline).
+    /// reads, every sample under an `until`. A node's values start at its first such sample
+    /// (a predicate's are set when it is evaluated).
     fn bind_ranges(&mut self, n: usize, at: usize) {
         let root = self.prog.root();
         if self.has_until {
@@ -139,7 +198,7 @@ impl CompiledGradient {
         self.ranges[root] = (at, 1);
         for node in (0..=root).rev() {
             let (lo, len) = self.ranges[node];
-            self.starts[node] = if matches!(self.prog.ops[node], Op::Pred { .. }) { 0 } else { lo };
+            self.starts[node] = lo;
             match self.prog.ops[node] {
                 Op::True | Op::False | Op::Pred { .. } | Op::Until(..) => {}
                 Op::Not(c) => self.ranges[c] = (lo, len),
@@ -167,7 +226,17 @@ impl CompiledGradient {
             match &self.prog.ops[node] {
                 Op::True => v.resize(len, f64::INFINITY),
                 Op::False => v.resize(len, f64::NEG_INFINITY),
-                Op::Pred { lhs, rhs, flip, text } => v = pred_values(lhs, rhs, *flip, text, cols, n)?,
+                Op::Pred { lhs, rhs, flip, text } => {
+                    // Where no sample's value can overflow only the samples read are computed;
+                    // otherwise every sample, so an overflow anywhere is the error it is offline.
+                    let safe = lhs.bound(&self.col_max) + rhs.bound(&self.col_max) <= f64::MAX / 2.0;
+                    let (from, count) = if safe { (lo, len) } else { (0, n) };
+                    pred_values_into(lhs, rhs, *flip, cols, from, count, &mut v);
+                    if !safe {
+                        check_finite(text, &v)?;
+                    }
+                    self.starts[node] = from;
+                }
                 Op::Not(c) => v.extend((lo..lo + len).map(|k| -child(&self.vals, *c, k))),
                 Op::And(x, y) => {
                     v.extend((lo..lo + len).map(|k| child(&self.vals, *x, k).min(child(&self.vals, *y, k))))
@@ -184,8 +253,14 @@ impl CompiledGradient {
                     // from its first sample on; windows past the end are empty.
                     if let Some((first, last)) = window_span(lo, len, *a, *b, n) {
                         let c0 = self.starts[*c];
-                        v.extend_from_slice(&self.vals[*c][first - c0..=last - c0]);
-                        sliding_blocks(&mut v, 0, b - a, is_min, &mut self.scratch);
+                        let window = &self.vals[*c][first - c0..=last - c0];
+                        if len == 1 {
+                            // One window, over all of them.
+                            v.push(block_extreme(window, is_min));
+                        } else {
+                            v.extend_from_slice(window);
+                            sliding_blocks(&mut v, 0, b - a, is_min, &mut self.scratch);
+                        }
                     }
                     v.resize(len, if is_min { f64::INFINITY } else { f64::NEG_INFINITY });
                 }
@@ -199,9 +274,10 @@ impl CompiledGradient {
     /// The sub-gradient of the root's value at `at` into `self.grad`; returns the value.
     fn backward(&mut self, n: usize, at: usize, ties: Ties) -> f64 {
         let root = self.prog.root();
-        for (adj, &(_, len)) in self.adj.iter_mut().zip(&self.ranges) {
+        for ((adj, touched), &(_, len)) in self.adj.iter_mut().zip(&mut self.touched).zip(&self.ranges) {
             adj.clear();
             adj.resize(len, 0.0);
+            touched.clear();
         }
         self.grad.resize_with(self.prog.columns, Vec::new);
         for g in &mut self.grad {
@@ -209,15 +285,21 @@ impl CompiledGradient {
             g.resize(n, 0.0);
         }
         self.adj[root][at - self.ranges[root].0] = 1.0;
+        self.touched[root].push(at - self.ranges[root].0);
         let (vals, ranges, starts) = (&self.vals, &self.ranges, &self.starts);
-        let (adj, cands) = (&mut self.adj, &mut self.cands);
+        let mut adj = Adjoints { adj: &mut self.adj, touched: &mut self.touched };
+        let cands = &mut self.cands;
         // Node c's gradient entry and value of sample k.
         let idx = |c: usize, k: usize| k - ranges[c].0;
         let val = |c: usize, k: usize| vals[c][k - starts[c]];
         for node in (0..=root).rev() {
             let lo = ranges[node].0;
-            let ad = core::mem::take(&mut adj[node]);
-            for (i, &g) in ad.iter().enumerate().filter(|(_, g)| **g != 0.0) {
+            let ad = core::mem::take(&mut adj.adj[node]);
+            // The entries given a share, in ascending order: those with a gradient among them.
+            let mut hits = core::mem::take(&mut adj.touched[node]);
+            hits.sort_unstable();
+            hits.dedup();
+            for (i, g) in hits.iter().map(|&i| (i, ad[i])).filter(|(_, g)| *g != 0.0) {
                 let k = lo + i;
                 if !val(node, k).is_finite() {
                     continue;
@@ -230,21 +312,22 @@ impl CompiledGradient {
                         lhs.add_gradient(s, k, &mut self.grad);
                         rhs.add_gradient(-s, k, &mut self.grad);
                     }
-                    Op::Not(c) => adj[*c][idx(*c, k)] -= g,
+                    Op::Not(c) => adj.add(*c, idx(*c, k), -g),
                     Op::And(x, y) | Op::Or(x, y) => {
                         cands.extend([(*x, idx(*x, k), 1.0, val(*x, k)), (*y, idx(*y, k), 1.0, val(*y, k))]);
-                        distribute(adj, cands, matches!(self.prog.ops[node], Op::And(..)), g, ties);
+                        distribute(&mut adj, cands, matches!(self.prog.ops[node], Op::And(..)), g, ties);
                     }
                     Op::Implies(x, y) => {
                         cands
                             .extend([(*x, idx(*x, k), -1.0, -val(*x, k)), (*y, idx(*y, k), 1.0, val(*y, k))]);
-                        distribute(adj, cands, false, g, ties);
+                        distribute(&mut adj, cands, false, g, ties);
                     }
                     Op::Always(a, b, c) | Op::Eventually(a, b, c) => {
                         if let Some((first, last)) = window_span(k, 1, *a, *b, n) {
-                            cands.extend((first..=last).map(|j| (*c, idx(*c, j), 1.0, val(*c, j))));
+                            let window = &vals[*c][first - starts[*c]..=last - starts[*c]];
+                            let want_min = matches!(self.prog.ops[node], Op::Always(..));
+                            distribute_window(&mut adj, *c, idx(*c, first), window, want_min, g, ties);
                         }
-                        distribute(adj, cands, matches!(self.prog.ops[node], Op::Always(..)), g, ties);
                     }
                     // Under an `until` every buffer holds every sample: indices are samples.
                     Op::Until(a, b, x, y) => {
@@ -269,12 +352,13 @@ impl CompiledGradient {
                         for &j in chosen {
                             let mut inner = vec![(*y, j, 1.0, psi[j])];
                             inner.extend((k..j).map(|i| (*x, i, 1.0, phi[i])));
-                            distribute(adj, &inner, true, share, ties);
+                            distribute(&mut adj, &inner, true, share, ties);
                         }
                     }
                 }
             }
-            adj[node] = ad;
+            adj.adj[node] = ad;
+            adj.touched[node] = hits;
         }
         val(root, at)
     }
@@ -302,6 +386,29 @@ pub fn robustness_gradient(
 mod tests {
     use super::*;
     use crate::parser::parse;
+
+    #[test]
+    fn predicates_are_computed_on_the_samples_read_only_where_no_value_can_overflow() {
+        let f = parse("always[1,2](2 * a > b)").unwrap();
+        let mut g = CompiledGradient::new(&f, &["a", "b"], &Params::new()).unwrap();
+        let (a, b) = ([0.0, 1.0, 0.5, 0.0], [0.0, 0.25, 0.0, 0.0]);
+        let (value, grad) = g.gradient(&[&a, &b], 0, Ties::First).unwrap();
+        assert_eq!(value, 1.0);
+        let grad = grad.to_vec();
+        assert_eq!(grad, [vec![0.0, 0.0, 2.0, 0.0], vec![0.0, 0.0, -1.0, 0.0]]);
+        // A large sample outside the windows: every sample is computed, the result the same.
+        let large = [0.0, 1.0, 0.5, 5e307];
+        let (value, large_grad) = g.gradient(&[&large, &b], 0, Ties::First).unwrap();
+        assert_eq!((value, large_grad), (1.0, &grad[..]));
+        let big = [0.0, 1.0, 0.5, 1e308];
+        // One that overflows the predicate outside the windows is the error it is offline.
+        let trace = crate::trace::Trace::new([("a", big.to_vec()), ("b", b.to_vec())]).unwrap();
+        let offline = crate::eval::robustness(&f, &trace, &Params::new()).err();
+        assert!(matches!(&offline, Some(Error::Overflow { index: 3, .. })), "{offline:?}");
+        assert_eq!(g.gradient(&[&big, &b], 0, Ties::First).err(), offline);
+        // Still usable after it.
+        assert_eq!(g.gradient(&[&a, &b], 0, Ties::First).unwrap().0, 1.0);
+    }
 
     #[test]
     fn bad_columns_and_times_are_errors_that_name_them() {

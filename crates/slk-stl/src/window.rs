@@ -92,6 +92,17 @@ pub(crate) fn sliding_blocks(x: &mut [f64], a: usize, b: usize, is_min: bool, sc
     if is_min { blocks::<true>(x, a, b, scratch) } else { blocks::<false>(x, a, b, scratch) }
 }
 
+/// The extreme of all of `x` (not empty) as [`sliding_blocks`] gives it to a window that
+/// covers `x`: its comparisons, in its order (from the last sample back).
+pub(crate) fn block_extreme(x: &[f64], is_min: bool) -> f64 {
+    let last = x[x.len() - 1];
+    if is_min {
+        x.iter().rev().fold(last, |p, &q| if q < p { q } else { p })
+    } else {
+        x.iter().rev().fold(last, |p, &q| if q > p { q } else { p })
+    }
+}
+
 fn blocks<const MIN: bool>(x: &mut [f64], a: usize, b: usize, scratch: &mut Vec<f64>) {
     let n = x.len();
     if n == 0 {

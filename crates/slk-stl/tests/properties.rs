@@ -64,6 +64,79 @@ fn oracle(f: &Formula, cols: &[Vec<f64>], n: usize, k: usize) -> f64 {
     }
 }
 
+/// Whether `f` holds an `until`.
+fn has_until(f: &Formula) -> bool {
+    match f {
+        Formula::True | Formula::False | Formula::Pred { .. } => false,
+        Formula::Not(x) | Formula::Always(_, _, x) | Formula::Eventually(_, _, x) => has_until(x),
+        Formula::And(x, y) | Formula::Or(x, y) | Formula::Implies(x, y) => has_until(x) || has_until(y),
+        Formula::Until(..) => true,
+    }
+}
+
+/// `g ·` the derivative of an expression at sample k, added into `grad`.
+fn expr_gradient(e: &Expr, g: f64, k: usize, grad: &mut [Vec<f64>]) {
+    for t in &e.terms {
+        let c = match &t.atom {
+            Atom::Num(_) => continue,
+            Atom::Name(n) => SIGNALS.iter().position(|s| s == n).expect("known signal"),
+            Atom::Index(i) => *i,
+        };
+        let coef = match &t.coef {
+            Some(Coef::Num(c)) => *c,
+            Some(Coef::Param(_)) => unreachable!("no parameters in generated formulas"),
+            None => 1.0,
+        };
+        grad[c][k] += g * if t.negative { -1.0 } else { 1.0 } * coef;
+    }
+}
+
+/// `g ·` the exact sub-gradient of the robustness at k by the definition, every tie to the
+/// first argument (left operand, earliest sample), added into `grad`; none where the value
+/// is not finite. Not for `until`.
+fn oracle_gradient(f: &Formula, cols: &[Vec<f64>], n: usize, k: usize, g: f64, grad: &mut [Vec<f64>]) {
+    if !oracle(f, cols, n, k).is_finite() {
+        return;
+    }
+    let win = |a: u64, b: u64| (k + a as usize)..=((k + b as usize).min(n - 1));
+    let first_of = |cands: &[(usize, f64)], want_min: bool| {
+        let best = cands.iter().map(|c| c.1).fold(
+            if want_min { f64::INFINITY } else { f64::NEG_INFINITY },
+            |m, v| {
+                if want_min { m.min(v) } else { m.max(v) }
+            },
+        );
+        cands.iter().position(|c| c.1 == best).expect("a finite extreme is attained")
+    };
+    match f {
+        Formula::True | Formula::False => {}
+        Formula::Pred { lhs, cmp, rhs } => {
+            let s = if matches!(cmp, Cmp::Gt | Cmp::Ge) { g } else { -g };
+            expr_gradient(lhs, s, k, grad);
+            expr_gradient(rhs, -s, k, grad);
+        }
+        Formula::Not(x) => oracle_gradient(x, cols, n, k, -g, grad),
+        Formula::And(x, y) | Formula::Or(x, y) => {
+            let cands = [(0, oracle(x, cols, n, k)), (1, oracle(y, cols, n, k))];
+            let pick = if first_of(&cands, matches!(f, Formula::And(..))) == 0 { x } else { y };
+            oracle_gradient(pick, cols, n, k, g, grad);
+        }
+        Formula::Implies(x, y) => {
+            let cands = [(0, -oracle(x, cols, n, k)), (1, oracle(y, cols, n, k))];
+            match first_of(&cands, false) {
+                0 => oracle_gradient(x, cols, n, k, -g, grad),
+                _ => oracle_gradient(y, cols, n, k, g, grad),
+            }
+        }
+        Formula::Always(a, b, x) | Formula::Eventually(a, b, x) => {
+            let cands: Vec<(usize, f64)> = win(*a, *b).map(|j| (j, oracle(x, cols, n, j))).collect();
+            let j = cands[first_of(&cands, matches!(f, Formula::Always(..)))].0;
+            oracle_gradient(x, cols, n, j, g, grad);
+        }
+        Formula::Until(..) => unreachable!("the oracle's gradient is not written for until"),
+    }
+}
+
 /// Boolean satisfaction by the definition.
 fn sat(f: &Formula, cols: &[Vec<f64>], n: usize, k: usize) -> bool {
     let win = |a: u64, b: u64| (k + a as usize)..=((k + b as usize).min(n - 1));
@@ -226,6 +299,26 @@ proptest! {
             let fd = (at(h) - at(-h)) / (2.0 * h);
             prop_assert!((fd - grad[c][j]).abs() <= 1e-5 * (1.0 + fd.abs()),
                 "d/d{}[{}]: fd {} vs grad {} for {}", SIGNALS[c], j, fd, grad[c][j], f);
+        }
+    }
+
+    #[test]
+    fn exact_gradient_equals_the_definitions_sub_gradient(
+        f in formula(), cols in prop_oneof![trace(true), trace(false)], pick in any::<u64>(),
+    ) {
+        // Ties (the half-grid traces hold many) go to the first argument in both.
+        prop_assume!(!has_until(&f));
+        let n = cols[0].len();
+        let at = (pick as usize) % n;
+        let (_, grad) = robustness_gradient(&f, &to_trace(&cols), &Params::new(), at, Ties::First).unwrap();
+        let mut want = vec![vec![0.0; n]; 2];
+        oracle_gradient(&f, &cols, n, at, 1.0, &mut want);
+        for (c, (got, want)) in grad.iter().zip(&want).enumerate() {
+            for (j, (got, want)) in got.iter().zip(want).enumerate() {
+                // Sums of the same coefficients, maybe in another order.
+                prop_assert!((got - want).abs() <= 1e-12 * (1.0 + want.abs()),
+                    "d/d{}[{}] at {}: {} vs the definition's {} for {}", SIGNALS[c], j, at, got, want, f);
+            }
         }
     }
 
