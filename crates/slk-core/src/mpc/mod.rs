@@ -238,18 +238,30 @@ pub struct Mpc {
     active_set_steps: u64,
     /// The model's infinite-horizon LQR gain (q × d, u = −K z), when it exists.
     lqr_gain: Option<Vec<f64>>,
-    /// The last successful solve's inputs (N × q) and latents (N × d).
-    plan: Option<(Vec<f64>, Vec<f64>)>,
+    /// The last successful solve's plan.
+    plan: Option<Plan>,
     /// The fast path's work vectors, kept between steps.
     scratch: FastScratch,
 }
 
-/// The fast path's work vectors: the dual active-set method's and the latent plan's pair.
+/// The fast path's work vectors: the dual active-set method's.
 #[derive(Debug, Clone, Default)]
 struct FastScratch {
     active_set: ActiveSetScratch,
-    z: Vec<f64>,
-    next: Vec<f64>,
+}
+
+/// A solve's plan: its inputs and how to get its latents.
+#[derive(Debug, Clone, Default)]
+struct Plan {
+    /// Inputs, N × q.
+    us: Vec<f64>,
+    /// Latents, N × d, as the QP gave them (unused while `rolled` holds).
+    zs: Vec<f64>,
+    /// The latent the plan starts from (the fast path's).
+    z0: Vec<f64>,
+    /// Whether the latents are `z0` rolled out under `us` on request (the fast path's plan:
+    /// a step computes none).
+    rolled: bool,
 }
 
 impl core::fmt::Debug for Mpc {
@@ -448,38 +460,26 @@ impl Mpc {
     /// apply.
     fn try_fast(&mut self, z0: &[f64], u_prev: &[f64], u: &mut [f64]) -> bool {
         let Some(fast) = self.fast.as_ref() else { return false };
-        let (d, q, n) = (self.d, self.q, self.n);
-        let (mut us, mut zs) = self.plan.take().unwrap_or_default();
-        fast.inputs(z0, u_prev, &mut us);
+        let mut plan = self.plan.take().unwrap_or_default();
+        let us = &mut plan.us;
+        fast.inputs(z0, u_prev, us);
         let shortcut = if us.iter().all(|u| u.is_finite()) {
-            fast.solve_box(&mut us, self.cfg.u_max, self.cfg.active_set_budget, &mut self.scratch.active_set)
+            fast.solve_box(us, self.cfg.u_max, self.cfg.active_set_budget, &mut self.scratch.active_set)
         } else {
             None
         };
         let Some(shortcut) = shortcut else {
-            self.plan = Some((us, zs));
+            self.plan = Some(plan);
             return false;
         };
         if shortcut == Shortcut::ActiveSet {
             self.active_set_steps += 1;
         }
-        // The latent plan, z_{t+1} = A z_t + B u_t.
-        zs.clear();
-        let FastScratch { z, next, .. } = &mut self.scratch;
-        z.clear();
-        z.extend_from_slice(z0);
-        next.clear();
-        next.resize(d, 0.0);
-        for t in 0..n {
-            for i in 0..d {
-                next[i] = (0..d).map(|j| self.a[i * d + j] * z[j]).sum::<f64>()
-                    + (0..q).map(|k| self.b_mat[i * q + k] * us[t * q + k]).sum::<f64>();
-            }
-            zs.extend_from_slice(next);
-            core::mem::swap(z, next);
-        }
-        u.copy_from_slice(&us[..q]);
-        self.plan = Some((us, zs));
+        u.copy_from_slice(&us[..self.q]);
+        plan.z0.clear();
+        plan.z0.extend_from_slice(z0);
+        plan.rolled = true;
+        self.plan = Some(plan);
         self.fast_steps += 1;
         true
     }
@@ -505,7 +505,7 @@ impl Mpc {
         if self.try_fast(z0, u_prev, u) {
             return Ok(MpcOutcome { status: MpcStatus::Solved, iterations: 0 });
         }
-        let (mut us, mut zs) = self.plan.take().unwrap_or_default();
+        let Plan { mut us, mut zs, z0: start, .. } = self.plan.take().unwrap_or_default();
         let (status, iterations) = match &mut self.qp {
             Qp::Sparse(qp) => qp.solve(z0, u_prev, &self.target, self.cfg.r_delta, &mut us, &mut zs)?,
             Qp::Condensed(qp) => qp.solve(z0, u_prev, &self.target, &mut us, &mut zs)?,
@@ -520,7 +520,7 @@ impl Mpc {
         let u_max = self.cfg.u_max;
         if status.is_ok() && us.len() >= q && us[..q].iter().all(|v| v.is_finite()) {
             u.iter_mut().zip(&us[..q]).for_each(|(u, v)| *u = v.clamp(-u_max, u_max));
-            self.plan = Some((us, zs));
+            self.plan = Some(Plan { us, zs, z0: start, rolled: false });
         } else {
             self.failures += 1;
             match self.cfg.fallback {
@@ -538,12 +538,29 @@ impl Mpc {
 
     /// The whole optimal input sequence of the last step (N × q), if it succeeded.
     pub fn planned_inputs(&self) -> Option<Vec<f64>> {
-        self.plan.as_ref().map(|(us, _)| us.clone())
+        self.plan.as_ref().map(|p| p.us.clone())
     }
 
     /// The predicted latent trajectory of the last step (N × d), if it succeeded.
     pub fn planned_latents(&self) -> Option<Vec<f64>> {
-        self.plan.as_ref().map(|(_, zs)| zs.clone())
+        let p = self.plan.as_ref()?;
+        Some(if p.rolled { self.roll_out(&p.z0, &p.us) } else { p.zs.clone() })
+    }
+
+    /// The latents `z_{t+1} = A z_t + B u_t` from `z0` under `us` (N × d).
+    fn roll_out(&self, z0: &[f64], us: &[f64]) -> Vec<f64> {
+        let (d, q) = (self.d, self.q);
+        let mut zs = Vec::with_capacity(self.n * d);
+        let (mut z, mut next) = (z0.to_vec(), vec![0.0; d]);
+        for t in 0..self.n {
+            for i in 0..d {
+                next[i] = (0..d).map(|j| self.a[i * d + j] * z[j]).sum::<f64>()
+                    + (0..q).map(|k| self.b_mat[i * q + k] * us[t * q + k]).sum::<f64>();
+            }
+            zs.extend_from_slice(&next);
+            core::mem::swap(&mut z, &mut next);
+        }
+        zs
     }
 }
 
