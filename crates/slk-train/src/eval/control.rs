@@ -15,6 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 use slk_channel::{Direction, Link, LinkParams};
+use slk_core::layout::MAX_D;
 use slk_core::mpc::{Mpc, MpcConfig};
 use slk_core::{Model, Predictor};
 use slk_sim::{RuleFollower, Scenario, State, Stream};
@@ -295,12 +296,23 @@ pub struct EpisodeLog {
 
 /// The actuator's end of packetised predictive control: the last plan received and where in
 /// it the actuator is. The controller keeps a copy as its belief of the actuator.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct Actuator {
     plan: Vec<f64>,
     next: usize,
     applied: f64,
     on_loss: OnLoss,
+}
+
+impl Clone for Actuator {
+    fn clone(&self) -> Self {
+        Actuator { plan: self.plan.clone(), next: self.next, applied: self.applied, on_loss: self.on_loss }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.plan.clone_from(&source.plan);
+        (self.next, self.applied, self.on_loss) = (source.next, source.applied, source.on_loss);
+    }
 }
 
 impl Actuator {
@@ -347,15 +359,23 @@ enum Estimate<'a> {
 
 impl Estimate<'_> {
     fn values(&self) -> Vec<f64> {
+        let mut v = Vec::new();
+        self.append_values(&mut v);
+        v
+    }
+
+    /// Appends the estimate's values (none for the floor before its first state) to `out`.
+    fn append_values(&self, out: &mut Vec<f64>) {
         match self {
-            Estimate::Latent { pred, .. } => pred.estimate().iter().map(|&v| f64::from(v)).collect(),
-            Estimate::State { x, .. } => x.map_or(Vec::new(), |v| v.to_vec()),
+            Estimate::Latent { pred, .. } => out.extend(pred.estimate().iter().map(|&v| f64::from(v))),
+            Estimate::State { x, .. } => out.extend_from_slice(x.as_ref().map_or(&[][..], |v| &v[..])),
         }
     }
 }
 
 /// The plan of `m` inputs from the estimate: the MPC's first m inputs (its first alone when the
-/// solve fell back), or the decoded LQR along the model's rollout; `steps` counts MPC steps.
+/// solve fell back), or the decoded LQR along the model's rollout, into `out` (cleared first);
+/// `steps` counts MPC steps.
 #[allow(clippy::too_many_arguments)] // one controller step's inputs; a struct would only rename them
 fn plan(
     controller: &Controller<'_>,
@@ -366,47 +386,54 @@ fn plan(
     m: usize,
     steps: &mut u64,
     target: Option<(&[f64; 4], &State)>,
-) -> Result<Vec<f64>> {
+    out: &mut Vec<f64>,
+) -> Result<()> {
     let u_max = rf.plant.u_max();
-    let mut from_mpc = |mpc: &mut Mpc, z: &[f64]| -> Result<Vec<f64>> {
+    out.clear();
+    let mut from_mpc = |mpc: &mut Mpc, z: &[f64], out: &mut Vec<f64>| -> Result<()> {
         let mut u0 = [0.0];
         let step = mpc.step_into(z, &[u_prev], &mut u0)?;
         *steps += 1;
-        let mut out = vec![u0[0]];
+        out.push(u0[0]);
         if m > 1
             && step.status.is_ok()
             && let Some(all) = mpc.planned_inputs()
         {
             out.extend(all.iter().skip(1).take(m - 1).map(|u| u.clamp(-u_max, u_max)));
         }
-        Ok(out)
+        Ok(())
     };
     match (controller, est, mpc) {
         (Controller::LatentMpc(model), Estimate::Latent { pred, .. }, Some(mpc)) => {
-            let z: Vec<f64> = pred.estimate().iter().map(|&v| f64::from(v)).collect();
+            let mut z = [0.0; MAX_D];
+            let z = &mut z[..pred.estimate().len()];
+            z.iter_mut().zip(pred.estimate()).for_each(|(z, &v)| *z = f64::from(v));
             if let Some((q_x, x_star)) = target {
                 mpc.set_target(&gauss_newton_target(model, pred.estimate(), q_x, x_star)?)?;
             }
-            from_mpc(mpc, &z)
+            from_mpc(mpc, z, out)
         }
         (Controller::DmdcMpc(_), Estimate::State { x, .. }, Some(mpc)) => match x {
-            Some(x) => from_mpc(mpc, x),
-            None => Ok(vec![0.0]),
+            Some(x) => from_mpc(mpc, x, out),
+            None => {
+                out.push(0.0);
+                Ok(())
+            }
         },
         (Controller::DecodedLqr(model), Estimate::Latent { pred, .. }, _) => {
             let d = model.dims().d;
-            let (mut z, mut next, mut xh) = (pred.estimate().to_vec(), vec![0f32; d], [0f32; 4]);
-            let mut out = Vec::with_capacity(m);
+            let (mut z, mut next, mut xh) = ([0f32; MAX_D], [0f32; MAX_D], [0f32; 4]);
+            z[..d].copy_from_slice(pred.estimate());
             for j in 0..m {
-                model.decode(&z, &mut xh)?;
+                model.decode(&z[..d], &mut xh)?;
                 let u = rf.plant.saturate(rf.lqr.control(&xh.map(f64::from)));
                 out.push(u);
                 if j + 1 < m {
-                    model.predict(&z, &[u as f32], &mut next)?;
-                    z.copy_from_slice(&next);
+                    model.predict(&z[..d], &[u as f32], &mut next[..d])?;
+                    z[..d].copy_from_slice(&next[..d]);
                 }
             }
-            Ok(out)
+            Ok(())
         }
         _ => Err(Error::Controller { controller: controller_label(controller), reason: "no planner".into() }),
     }
@@ -700,27 +727,35 @@ fn run_episode(
     let (mut estimates, mut applied_log) = (Vec::new(), Vec::new());
     let mut log = record.then(EpisodeLog::default);
     let target = (cfg.latent_target == LatentTarget::GaussNewton).then_some((&cfg.q_x, &x_star));
+    // This step's uplink payload, what the plant side measured, plan and downlink packet.
+    let (mut payload, mut measured, mut planned, mut packet) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in 0..scenario.steps {
         // Sensor → controller.
-        let mut payload = match &est {
+        payload.clear();
+        match &est {
             Estimate::Latent { model, .. } => {
-                let mut z = vec![0f32; model.dims().d];
-                model.encode(&x.map(|v| v as f32), &mut z)?;
-                z.iter().map(|&v| f64::from(v)).collect()
+                let mut z = [0f32; MAX_D];
+                let z = &mut z[..model.dims().d];
+                model.encode(&x.map(|v| v as f32), z)?;
+                payload.extend(z.iter().map(|&v| f64::from(v)));
             }
-            Estimate::State { .. } => x.to_vec(),
-        };
+            Estimate::State { .. } => payload.extend_from_slice(&x),
+        }
         // What the plant side measures (the tracker's input) before the link quantises it.
-        let measured = payload.clone();
+        measured.clone_from(&payload);
         let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
         if cfg.ack && delivered && k > 0 {
-            belief = belief_before.clone();
+            belief.clone_from(&belief_before);
             belief.receive(last_down.then_some(last_plan.as_slice()));
         }
         let u_prev = belief.applied();
         match (&mut est, delivered) {
             (Estimate::Latent { pred, .. }, true) => {
-                pred.observe(&payload.iter().map(|&v| v as f32).collect::<Vec<_>>())?
+                let mut z = [0f32; MAX_D];
+                let z = &mut z[..payload.len().min(MAX_D)];
+                z.iter_mut().zip(&payload).for_each(|(z, &v)| *z = v as f32);
+                pred.observe(z)?
             }
             (Estimate::Latent { model, pred }, false) => pred.propagate(model, &[u_prev as f32])?,
             (Estimate::State { x: xhat, .. }, true) => {
@@ -734,7 +769,7 @@ fn run_episode(
         }
         estimates.push(est.values());
         // Controller → actuator.
-        let plan = plan(
+        plan(
             &controller,
             mpc.as_deref_mut(),
             &est,
@@ -743,20 +778,21 @@ fn run_episode(
             cfg.packet_inputs,
             &mut mpc_steps,
             target,
+            &mut planned,
         )?;
-        belief_before = belief.clone();
-        belief.receive(Some(&plan));
+        belief_before.clone_from(&belief);
+        belief.receive(Some(&planned));
         // With tracking the packet leads with the estimate the plan starts from (none before the
         // floor's first state).
-        let reference = match &tracker {
-            Some(_) => est.values(),
-            None => Vec::new(),
-        };
-        let mut packet = reference.clone();
-        packet.extend_from_slice(&plan);
+        packet.clear();
+        if tracker.is_some() {
+            est.append_values(&mut packet);
+        }
+        let reference_len = packet.len();
+        packet.extend_from_slice(&planned);
         let down = channel.transmit(Direction::Downlink, &mut packet).delivered;
         let buffered_before = actuator.next < actuator.plan.len();
-        let (sent_reference, sent_plan) = packet.split_at(reference.len());
+        let (sent_reference, sent_plan) = packet.split_at(reference_len);
         let mut applied = actuator.receive(down.then_some(sent_plan));
         if let Some(t) = &mut tracker {
             let r = (down && !sent_reference.is_empty()).then_some(sent_reference);
@@ -765,7 +801,9 @@ fn run_episode(
         if !down && buffered_before {
             buffered_steps += 1;
         }
-        (last_plan, last_down) = (plan, down);
+        // The plan sent is the last one; its buffer takes the next plan.
+        core::mem::swap(&mut last_plan, &mut planned);
+        last_down = down;
         applied_log.push(applied);
         if let Some(l) = &mut log {
             l.estimates.push(est.values());
