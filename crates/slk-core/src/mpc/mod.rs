@@ -537,8 +537,8 @@ impl Mpc {
     }
 
     /// The whole optimal input sequence of the last step (N × q), if it succeeded.
-    pub fn planned_inputs(&self) -> Option<Vec<f64>> {
-        self.plan.as_ref().map(|p| p.us.clone())
+    pub fn planned_inputs(&self) -> Option<&[f64]> {
+        self.plan.as_ref().map(|p| p.us.as_slice())
     }
 
     /// The predicted latent trajectory of the last step (N × d), if it succeeded.
@@ -815,7 +815,7 @@ mod tests {
                     assert!(f.status.is_ok() && s.status.is_ok());
                     assert!((f.u[0] - s.u[0]).abs() < 1e-6, "k = {k}: {} vs {}", f.u[0], s.u[0]);
                     let (pf, ps) = (fast.planned_inputs().unwrap(), qp.planned_inputs().unwrap());
-                    assert!(pf.iter().zip(&ps).all(|(x, y)| (x - y).abs() < 1e-6), "k = {k}");
+                    assert!(pf.iter().zip(ps).all(|(x, y)| (x - y).abs() < 1e-6), "k = {k}");
                     let (lf, ls) = (fast.planned_latents().unwrap(), qp.planned_latents().unwrap());
                     assert!(lf.iter().zip(&ls).all(|(x, y)| (x - y).abs() < 1e-5), "k = {k}");
                     served += fast.fast_steps() - before;
@@ -880,7 +880,7 @@ mod tests {
                 }
                 assert!((c.u[0] - s.u[0]).abs() < 1e-5, "N = {horizon}, k = {k}: {} vs {}", c.u[0], s.u[0]);
                 let (pc, ps) = (dense.planned_inputs().unwrap(), sparse.planned_inputs().unwrap());
-                assert!(pc.iter().zip(&ps).all(|(x, y)| (x - y).abs() < 1e-5), "N = {horizon}, k = {k}");
+                assert!(pc.iter().zip(ps).all(|(x, y)| (x - y).abs() < 1e-5), "N = {horizon}, k = {k}");
                 let (lc, ls) = (dense.planned_latents().unwrap(), sparse.planned_latents().unwrap());
                 assert!(lc.iter().zip(&ls).all(|(x, y)| (x - y).abs() < 1e-4), "N = {horizon}, k = {k}");
                 active += usize::from(ps.iter().any(|u| u.abs() > 1.0 - 1e-6));
