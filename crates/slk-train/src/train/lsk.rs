@@ -256,44 +256,67 @@ fn rule_rows(rule: &Formula, tr: &NormTraj) -> (RangeInclusive<usize>, Range<usi
     let (first, last) = rule.support();
     let last = usize::try_from(last).unwrap_or(usize::MAX).min(tr.steps);
     let first = usize::try_from(first).unwrap_or(usize::MAX).min(last);
-    let used = &tr.src[first..=last];
-    let (lo, hi) = used.iter().fold((usize::MAX, 0), |(lo, hi), &j| (lo.min(j), hi.max(j)));
+    // The samples standing in never go back in time (sample-and-hold), so the first and last
+    // of the support's are its least and greatest.
+    let (lo, hi) = (tr.src[first], tr.src[last]);
     // Sample j > 0 is the prediction from row j − 1; sample 0 is Ψ(x_0) of row 0.
     (first..=last, lo.saturating_sub(1)..hi.max(1))
 }
 
 /// A mined rule as the logic loss reads it: the formula and its exact sub-gradient, bound
-/// once to the signal `s`.
+/// once to the signal `s`, with the loss's work vectors (kept between calls).
 #[derive(Debug, Clone)]
 pub(crate) struct BoundRule {
     formula: Formula,
     exact: CompiledGradient,
+    /// The trajectory rows on the tape.
+    rows: Vec<usize>,
+    /// The signal s the rule is read on.
+    signal: Vec<f64>,
+    /// ∂L4/∂s.
+    grad: Vec<f64>,
+    /// ∂L4/∂s per sample that stands in for others (a held sample's gradient is its source's).
+    own_grad: Vec<f64>,
 }
 
 impl BoundRule {
     /// Binds `formula` to the signal `s`.
     pub(crate) fn new(formula: Formula) -> Result<BoundRule> {
         let exact = CompiledGradient::new(&formula, &["s"], &Params::new())?;
-        Ok(BoundRule { formula, exact })
+        Ok(BoundRule {
+            formula,
+            exact,
+            rows: Vec::new(),
+            signal: Vec::new(),
+            grad: Vec::new(),
+            own_grad: Vec::new(),
+        })
     }
 }
 
-/// L4 = ReLU(−ρ) at time 0 and ∂L4/∂s for the signal s = (s_0, z̃_1[0], …, z̃_T[0]).
-fn logic_loss(rule: &mut BoundRule, s: Vec<f64>, grad_mode: LogicGradient) -> Result<(f64, Vec<f64>)> {
-    let n = s.len();
-    let relu = |rho: f64, g: &[f64]| {
-        if rho < 0.0 { (-rho, g.iter().map(|v| -v).collect()) } else { (0.0, vec![0.0; n]) }
-    };
-    match grad_mode {
+/// L4 = ReLU(−ρ) at time 0 of the rule's signal s = (s_0, z̃_1[0], …, z̃_T[0]), and ∂L4/∂s into
+/// the rule's `grad`.
+fn logic_loss(rule: &mut BoundRule, grad_mode: LogicGradient) -> Result<f64> {
+    let n = rule.signal.len();
+    let (rho, g) = match grad_mode {
         LogicGradient::Exact => {
-            let (rho, g) = rule.exact.gradient(&[&s], 0, Ties::First)?;
-            Ok(relu(rho, &g[0]))
+            let (rho, g) = rule.exact.gradient(&[&rule.signal], 0, Ties::First)?;
+            (rho, std::borrow::Cow::Borrowed(&g[0][..]))
         }
         LogicGradient::Smooth { temperature } => {
-            let trace = Trace::new([("s", s)])?;
-            let (rho, g) = slk_stl::smooth_gradient(&rule.formula, &trace, &Params::new(), temperature, 0)?;
-            Ok(relu(rho, &g[0]))
+            let trace = Trace::new([("s", rule.signal.clone())])?;
+            let (rho, mut g) =
+                slk_stl::smooth_gradient(&rule.formula, &trace, &Params::new(), temperature, 0)?;
+            (rho, std::borrow::Cow::Owned(g.swap_remove(0)))
         }
+    };
+    rule.grad.clear();
+    if rho < 0.0 {
+        rule.grad.extend(g.iter().map(|v| -v));
+        Ok(-rho)
+    } else {
+        rule.grad.resize(n, 0.0);
+        Ok(0.0)
     }
 }
 
@@ -316,21 +339,28 @@ pub(crate) fn logic_term<T: Real>(
     // Only the samples the rule reads at time 0 go on the tape; the others of the signal are
     // placeholders the value and its gradient do not depend on.
     let (samples, rows) = rule_rows(&rule.formula, tr);
-    let (pred, s0) = predictions(t, nv, tr, &rows.clone().collect::<Vec<_>>());
+    rule.rows.clear();
+    rule.rows.extend(rows.clone());
+    let (pred, s0) = predictions(t, nv, tr, &rule.rows);
     let d = t.shape(pred).1;
     let p = t.value(pred);
     let own = |j: usize| if j == 0 { s0.to_f64() } else { p[(j - 1 - rows.start) * d].to_f64() };
-    let s = (0..=*samples.end()).map(|i| if samples.contains(&i) { own(tr.src[i]) } else { 0.0 }).collect();
-    let (l4, g) = logic_loss(rule, s, cfg.logic_gradient)?;
+    rule.signal.clear();
+    rule.signal.extend((0..=*samples.end()).map(|i| if samples.contains(&i) { own(tr.src[i]) } else { 0.0 }));
+    let l4 = logic_loss(rule, cfg.logic_gradient)?;
     // A held sample's gradient belongs to the sample it copies.
-    let mut g_own = vec![0.0; tr.steps + 1];
+    rule.own_grad.clear();
+    rule.own_grad.resize(tr.steps + 1, 0.0);
     for i in samples {
-        g_own[tr.src[i]] += g[i];
+        rule.own_grad[tr.src[i]] += rule.grad[i];
     }
     let w = cfg.logic_weight;
-    let weight = |r: usize| T::from_f64(w * g_own[r + 1]);
-    let live: Vec<usize> = rows.filter(|&r| weight(r) != T::ZERO).collect();
+    let weight = |r: usize| T::from_f64(w * rule.own_grad[r + 1]);
+    // The rows with a gradient, in the rows' buffer.
+    let mut live = core::mem::take(&mut rule.rows);
+    live.retain(|&r| weight(r) != T::ZERO);
     if live.is_empty() {
+        rule.rows = live;
         return Ok((t.input_with(1, 1, |v| v[0] = T::ZERO), l4));
     }
     let (pred, _) = predictions(t, nv, tr, &live);
@@ -340,6 +370,7 @@ pub(crate) fn logic_term<T: Real>(
             dst[k * d] = weight(r);
         }
     });
+    rule.rows = live;
     let prod = t.mul(pred, gleaf);
     Ok((t.sum(prod), l4))
 }
@@ -593,7 +624,7 @@ mod tests {
                 let own: Vec<f64> =
                     core::iter::once(s0).chain(t.value(pred).chunks_exact(2).map(|r| r[0])).collect();
                 let (l4_all, g) =
-                    logic_loss(&mut bound, tr.src.iter().map(|&j| own[j]).collect(), logic_gradient).unwrap();
+                    loss_of(&mut bound, tr.src.iter().map(|&j| own[j]).collect(), logic_gradient);
                 let mut g_own = vec![0.0; tr.steps + 1];
                 tr.src.iter().zip(&g).for_each(|(&j, &g)| g_own[j] += g);
                 let gleaf = t.input_with(tr.steps, 2, |dst| {
@@ -623,6 +654,13 @@ mod tests {
         }
     }
 
+    /// [`logic_loss`] of the signal `s`: L4 and ∂L4/∂s.
+    fn loss_of(rule: &mut BoundRule, s: Vec<f64>, mode: LogicGradient) -> (f64, Vec<f64>) {
+        rule.signal = s;
+        let l4 = logic_loss(rule, mode).unwrap();
+        (l4, rule.grad.clone())
+    }
+
     /// The logic term as it was built before it kept only the rows with a gradient: every row
     /// of the rule's support on the tape.
     fn logic_term_every_row(
@@ -639,7 +677,7 @@ mod tests {
         let own = |j: usize| if j == 0 { f64::from(s0) } else { f64::from(p[(j - 1 - rows.start) * d]) };
         let s =
             (0..=*samples.end()).map(|i| if samples.contains(&i) { own(tr.src[i]) } else { 0.0 }).collect();
-        let (_, g) = logic_loss(rule, s, cfg.logic_gradient).unwrap();
+        let (_, g) = loss_of(rule, s, cfg.logic_gradient);
         let mut g_own = vec![0.0; tr.steps + 1];
         for i in samples {
             g_own[tr.src[i]] += g[i];
