@@ -424,14 +424,34 @@ impl Model {
         check_len("out", out.len(), steps * d)?;
         check_finite("z0", z0)?;
         check_finite("us", us)?;
-        let mut z = [0f32; MAX_D];
-        z[..d].copy_from_slice(z0);
-        for (t, u) in us.chunks_exact(q).enumerate() {
-            let next = &mut out[t * d..(t + 1) * d];
-            self.step_unchecked(&z[..d], u, next);
-            z[..d].copy_from_slice(next);
+        match (d, q) {
+            (1, 1) => self.rollout_fixed::<1, 1>(z0, us, out),
+            (2, 1) => self.rollout_fixed::<2, 1>(z0, us, out),
+            (3, 1) => self.rollout_fixed::<3, 1>(z0, us, out),
+            (4, 1) => self.rollout_fixed::<4, 1>(z0, us, out),
+            _ => {
+                let mut z = [0f32; MAX_D];
+                z[..d].copy_from_slice(z0);
+                for (u, next) in us.chunks_exact(q).zip(out.chunks_exact_mut(d)) {
+                    self.step_unchecked(&z[..d], u, next);
+                    z[..d].copy_from_slice(next);
+                }
+            }
         }
         Ok(())
+    }
+
+    /// [`Model::predict_n`]'s steps for a latent and input width known at compile time: the
+    /// latent held in a fixed-size array between steps, each step `step_fixed`.
+    #[inline]
+    fn rollout_fixed<const D: usize, const Q: usize>(&self, z0: &[f32], us: &[f32], out: &mut [f32]) {
+        let mut z: [f32; D] = z0.try_into().expect("length checked by the caller");
+        for (u, next) in us.chunks_exact(Q).zip(out.chunks_exact_mut(D)) {
+            let mut zn = [0f32; D];
+            self.step_fixed::<D, Q>(&z, u, &mut zn);
+            next.copy_from_slice(&zn);
+            z = zn;
+        }
     }
 
     #[inline(always)]
@@ -765,6 +785,28 @@ mod tests {
             m.predict(&z, &us[t..t + 1], &mut n).unwrap();
             assert_eq!(&out[2 * t..2 * t + 2], &n);
             z = n;
+        }
+    }
+
+    /// `predict_n` against one `predict` a step, bit for bit, on the widths with a fixed-size
+    /// path (1–4 latents, one input) and on ones without (5 and 16 latents, two inputs).
+    #[test]
+    fn a_rollout_equals_repeated_steps_on_every_path() {
+        for (d, q) in [(1, 1), (2, 1), (3, 1), (4, 1), (5, 1), (16, 1), (3, 2)] {
+            let m = random_model(Dims { p: 4, q, d, h1: 8 }, d % 2 == 0, 11 + d as u64);
+            let steps = 37;
+            let us: Vec<f32> = (0..steps * q).map(|i| libm::sinf(i as f32 * 0.7) * 3.0).collect();
+            let z0: Vec<f32> = (0..d).map(|i| 0.5 - 0.07 * i as f32).collect();
+            let mut out = vec![0f32; steps * d];
+            m.predict_n(&z0, &us, &mut out).unwrap();
+            let mut z = z0.clone();
+            for t in 0..steps {
+                let mut n = vec![0f32; d];
+                m.predict(&z, &us[t * q..(t + 1) * q], &mut n).unwrap();
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&out[t * d..(t + 1) * d]), bits(&n), "d = {d}, q = {q}, step {t}");
+                z = n;
+            }
         }
     }
 
