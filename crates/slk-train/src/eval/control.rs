@@ -872,8 +872,11 @@ fn rollout_at(controller: &Controller<'_>, est: &[f64], us: &[f64]) -> [State; 2
     match controller {
         Controller::DmdcMpc(dmdc) => dmdc.predict_at(&[est[0], est[1], est[2], est[3]], us, LOOP_DEPTHS),
         Controller::LatentMpc(m) | Controller::DecodedLqr(m) => {
-            let z: Vec<f32> = est.iter().map(|&v| v as f32).collect();
-            crate::eval::latent_rollout_at(m, &z, us, LOOP_DEPTHS)
+            // A belief wider than any latent is no model's: the rollout refuses it as well.
+            let mut z = [0f32; slk_core::layout::MAX_D + 1];
+            let z = &mut z[..est.len().min(slk_core::layout::MAX_D + 1)];
+            z.iter_mut().zip(est).for_each(|(a, &b)| *a = b as f32);
+            crate::eval::latent_rollout_at(m, z, us, LOOP_DEPTHS)
         }
     }
 }

@@ -3,6 +3,7 @@
 
 use nalgebra::{DMatrix, Matrix4, Vector4};
 use serde::{Deserialize, Serialize};
+use slk_core::layout::MAX_D;
 use slk_sim::{State, Trajectory};
 
 use crate::error::{Error, Result};
@@ -63,13 +64,13 @@ pub fn latent_rollout_at<const N: usize>(
     us: &[f64],
     steps: [usize; N],
 ) -> [State; N] {
+    /// Latent values rolled out per call of [`slk_core::Model::predict_n`].
+    const SEGMENT: usize = 128;
     let mut out = [[f64::NAN; 4]; N];
     let d = model.dims().d;
     if z0.len() != d {
         return out;
     }
-    let (mut z, mut next) = ([0f32; 16], [0f32; 16]);
-    z[..d].copy_from_slice(z0);
     let read = |z: &[f32], done: usize, out: &mut [State; N]| {
         for (o, _) in out.iter_mut().zip(steps).filter(|(_, s)| *s == done) {
             let mut x = [0f32; 4];
@@ -78,13 +79,38 @@ pub fn latent_rollout_at<const N: usize>(
             }
         }
     };
-    read(&z[..d], 0, &mut out);
-    for (k, &u) in us.iter().enumerate() {
-        if model.predict(&z[..d], &[u as f32], &mut next[..d]).is_err() {
+    read(z0, 0, &mut out);
+    if model.dims().q != 1 {
+        return out; // one input a step: a model of more refuses every step
+    }
+    // Only the inputs up to the deepest step read; segments of whole checked rollouts, each
+    // step the arithmetic of `Model::predict`. Where the model refuses a segment (an input
+    // that is not finite as f32, or a latent that is not), it is redone step by step and stops
+    // at the first step refused, as a loop of `Model::predict` does; a latent that turns
+    // non-finite inside a segment stays non-finite, and the decoder refuses it.
+    let need = steps.iter().copied().max().unwrap_or(0).min(us.len());
+    let (mut z, mut u, mut zs) = ([0f32; MAX_D], [0f32; SEGMENT], [0f32; SEGMENT]);
+    z[..d].copy_from_slice(z0);
+    let mut done = 0;
+    while done < need {
+        let n = (need - done).min(SEGMENT / d);
+        u[..n].iter_mut().zip(&us[done..done + n]).for_each(|(a, &b)| *a = b as f32);
+        if model.predict_n(&z[..d], &u[..n], &mut zs[..n * d]).is_err() {
+            for (k, &uk) in u[..n].iter().enumerate() {
+                let mut next = [0f32; MAX_D];
+                if model.predict(&z[..d], &[uk], &mut next[..d]).is_err() {
+                    return out;
+                }
+                z[..d].copy_from_slice(&next[..d]);
+                read(&z[..d], done + k + 1, &mut out);
+            }
             return out;
         }
-        z[..d].copy_from_slice(&next[..d]);
-        read(&z[..d], k + 1, &mut out);
+        for (t, zt) in zs[..n * d].chunks_exact(d).enumerate() {
+            read(zt, done + t + 1, &mut out);
+        }
+        z[..d].copy_from_slice(&zs[(n - 1) * d..n * d]);
+        done += n;
     }
     out
 }
@@ -223,5 +249,104 @@ impl NrmseTable {
             s += "\n";
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slk_core::Dims;
+    use slk_core::testing::random_model;
+
+    /// The rollout as a loop of `Model::predict`, read after each step (the reference).
+    fn stepwise<const N: usize>(
+        model: &slk_core::Model,
+        z0: &[f32],
+        us: &[f64],
+        steps: [usize; N],
+    ) -> [State; N] {
+        let mut out = [[f64::NAN; 4]; N];
+        let d = model.dims().d;
+        let read = |z: &[f32], done: usize, out: &mut [State; N]| {
+            for (o, _) in out.iter_mut().zip(steps).filter(|(_, s)| *s == done) {
+                let mut x = [0f32; 4];
+                if model.decode(z, &mut x).is_ok() {
+                    *o = x.map(f64::from);
+                }
+            }
+        };
+        if z0.len() != d {
+            return out;
+        }
+        let mut z = z0.to_vec();
+        read(&z, 0, &mut out);
+        for (k, &u) in us.iter().enumerate() {
+            let mut next = vec![0f32; d];
+            if model.predict(&z, &[u as f32], &mut next).is_err() {
+                return out;
+            }
+            z = next;
+            read(&z, k + 1, &mut out);
+        }
+        out
+    }
+
+    fn bits<const N: usize>(s: [State; N]) -> Vec<u64> {
+        s.iter().flatten().map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn the_segmented_rollout_equals_a_loop_of_single_steps_bit_for_bit() {
+        for d in [1usize, 2, 4] {
+            let model = random_model(Dims { p: 4, q: 1, d, h1: 32 }, d == 2, 7 + d as u64);
+            let z0: Vec<f32> = (0..d).map(|i| 0.3 - 0.2 * i as f32).collect();
+            let smooth: Vec<f64> = (0..150).map(|k| (k as f64 * 0.37).sin() * 2.0).collect();
+            // An input that is not finite as f32, and one that is not finite at all, part-way.
+            let mut bad = smooth.clone();
+            bad[41] = 1e300;
+            let mut nan = smooth.clone();
+            nan[5] = f64::NAN;
+            for us in [&smooth[..], &smooth[..20], &smooth[..0], &bad[..], &nan[..]] {
+                for steps in [[0, 1, 10], [10, 20, 20], [31, 32, 33], [20, 64, 149], [5, 150, 400]] {
+                    let want = stepwise(&model, &z0, us, steps);
+                    let got = latent_rollout_at(&model, &z0, us, steps);
+                    assert_eq!(bits(got), bits(want), "d = {d}, {} inputs, steps {steps:?}", us.len());
+                }
+            }
+            // A latent of the wrong width, and one that is not finite, are refused.
+            let wrong = vec![0.1f32; d + 1];
+            assert!(latent_rollout_at(&model, &wrong, &smooth, [0, 10]).iter().flatten().all(|v| v.is_nan()));
+            let mut inf = z0.clone();
+            inf[0] = f32::INFINITY;
+            assert_eq!(
+                bits(latent_rollout_at(&model, &inf, &smooth, [0, 10])),
+                bits(stepwise(&model, &inf, &smooth, [0, 10]))
+            );
+        }
+    }
+
+    /// A latent step that multiplies by 1000 overflows inside the first segment: the depths
+    /// past it are refused, as the step-by-step loop refuses them.
+    #[test]
+    fn a_latent_that_overflows_inside_a_segment_is_refused_past_it() {
+        use crate::model::{NetDims, NetIds, Normaliser, StateScale, to_core_model};
+        use rand::SeedableRng;
+        let data = slk_sim::Dataset::generate(
+            &slk_sim::Scenario::paper(1).unwrap(),
+            &slk_sim::DatasetConfig { trajectories: 2, ..Default::default() },
+            3,
+        )
+        .unwrap();
+        let norm = Normaliser::fit(&data.train, StateScale::PerState).unwrap();
+        let dims = NetDims { p: 4, q: 1, d: 2, h1: 32 };
+        let (mut store, ids) = NetIds::init(dims, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+        store.get_mut(ids.a).value = vec![1000.0, 0.0, 0.0, 1000.0];
+        let model = to_core_model(&store, &ids, dims, &norm).unwrap();
+        let us = vec![0.5; 60];
+        let steps = [3, 10, 20, 45];
+        let want = stepwise(&model, &[0.3, 0.6], &us, steps);
+        assert!(want[0].iter().all(|v| v.is_finite()), "a few steps are still finite: {want:?}");
+        assert!(want[2].iter().all(|v| v.is_nan()), "the latent overflowed by step 20: {want:?}");
+        assert_eq!(bits(latent_rollout_at(&model, &[0.3, 0.6], &us, steps)), bits(want));
     }
 }
