@@ -789,7 +789,7 @@ mod tests {
     }
 
     /// `predict_n` against one `predict` a step, bit for bit, on the widths with a fixed-size
-    /// path (1–4 latents, one input) and on ones without (5 and 16 latents, two inputs).
+    /// path (1–4 latents, one input) and on ones without (5 or 16 latents; two inputs).
     #[test]
     fn a_rollout_equals_repeated_steps_on_every_path() {
         for (d, q) in [(1, 1), (2, 1), (3, 1), (4, 1), (5, 1), (16, 1), (3, 2)] {
