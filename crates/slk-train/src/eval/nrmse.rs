@@ -83,33 +83,31 @@ pub fn latent_rollout_at<const N: usize>(
     if model.dims().q != 1 {
         return out; // one input a step: a model of more refuses every step
     }
-    // Only the inputs up to the deepest step read; segments of whole checked rollouts, each
-    // step the arithmetic of `Model::predict`. Where the model refuses a segment (an input
-    // that is not finite as f32, or a latent that is not), it is redone step by step and stops
-    // at the first step refused, as a loop of `Model::predict` does; a latent that turns
-    // non-finite inside a segment stays non-finite, and the decoder refuses it.
+    // Only the inputs up to the deepest step read, in segments of checked rollouts, each step
+    // the arithmetic of `Model::predict`, and stopping where a loop of it stops: before an
+    // input that is not finite as f32, and at a latent that is not (one that turns non-finite
+    // inside a segment stays so, and the decoder refuses it).
     let need = steps.iter().copied().max().unwrap_or(0).min(us.len());
     let (mut z, mut u, mut zs) = ([0f32; MAX_D], [0f32; SEGMENT], [0f32; SEGMENT]);
     z[..d].copy_from_slice(z0);
     let mut done = 0;
     while done < need {
-        let n = (need - done).min(SEGMENT / d);
+        let mut n = (need - done).min(SEGMENT / d);
         u[..n].iter_mut().zip(&us[done..done + n]).for_each(|(a, &b)| *a = b as f32);
-        if model.predict_n(&z[..d], &u[..n], &mut zs[..n * d]).is_err() {
-            for (k, &uk) in u[..n].iter().enumerate() {
-                let mut next = [0f32; MAX_D];
-                if model.predict(&z[..d], &[uk], &mut next[..d]).is_err() {
-                    return out;
-                }
-                z[..d].copy_from_slice(&next[..d]);
-                read(&z[..d], done + k + 1, &mut out);
+        let refused = u[..n].iter().position(|v| !v.is_finite());
+        n = refused.unwrap_or(n);
+        if n > 0 {
+            if model.predict_n(&z[..d], &u[..n], &mut zs[..n * d]).is_err() {
+                return out;
             }
+            for (t, zt) in zs[..n * d].chunks_exact(d).enumerate() {
+                read(zt, done + t + 1, &mut out);
+            }
+            z[..d].copy_from_slice(&zs[(n - 1) * d..n * d]);
+        }
+        if refused.is_some() {
             return out;
         }
-        for (t, zt) in zs[..n * d].chunks_exact(d).enumerate() {
-            read(zt, done + t + 1, &mut out);
-        }
-        z[..d].copy_from_slice(&zs[(n - 1) * d..n * d]);
         done += n;
     }
     out
