@@ -7,10 +7,10 @@ use criterion::{BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use slk_autodiff::optim::Adam;
+use slk_model::train::{DskConfig, EpochScratch, LskConfig, Windows};
+use slk_model::{NetDims, NetIds, Normaliser, StateScale};
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::model::{NetDims, NetIds, Normaliser, StateScale};
-use slk_train::optim::Adam;
-use slk_train::train::{DskConfig, EpochScratch, LskConfig, Windows};
 
 pub fn bench(c: &mut Criterion) {
     let data = Dataset::generate(&Scenario::paper(1).unwrap(), &DatasetConfig::default(), 0).unwrap();
@@ -36,7 +36,7 @@ pub fn bench(c: &mut Criterion) {
         let mut scratch = EpochScratch::default();
         g.bench_function(BenchmarkId::new(name, d), |b| {
             b.iter(|| {
-                slk_train::train::train_epoch(
+                slk_model::train::train_epoch(
                     &cfg,
                     &windows,
                     order,
@@ -63,7 +63,7 @@ pub fn bench(c: &mut Criterion) {
     let logic = LskConfig { mine_after: 1, batch_size: 256, ..Default::default() };
     g.throughput(Throughput::Elements(6 * windows.len() as u64));
     g.bench_function(BenchmarkId::new("individual_fit_6_epochs", 4), |b| {
-        b.iter(|| slk_train::train::train_individual(&cfg, &logic, &data).unwrap())
+        b.iter(|| slk_model::train::train_individual(&cfg, &logic, &data).unwrap())
     });
     g.finish();
 }

@@ -6,12 +6,12 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
+use slk_model::train::Normalisation;
 use slk_sim::DatasetConfig;
 use slk_train::config::Config;
 use slk_train::experiment::{Experiment, Method, Progress, run_unit, units};
 use slk_train::output::Report;
 use slk_train::output::finish_run;
-use slk_train::train::Normalisation;
 
 fn temp_dir(tag: &str) -> PathBuf {
     let p = std::env::temp_dir().join(format!("slk-e2e-{tag}-{}", std::process::id()));

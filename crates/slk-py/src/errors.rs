@@ -87,6 +87,9 @@ pub enum Error {
     /// A formula, trace or monitor (slk-stl).
     #[error(transparent)]
     Stl(#[from] slk_stl::Error),
+    /// A model's training or its safetensors file (slk-model).
+    #[error(transparent)]
+    Learn(#[from] slk_model::Error),
     /// Training, the experiment and its files (slk-train).
     #[error(transparent)]
     Train(#[from] slk_train::error::Error),

@@ -79,7 +79,7 @@ impl Model {
     /// Writes the model as safetensors to `path` (names and layouts in docs/format.md; a
     /// PyTorch user reads it with `safetensors.torch.load_file`).
     fn to_safetensors(&self, path: std::path::PathBuf) -> PyResult<()> {
-        let bytes = slk_train::model::to_safetensors(&self.inner).map_err(py_err)?;
+        let bytes = slk_model::to_safetensors(&self.inner).map_err(py_err)?;
         slk_train::output::write_atomic(&path, &bytes).map_err(py_err)
     }
 
@@ -88,7 +88,7 @@ impl Model {
     #[staticmethod]
     fn from_safetensors(path: std::path::PathBuf) -> PyResult<Model> {
         let bytes = std::fs::read(&path).map_err(|e| file(format!("{}: {e}", path.display())))?;
-        slk_train::model::from_safetensors(&bytes).map(|inner| Model { inner }).map_err(py_err)
+        slk_model::from_safetensors(&bytes).map(|inner| Model { inner }).map_err(py_err)
     }
 
     /// State dimension p.

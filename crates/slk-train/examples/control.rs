@@ -5,10 +5,10 @@
 //! `cargo run --release -p slk-train --example control [-- --seed 0]`
 
 use slk_channel::LinkParams;
+use slk_loop::{ControlConfig, Controller, Dmdc, run_control};
+use slk_model::LossWeights;
+use slk_model::train::{DskConfig, train_dsk};
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::{ControlConfig, Controller, Dmdc, run_control};
-use slk_train::model::LossWeights;
-use slk_train::train::{DskConfig, train_dsk};
 
 fn main() {
     if let Err(e) = run() {

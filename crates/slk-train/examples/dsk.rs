@@ -8,9 +8,9 @@
 //! (`--epochs`, `--patience`, `--horizon`, `--lr`, `--goal` (the L5 weight), `--refit true|false`,
 //! `--batch`, `--min-delta`, `--schedule factor,patience,min_lr` override the defaults for experiments)
 
+use slk_loop::NrmseTable;
+use slk_model::train::{DskConfig, train_dsk};
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::NrmseTable;
-use slk_train::train::{DskConfig, train_dsk};
 
 fn main() {
     if let Err(e) = run() {
@@ -46,7 +46,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     return Err("--schedule factor,patience,min_lr".into());
                 };
                 base.schedule =
-                    slk_train::optim::Schedule::Plateau { factor, patience: patience as usize, min_lr };
+                    slk_autodiff::optim::Schedule::Plateau { factor, patience: patience as usize, min_lr };
             }
             other => return Err(format!("unknown argument `{other}`").into()),
         }

@@ -4,8 +4,8 @@
 //! each variant of the cost, target and horizon, and prints the score against the reference.
 
 use slk_channel::LinkParams;
+use slk_loop::{ControlConfig, Controller, LatentTarget, LatentWeight, TerminalCost, run_control};
 use slk_sim::Scenario;
-use slk_train::eval::{ControlConfig, Controller, LatentTarget, LatentWeight, TerminalCost, run_control};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);

@@ -17,12 +17,12 @@
 //! writes each system's data set as `DIR/sys<k>_seed<seed>.json`, which
 //! `scripts/pytorch_check/pipeline.py` trains on.
 
-use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::config::{Config, Preset};
-use slk_train::eval::NrmseTable;
-use slk_train::train::{
+use slk_loop::NrmseTable;
+use slk_model::train::{
     DskConfig, LskConfig, Normalisation, train_dsk, train_individual, train_lsk, train_shared,
 };
+use slk_sim::{Dataset, DatasetConfig, Scenario};
+use slk_train::config::{Config, Preset};
 
 fn main() {
     if let Err(e) = run() {

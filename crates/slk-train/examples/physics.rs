@@ -3,8 +3,9 @@
 //! and K_B against J_Ψ·B_d, for the trained pair and for the least-squares pair over the
 //! model's encoding of that system's data (seed from the unit name).
 
+use slk_loop::{ControlConfig, linear_check};
+use slk_model::train::least_squares_koopman;
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::{ControlConfig, least_squares_koopman, linear_check};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = std::path::PathBuf::from(std::env::args().nth(1).ok_or("usage: physics RUN/models/UNIT")?);
@@ -63,14 +64,14 @@ fn true_pair_radius(m: &slk_core::Model, s: &Scenario) -> Result<f64, Box<dyn st
     let rf = s.rule_follower()?;
     let xs = s.setpoint();
     let (ad, bd) = rf.plant.linearize_upright();
-    let j = slk_train::eval::encoder_jacobian(m, &xs)?;
+    let j = slk_loop::encoder_jacobian(m, &xs)?;
     let d = j.nrows();
     let pinv = j.clone().pseudo_inverse(1e-12).map_err(|e| e.to_string())?;
     let ad = nalgebra::DMatrix::from_fn(4, 4, |i, k| ad[(i, k)]);
     let bd = nalgebra::DMatrix::from_fn(4, 1, |i, _| bd[i]);
     let a = &j * &ad * &pinv;
     let b = &j * &bd;
-    let q_z = slk_train::eval::encoder_weight(m, &xs, &[1.0, 0.1, 10.0, 0.1])?;
+    let q_z = slk_loop::encoder_weight(m, &xs, &[1.0, 0.1, 10.0, 0.1])?;
     let cfg = MpcConfig { horizon: 20, r: 1e-3, terminal: Terminal::Riccati, ..Default::default() };
     let av: Vec<f64> = (0..d * d).map(|k| a[(k / d, k % d)]).collect();
     let bv: Vec<f64> = (0..d).map(|k| b[(k, 0)]).collect();

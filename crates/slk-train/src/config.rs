@@ -9,9 +9,9 @@ use slk_channel::LinkParams;
 use slk_sim::Scenario;
 
 use crate::error::{Error, Result};
-use crate::eval::ControlConfig;
-use crate::train::DskConfig;
-use crate::train::LskConfig;
+use slk_loop::ControlConfig;
+use slk_model::train::DskConfig;
+use slk_model::train::LskConfig;
 
 /// The commented default configuration, as `--print-config` prints it.
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
@@ -279,8 +279,8 @@ impl Config {
         match preset {
             Preset::Converged => Config::default(),
             Preset::Plateau => {
-                let dsk = DskConfig::default().with_budget(crate::train::Budget::PLATEAU);
-                let lsk = LskConfig::default().with_budget(crate::train::Budget::PLATEAU_PHASE2);
+                let dsk = DskConfig::default().with_budget(slk_model::train::Budget::PLATEAU);
+                let lsk = LskConfig::default().with_budget(slk_model::train::Budget::PLATEAU_PHASE2);
                 Config { preset, dsk, lsk, ..Config::default() }
             }
             Preset::Paper => {
@@ -487,11 +487,11 @@ mod tests {
         for (epochs, patience) in [(p.dsk.max_epochs, p.dsk.patience), (p.lsk.max_epochs, p.lsk.patience)] {
             assert_eq!((epochs, patience), (50, 10));
         }
-        assert_eq!(p.dsk.schedule, crate::optim::Schedule::Constant);
+        assert_eq!(p.dsk.schedule, slk_autodiff::optim::Schedule::Constant);
         assert_eq!(p.dsk.min_delta, 0.0);
         assert!(!p.dsk.koopman_refit && !p.lsk.koopman_refit);
         assert_eq!((p.dsk.polish_epochs, p.lsk.polish_epochs), (0, 0));
-        use crate::model::StateScale;
+        use slk_model::StateScale;
         assert_eq!((p.dsk.state_scale, p.lsk.state_scale), (StateScale::PerState, StateScale::PerState));
         let q = Config::from_toml("preset = \"paper\"\n[dsk]\nmax_epochs = 7", "p").unwrap();
         assert_eq!((q.dsk.max_epochs, q.dsk.patience, q.lsk.max_epochs), (7, 10, 50));
@@ -510,7 +510,7 @@ mod tests {
 
     #[test]
     fn the_plateau_preset_is_the_earlier_default_and_partial_tables_keep_the_preset() {
-        use crate::optim::Schedule;
+        use slk_autodiff::optim::Schedule;
         let p = Config::from_toml("preset = \"plateau\"", "p").unwrap();
         assert_eq!(p, Config::preset(Preset::Plateau));
         assert_eq!((p.dsk.max_epochs, p.lsk.max_epochs, p.dsk.patience), (400, 1000, 20));

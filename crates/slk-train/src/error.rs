@@ -58,6 +58,15 @@ pub enum Error {
         /// What went wrong in it.
         source: Box<Error>,
     },
+    /// The optimisers' settings were refused.
+    #[error(transparent)]
+    Autodiff(#[from] slk_autodiff::Error),
+    /// Training a model failed.
+    #[error(transparent)]
+    Learn(#[from] slk_model::Error),
+    /// A closed loop or an evaluation failed.
+    #[error(transparent)]
+    Loop(#[from] slk_loop::Error),
     /// The data cannot be used (empty split, too short trajectories, …).
     #[error("data: {0}")]
     Data(String),

@@ -1,17 +1,11 @@
-//! Training for slk: a hand-written reverse-mode autodiff tape, Adam, the encoder/decoder/
-//! Koopman network, phase 1 (DSK) and phase 2 (LSK) with their baselines, the evaluation
-//! beside honest floors, the closed loop over the link, and the experiment that runs them all.
+//! The slk experiment: the run's [`config`], the grid of seeded units with the floors they
+//! share and resume ([`experiment`]), and the report, plots, MCAP log and atomic files of a run
+//! folder ([`output`]); the binary `slk-train` (feature `cli`) runs it.
 //!
-//! Each room is one module and every public item has one path, `slk_train::<room>::Item`:
-//! [`autodiff`], [`optim`], [`model`], [`train`], [`eval`], [`experiment`], [`output`], with
-//! the run's [`config`] and the crate's [`error`] beside them.
+//! The pieces it runs are their own crates: `slk_autodiff` (the tape and optimisers),
+//! `slk_model` (the network and its training) and `slk_loop` (the closed loop and the floors).
 
-pub mod autodiff;
 pub mod config;
 pub mod error;
-pub mod eval;
 pub mod experiment;
-pub mod model;
-pub mod optim;
 pub mod output;
-pub mod train;

@@ -7,11 +7,11 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use clap::Parser;
+use slk_model::train::{DskConfig, LskConfig};
 use slk_train::config::{Config, DEFAULT_TOML};
 use slk_train::experiment::{Experiment, Progress, StepSettings, adapt, evaluate, fit, plant_of};
 use slk_train::output::write_atomic;
 use slk_train::output::{finish_run, utc_timestamp};
-use slk_train::train::{DskConfig, LskConfig};
 
 /// Trains and evaluates the semantic logical Koopman autoencoder of the paper against its
 /// baselines and the persistence and DMDc floors, on five cart-pole systems over lossy
@@ -212,12 +212,12 @@ fn step(command: &Command) -> Outcome {
             Ok(())
         }
         Command::Export { model, out } => {
-            write_atomic(out, &slk_train::model::to_safetensors(&load_model(model)?)?)?;
+            write_atomic(out, &slk_model::to_safetensors(&load_model(model)?)?)?;
             Ok(())
         }
         Command::Import { from, out } => {
             let bytes = std::fs::read(from).map_err(|e| format!("{}: {e}", from.display()))?;
-            write_atomic(out, &slk_train::model::from_safetensors(&bytes)?.to_bytes())?;
+            write_atomic(out, &slk_model::from_safetensors(&bytes)?.to_bytes())?;
             Ok(())
         }
         Command::Eval { step, model, json } => {

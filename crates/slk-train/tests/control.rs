@@ -2,9 +2,9 @@
 //! packetised predictive control plays its buffer.
 
 use slk_channel::LinkParams;
+use slk_loop::{ControlConfig, Controller, Dmdc, episode_start, run_control, run_control_recorded};
+use slk_model::train::{DskConfig, train_dsk};
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::{ControlConfig, Controller, Dmdc, episode_start, run_control, run_control_recorded};
-use slk_train::train::{DskConfig, train_dsk};
 
 /// The loop without packetised control: one input per packet, no ack bit, no tracking.
 fn plain() -> ControlConfig {

@@ -1,9 +1,9 @@
 //! Phase 1 end to end on small data: determinism, the saved model, the floors.
 
 use slk_core::Model;
+use slk_loop::NrmseTable;
+use slk_model::train::{DskConfig, train_dsk};
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::NrmseTable;
-use slk_train::train::{DskConfig, train_dsk};
 
 fn small_data() -> Dataset {
     Dataset::generate(
@@ -81,7 +81,7 @@ fn bad_configs_and_data_are_errors() {
     let data = small_data();
     let e = train_dsk(&DskConfig { latent_dim: 0, ..Default::default() }, &data).unwrap_err();
     assert!(e.to_string().contains("latent_dim"), "{e}");
-    let adam = slk_train::optim::AdamConfig { lr: -1.0, ..Default::default() };
+    let adam = slk_autodiff::optim::AdamConfig { lr: -1.0, ..Default::default() };
     let e = train_dsk(&DskConfig { adam, ..Default::default() }, &data).unwrap_err();
     assert!(e.to_string().contains("adam.lr"), "{e}");
     let mut no_val = data.clone();
@@ -119,8 +119,7 @@ fn the_goal_oriented_loss_cuts_the_controllers_reconstruction_error() {
     .unwrap();
     let base = DskConfig { latent_dim: 2, max_epochs: 15, patience: 15, ..Default::default() };
     let plain = train_dsk(&base, &data).unwrap();
-    let goal =
-        DskConfig { weights: slk_train::model::LossWeights { goal: 10.0, ..Default::default() }, ..base };
+    let goal = DskConfig { weights: slk_model::LossWeights { goal: 10.0, ..Default::default() }, ..base };
     let goal = train_dsk(&goal, &data).unwrap();
     let (e0, e10) = (control_error(&plain.model, &data), control_error(&goal.model, &data));
     eprintln!("mean |K (x - x_hat)|: weight 0 -> {e0:.4} N, weight 10 -> {e10:.4} N");
@@ -136,15 +135,13 @@ fn the_shared_baseline_pools_systems_and_refuses_l5() {
         5,
     )
     .unwrap();
-    let out = slk_train::train::train_shared(&quick(2, 0), &[a.clone(), b.clone()]).unwrap();
+    let out = slk_model::train::train_shared(&quick(2, 0), &[a.clone(), b.clone()]).unwrap();
     // The pooled normalisation sees both systems: the position spread covers β = 3.
     assert!(out.norm.x_mean[0] > 0.5, "pooled mean position {}", out.norm.x_mean[0]);
-    let goal = DskConfig {
-        weights: slk_train::model::LossWeights { goal: 1.0, ..Default::default() },
-        ..quick(2, 0)
-    };
-    assert!(slk_train::train::train_shared(&goal, &[a, b]).is_err());
-    assert!(slk_train::train::train_shared(&quick(2, 0), &[]).is_err());
+    let goal =
+        DskConfig { weights: slk_model::LossWeights { goal: 1.0, ..Default::default() }, ..quick(2, 0) };
+    assert!(slk_model::train::train_shared(&goal, &[a, b]).is_err());
+    assert!(slk_model::train::train_shared(&quick(2, 0), &[]).is_err());
 }
 
 #[test]
@@ -157,15 +154,15 @@ fn the_individual_baseline_adds_the_logic_loss_and_without_it_is_phase_one() {
     .unwrap();
     let cfg = quick(2, 3);
     let plain = train_dsk(&cfg, &data).unwrap();
-    let logic = slk_train::train::LskConfig { mine_after: 1, ..Default::default() };
-    let (with, rule) = slk_train::train::train_individual(&cfg, &logic, &data).unwrap();
+    let logic = slk_model::train::LskConfig { mine_after: 1, ..Default::default() };
+    let (with, rule) = slk_model::train::train_individual(&cfg, &logic, &data).unwrap();
     let rule = rule.expect("mined after one epoch");
     assert!(rule.text.starts_with("always[151,251]"));
     let bits = |m: &Model| m.stored().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_ne!(bits(&with.model), bits(&plain.model), "L4 must change the training");
     // With L4's weight at 0 the baseline is exactly phase 1.
-    let off = slk_train::train::LskConfig { logic_weight: 0.0, ..logic };
-    let (same, none) = slk_train::train::train_individual(&cfg, &off, &data).unwrap();
+    let off = slk_model::train::LskConfig { logic_weight: 0.0, ..logic };
+    let (same, none) = slk_model::train::train_individual(&cfg, &off, &data).unwrap();
     assert!(none.is_none());
     assert_eq!(bits(&same.model), bits(&plain.model));
 }

@@ -1,9 +1,9 @@
 //! Phase 2 end to end on small data: frozen DSK, moving adapters, a mined rule, a valid model.
 
 use slk_core::{Model, Section};
+use slk_loop::NrmseTable;
+use slk_model::train::{DskConfig, LogicGradient, LskConfig, train_dsk, train_lsk};
 use slk_sim::{Dataset, DatasetConfig, Scenario};
-use slk_train::eval::NrmseTable;
-use slk_train::train::{DskConfig, LogicGradient, LskConfig, train_dsk, train_lsk};
 
 fn data(system: u8, n: usize, seed: u64) -> Dataset {
     Dataset::generate(
@@ -37,7 +37,7 @@ fn phase_two_adapts_with_dsk_frozen_and_a_mined_rule() {
         assert!(rule.epsilon >= 0.0 && rule.beta > 0.0 && rule.beta < 1.0, "{rule:?}");
         assert!(rule.text.starts_with("always[151,251]"));
         assert!(out.history.iter().all(|h| h.train_loss.is_finite() && h.val_loss.is_finite()));
-        let rho = slk_train::train::rule_robustness(&out.model, rule, &target.test[0]).unwrap();
+        let rho = slk_model::train::rule_robustness(&out.model, rule, &target.test[0]).unwrap();
         assert!(rho.is_finite());
         // The file round trip keeps the LSK block.
         let back = Model::from_bytes(&out.model.to_bytes()).unwrap();
@@ -73,11 +73,11 @@ fn per_system_normalisation_is_refitted_and_stored() {
     let cfg = LskConfig {
         max_epochs: 3,
         mine_after: 1,
-        normalisation: slk_train::train::Normalisation::PerSystem,
+        normalisation: slk_model::train::Normalisation::PerSystem,
         ..Default::default()
     };
     let out = train_lsk(&dsk, &target, &cfg).unwrap();
-    let refit = slk_train::model::Normaliser::fit(&target.train, cfg.state_scale).unwrap();
+    let refit = slk_model::Normaliser::fit(&target.train, cfg.state_scale).unwrap();
     assert_eq!(
         out.model.section(Section::XMean),
         refit.x_mean.iter().map(|&v| v as f32).collect::<Vec<_>>().as_slice()
@@ -90,7 +90,7 @@ fn per_system_normalisation_is_refitted_and_stored() {
     let kept = train_lsk(
         &dsk,
         &target,
-        &LskConfig { normalisation: slk_train::train::Normalisation::Reference, ..cfg },
+        &LskConfig { normalisation: slk_model::train::Normalisation::Reference, ..cfg },
     )
     .unwrap();
     assert_eq!(kept.model.section(Section::XMean), dsk.model.section(Section::XMean));

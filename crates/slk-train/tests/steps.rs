@@ -36,7 +36,7 @@ fn fit_adapt_eval_on_a_user_defined_plant() {
     let t = slk_core::Model::from_bytes(&std::fs::read(&target).unwrap()).unwrap();
     assert!(!r.has_lsk() && t.has_lsk() && t.dims().d == 4);
     // An adapted model is not a phase-1 model to adapt again.
-    let e = slk_train::train::DskOutcome::from_model(&t).unwrap_err().to_string();
+    let e = slk_model::train::DskOutcome::from_model(&t).unwrap_err().to_string();
     assert!(e.contains("LSK block"), "{e}");
     // A bad plant file is an error naming the field.
     let bad = dir.join("bad.toml");
@@ -56,8 +56,8 @@ fn fit_adapt_eval_on_a_user_defined_plant() {
 
 #[test]
 fn a_phase_one_model_read_back_is_the_same_model() {
+    use slk_model::train::{DskConfig, DskOutcome, train_dsk};
     use slk_sim::{Dataset, DatasetConfig, Scenario};
-    use slk_train::train::{DskConfig, DskOutcome, train_dsk};
     let data = Dataset::generate(
         &Scenario::paper(1).unwrap(),
         &DatasetConfig { trajectories: 12, ..Default::default() },

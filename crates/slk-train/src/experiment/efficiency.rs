@@ -9,11 +9,9 @@ use slk_sim::{Dataset, DatasetConfig};
 
 use crate::config::Config;
 use crate::error::Result;
-use crate::eval::{
-    Controller, ControllerKind, Dmdc, latent_predict, nrmse, run_control_recorded, state_range,
-};
 use crate::experiment::unit::{Method, Unit, UnitSetup};
-use crate::train::{LinkedData, collect_over_link, train_individual_linked, train_lsk_linked};
+use slk_loop::{Controller, ControllerKind, Dmdc, latent_predict, nrmse, run_control_recorded, state_range};
+use slk_model::train::{LinkedData, collect_over_link, train_individual_linked, train_lsk_linked};
 
 /// One method trained on one share of one system's data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

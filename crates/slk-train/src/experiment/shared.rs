@@ -9,8 +9,8 @@ use std::hash::Hash;
 use std::sync::{Arc, Mutex};
 
 use crate::error::Result;
-use crate::eval::{ControlSummary, Dmdc};
 use crate::experiment::unit::{SystemData, Unit};
+use slk_loop::{ControlSummary, Dmdc};
 
 /// Which floor: system id, SNR (its bits), seed.
 type FloorKey = (u8, u64, u64);

@@ -9,10 +9,10 @@ use slk_sim::{Dataset, DatasetConfig, Scenario};
 
 use crate::config::{Config, PLANT_ID_BASE, PlantSpec};
 use crate::error::{Error, Result};
-use crate::eval::{ControlSummary, Controller, Dmdc, latent_predict, nrmse, run_control, state_range};
-use crate::model::LossWeights;
 use crate::output::read_text;
-use crate::train::{
+use slk_loop::{ControlSummary, Controller, Dmdc, latent_predict, nrmse, run_control, state_range};
+use slk_model::LossWeights;
+use slk_model::train::{
     DskConfig, DskOutcome, LskConfig, LskOutcome, collect_over_link, train_dsk, train_lsk_linked,
 };
 
@@ -51,7 +51,7 @@ pub fn fit(scenario: &Scenario, cfg: &Config, s: &StepSettings) -> Result<DskOut
     let link = slk_channel::LinkParams { mean_snr_db: s.snr_db, ..cfg.link };
     let full = collect_over_link(&data(scenario, s, cfg.trajectories)?, &link, 0)?;
     let weights = LossWeights { goal: s.goal, ..cfg.dsk.weights };
-    train_dsk(&DskConfig { latent_dim: s.latent_dim, seed: s.seed, weights, ..cfg.dsk }, &full.dataset)
+    Ok(train_dsk(&DskConfig { latent_dim: s.latent_dim, seed: s.seed, weights, ..cfg.dsk }, &full.dataset)?)
 }
 
 /// Phase 2: `reference` (a phase-1 model) adapted to `scenario` with the config's share of its
@@ -66,7 +66,7 @@ pub fn adapt(
     let link = slk_channel::LinkParams { mean_snr_db: s.snr_db, ..cfg.link };
     let small = collect_over_link(&data(scenario, s, cfg.adapt_trajectories())?, &link, 1)?;
     let weights = LossWeights { goal: s.goal, ..cfg.lsk.weights };
-    train_lsk_linked(&dsk, &small, &LskConfig { seed: s.seed, weights, ..cfg.lsk })
+    Ok(train_lsk_linked(&dsk, &small, &LskConfig { seed: s.seed, weights, ..cfg.lsk })?)
 }
 
 /// One row of an evaluation's prediction table.
@@ -115,11 +115,11 @@ pub fn evaluate(
         row("persistence", &|x, _| *x),
         row("dmdc", &|x, us| dmdc.predict(x, us)),
     ];
-    let ccfg = crate::eval::ControlConfig { seed: s.seed, ..cfg.control };
+    let ccfg = slk_loop::ControlConfig { seed: s.seed, ..cfg.control };
     let control = [Controller::LatentMpc(model), Controller::DecodedLqr(model), Controller::DmdcMpc(&dmdc)]
         .into_iter()
         .map(|c| run_control(scenario, c, &link, &ccfg))
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<slk_loop::Result<Vec<_>>>()?;
     Ok(Evaluation {
         system: scenario.system.id,
         snr_db: s.snr_db,

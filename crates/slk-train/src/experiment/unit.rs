@@ -15,17 +15,17 @@ use slk_sim::{Dataset, DatasetConfig, Scenario, Trajectory};
 
 use crate::config::{Config, McapEpisodes};
 use crate::error::{Error, Result};
-use crate::eval::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
-use crate::eval::{Dmdc, latent_predict, nrmse, state_range};
 use crate::experiment::efficiency::{EfficiencyResult, efficiency_units, run_efficiency};
 use crate::experiment::shared::{Floor, RunCache};
-use crate::model::LossWeights;
 use crate::output::{create_dir, read_text, write_atomic};
-use crate::train::{
+use slk_loop::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
+use slk_loop::{Dmdc, latent_predict, nrmse, state_range};
+use slk_model::LossWeights;
+use slk_model::train::{
     DskConfig, DskOutcome, EpochLog, LatentRule, train_dsk, train_individual_linked, train_shared,
 };
-use crate::train::{LinkedData, collect_over_link};
-use crate::train::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
+use slk_model::train::{LinkedData, collect_over_link};
+use slk_model::train::{LskConfig, Normalisation, rule_robustness, train_lsk_linked};
 
 /// A method of the report.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -595,7 +595,7 @@ fn other_reading(n: Normalisation) -> (Normalisation, Method) {
 pub(super) struct UnitSetup {
     pub(super) dsk: DskConfig,
     pub(super) lsk: LskConfig,
-    pub(super) control: crate::eval::ControlConfig,
+    pub(super) control: slk_loop::ControlConfig,
 }
 
 impl UnitSetup {
@@ -608,16 +608,16 @@ impl UnitSetup {
                 weights: LossWeights { goal: unit.goal, ..cfg.lsk.weights },
                 ..cfg.lsk
             },
-            control: crate::eval::ControlConfig { seed: unit.seed, ..cfg.control },
+            control: slk_loop::ControlConfig { seed: unit.seed, ..cfg.control },
         }
     }
 
     /// The closed-loop settings to run: the config's, then without plant-side tracking, then
     /// without packetised control either (the loop of one input per packet), each only when it
     /// differs from the ones before (so the report shows every mechanism's share).
-    fn control_variants(&self) -> Vec<crate::eval::ControlConfig> {
-        let untracked = crate::eval::ControlConfig { tracking: false, ..self.control };
-        let plain = crate::eval::ControlConfig { packet_inputs: 1, ack: false, ..untracked };
+    fn control_variants(&self) -> Vec<slk_loop::ControlConfig> {
+        let untracked = slk_loop::ControlConfig { tracking: false, ..self.control };
+        let plain = slk_loop::ControlConfig { packet_inputs: 1, ack: false, ..untracked };
         let mut out = vec![self.control];
         for v in [untracked, plain] {
             if !out.contains(&v) {
@@ -729,7 +729,7 @@ fn floor_loops(setup: &UnitSetup, sd: &SystemData, dmdc: &Dmdc) -> Result<Vec<Co
         .iter()
         .map(|ccfg| {
             let record = ccfg == &variants[0];
-            run_control_recorded(&sd.scenario, Controller::DmdcMpc(dmdc), &sd.link, ccfg, record)
+            Ok(run_control_recorded(&sd.scenario, Controller::DmdcMpc(dmdc), &sd.link, ccfg, record)?)
         })
         .collect()
 }
@@ -781,13 +781,13 @@ fn close_loops(
 /// the data (docs/method.md#restarts).
 pub(super) fn phase1(setup: &UnitSetup, scenario: &Scenario, data: &Dataset) -> Result<DskOutcome> {
     if setup.dsk.restarts <= 1 {
-        return train_dsk(&setup.dsk, data);
+        return Ok(train_dsk(&setup.dsk, data)?);
     }
     let lqr = scenario.rule_follower()?.lqr.gain();
     let mut best: Option<(f64, DskOutcome)> = None;
     for r in 0..setup.dsk.restarts {
-        let fit = crate::train::train_dsk_restart(&setup.dsk, data, r as u8)?;
-        let k = crate::eval::latent_mpc_gain(&fit.model, scenario, &setup.control)?;
+        let fit = slk_model::train::train_dsk_restart(&setup.dsk, data, r as u8)?;
+        let k = slk_loop::latent_mpc_gain(&fit.model, scenario, &setup.control)?;
         let miss = (0..4)
             .map(|j| {
                 let want = -lqr[j]; // u = −K (x − x*): du/dx = −K
@@ -885,7 +885,7 @@ pub fn run_unit_with(
                     .test
                     .iter()
                     .map(|t| rule_robustness(&learned[0].model, r, t))
-                    .collect::<Result<Vec<f64>>>()?;
+                    .collect::<slk_model::Result<Vec<f64>>>()?;
                 Some(v.iter().sum::<f64>() / v.len().max(1) as f64)
             }
             None => None,

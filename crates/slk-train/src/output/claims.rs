@@ -3,9 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::eval::ControllerKind;
 use crate::experiment::{Method, SystemResult, UnitResult};
 use crate::output::{Stat, controller_name};
+use slk_loop::ControllerKind;
 
 /// How a claim of the paper fares here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -71,7 +71,7 @@ pub struct WorthRow {
     pub kbit: (f64, f64),
 }
 
-fn rel(s: &crate::eval::ControlSummary) -> f64 {
+fn rel(s: &slk_loop::ControlSummary) -> f64 {
     if s.reference_score > 0.0 { s.score / s.reference_score } else { 0.0 }
 }
 

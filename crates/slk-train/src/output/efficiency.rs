@@ -6,8 +6,8 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use crate::eval::ControllerKind;
 use crate::experiment::{EfficiencyResult, Method};
+use slk_loop::ControllerKind;
 
 /// Means over seeds of one method at one share.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -11,10 +11,10 @@ use serde_json::json;
 use slk_stl::{Monitor, Params};
 
 use crate::error::{Error, Result};
-use crate::eval::EpisodeLog;
 use crate::experiment::UnitResult;
 use crate::output::controller_name;
 use crate::output::write_atomic;
+use slk_loop::EpisodeLog;
 
 /// The five message kinds: (topic suffix, schema name, JSON schema).
 pub const SCHEMAS: [(&str, &str, &str); 5] = [

@@ -404,7 +404,7 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
     let beta = s.beta;
     // Every system scores over the same window (the plants of a config keep the default).
     let scenario = slk_sim::Scenario::paper(1)?;
-    let logs: Vec<(String, &crate::eval::EpisodeLog)> = s
+    let logs: Vec<(String, &slk_loop::EpisodeLog)> = s
         .control
         .iter()
         .filter(|c| c.method == Method::Proposed || c.method == Method::Dmdc)

@@ -7,9 +7,9 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
-use crate::eval::ControllerKind;
 use crate::experiment::{Method, UnitResult};
-use crate::optim::Schedule;
+use slk_autodiff::optim::Schedule;
+use slk_loop::ControllerKind;
 
 /// Mean, sample standard deviation and count of one quantity over seeds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -1092,7 +1092,7 @@ fn cell(config: &Config, d: usize, snr: f64, goal: f64, group: &[&UnitResult]) -
             .physics
             .iter()
             .map(|(m, _)| {
-                let get = |f: fn(&crate::eval::LinearCheck) -> f64| {
+                let get = |f: fn(&slk_loop::LinearCheck) -> f64| {
                     stat_of(&per, |p| p.physics.iter().find(|x| x.0 == *m).map(|x| f(&x.1)))
                 };
                 PhysicsStat {

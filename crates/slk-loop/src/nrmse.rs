@@ -327,8 +327,8 @@ mod tests {
     /// past it are refused, as the step-by-step loop refuses them.
     #[test]
     fn a_latent_that_overflows_inside_a_segment_is_refused_past_it() {
-        use crate::model::{NetDims, NetIds, Normaliser, StateScale, to_core_model};
         use rand::SeedableRng;
+        use slk_model::{NetDims, NetIds, Normaliser, StateScale, to_core_model};
         let data = slk_sim::Dataset::generate(
             &slk_sim::Scenario::paper(1).unwrap(),
             &slk_sim::DatasetConfig { trajectories: 2, ..Default::default() },

@@ -3,10 +3,10 @@
 
 use slk_sim::Trajectory;
 
-use crate::autodiff::Real;
-use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::{Normaliser, StateScale};
+use crate::{Normaliser, StateScale};
+use slk_autodiff::Real;
+use slk_autodiff::{Tape, Var};
 
 impl Normaliser {
     /// State means and scales (each state's standard deviation, or one common scale, as
@@ -150,7 +150,7 @@ fn put<T: Real>(dst: &mut [T], src: &[f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::StateScale;
+    use crate::StateScale;
 
     fn trajectories() -> Vec<Trajectory> {
         (0..3)

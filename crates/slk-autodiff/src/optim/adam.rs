@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::ParamStore;
+use crate::ParamStore;
 
 /// Adam settings; defaults are docs/method.md's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -8,9 +8,9 @@
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::autodiff::Real;
-use crate::autodiff::{Act, Tape, Var};
-use crate::model::{ParamId, ParamStore, uniform_fan_in};
+use crate::{ParamId, ParamStore, uniform_fan_in};
+use slk_autodiff::Real;
+use slk_autodiff::{Act, Tape, Var};
 
 /// Network dimensions (docs/method.md: p = 4, q = 1, h1 = 32, d ∈ {2, 4}).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -421,8 +421,8 @@ pub fn to_core_model_with(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::autodiff::gradcheck::grad_check_worst;
     use rand::SeedableRng;
+    use slk_autodiff::gradcheck::grad_check_worst;
 
     /// The network's leaves from a grad-check input list: 10 parameters first.
     fn leaves(v: &[Var], lsk: Option<(Var, Var)>, goal: Option<Var>) -> NetVars {

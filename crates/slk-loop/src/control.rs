@@ -20,9 +20,9 @@ use slk_core::mpc::{Mpc, MpcConfig};
 use slk_core::{Model, Predictor};
 use slk_sim::{RuleFollower, Scenario, State, Stream};
 
+use crate::Dmdc;
 use crate::error::{Error, Result};
-use crate::eval::Dmdc;
-use crate::eval::tracking::{TrackLaw, Tracker};
+use crate::tracking::{TrackLaw, Tracker};
 
 /// Which controller closes the loop (the name of a [`Controller`] in results).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -527,7 +527,7 @@ fn latent_mpc_as_asked(
         LatentWeight::Decoder => Ok(Mpc::for_model(model, &x_star.map(|v| v as f32), &cfg.q_x, mpc_cfg)?),
         LatentWeight::Encoder => {
             let d = model.dims().d;
-            let q_z = crate::eval::encoder_weight(model, x_star, &cfg.q_x)?;
+            let q_z = crate::encoder_weight(model, x_star, &cfg.q_x)?;
             let a: Vec<f64> = model.koopman_a().iter().map(|&v| f64::from(v)).collect();
             let b: Vec<f64> = model.koopman_b().iter().map(|&v| f64::from(v)).collect();
             let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, mpc_cfg)?;
@@ -876,7 +876,7 @@ fn rollout_at(controller: &Controller<'_>, est: &[f64], us: &[f64]) -> [State; 2
             let mut z = [0f32; slk_core::layout::MAX_D + 1];
             let z = &mut z[..est.len().min(slk_core::layout::MAX_D + 1)];
             z.iter_mut().zip(est).for_each(|(a, &b)| *a = b as f32);
-            crate::eval::latent_rollout_at(m, z, us, LOOP_DEPTHS)
+            crate::latent_rollout_at(m, z, us, LOOP_DEPTHS)
         }
     }
 }

@@ -5,10 +5,10 @@
 //! training step that builds the same graph again allocates nothing. Backward is one `match`
 //! over [`Op`], walking the arena in reverse. Matrices are row-major, rows = samples.
 
-use crate::autodiff::Real;
+use crate::Real;
 #[cfg(target_arch = "x86_64")]
-use crate::autodiff::kernels::avx2;
-use crate::autodiff::kernels::{
+use crate::kernels::avx2;
+use crate::kernels::{
     column_sums_acc, dense_forward, matmul, matmul_nt, matmul_nt_relu, matmul_tn_acc, relu_back_col_sums,
     relu_mask, wide,
 };
@@ -730,7 +730,7 @@ mod tests {
     /// the layer takes the unfused path (its contribution reaches the layer's gradient).
     #[test]
     fn the_relu_backward_fused_into_the_next_layer_gives_the_unfused_bits() {
-        use crate::autodiff::kernels::tests::data;
+        use crate::kernels::tests::data;
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         let (m, nx) = (37, 3);
         for d in [1usize, 2, 4, 3] {

@@ -15,15 +15,13 @@ use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Stream, Trajectory};
 use slk_stl::{CompiledGradient, Formula, Params, Ties, Trace};
 
-use crate::autodiff::{Real, Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::{
-    LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, StateScale, encode, koopman_step,
-};
-use crate::optim::{AdamConfig, Schedule};
 use crate::train::fit::{EpochLog, Fitted, Net, fit, polish};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{DskOutcome, LinkedData, Received, Windows};
+use crate::{LossWeights, LskIds, NetIds, NetVars, Normaliser, ParamStore, StateScale, encode, koopman_step};
+use slk_autodiff::optim::{AdamConfig, Schedule};
+use slk_autodiff::{Real, Tape, Var};
 
 /// How the logic loss is differentiated.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -526,8 +524,7 @@ fn lsk(dsk: &DskOutcome, data: &Dataset, logic_data: LogicData<'_>, cfg: &LskCon
         return Err(Error::Data("phase 2 needs training and validation windows".into()));
     }
     let mut rng = Stream::Shuffle { phase: 2 }.rng(cfg.seed);
-    let goal =
-        if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
+    let goal = if cfg.weights.goal > 0.0 { Some(crate::goal_gain(&data.scenario, &norm)?) } else { None };
     let net = Net { ids: &ids, lsk: Some(&lsk), dims, norm: &norm, goal };
     let mut logic = LogicLoss::new(cfg, logic_data, &norm);
     let settings = cfg.fit_settings();
@@ -566,7 +563,7 @@ pub fn rule_robustness(model: &slk_core::Model, rule: &LatentRule, t: &Trajector
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::NetDims;
+    use crate::NetDims;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use slk_sim::{DatasetConfig, Scenario};
@@ -594,7 +591,7 @@ mod tests {
             4,
         )
         .unwrap();
-        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
+        let norm = Normaliser::fit(&data.train, crate::StateScale::PerState).unwrap();
         let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
         let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(9));
         let lsk = LskIds::add_identity(&mut store, 2);
@@ -700,7 +697,7 @@ mod tests {
             7,
         )
         .unwrap();
-        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
+        let norm = Normaliser::fit(&data.train, crate::StateScale::PerState).unwrap();
         // The default widths (d = 4, h1 = 32), so the AVX2 kernels run where the core has them.
         let dims = NetDims { p: 4, q: 1, d: 4, h1: 32 };
         let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(3));
@@ -757,7 +754,7 @@ mod tests {
             1,
         )
         .unwrap();
-        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
+        let norm = Normaliser::fit(&data.train, crate::StateScale::PerState).unwrap();
         let tr = normalise(&Received::complete(&data.train[0]), &norm);
         let dims = NetDims { p: 4, q: 1, d: 2, h1: 8 };
         let (mut store, ids) = NetIds::init(dims, &mut ChaCha8Rng::seed_from_u64(5));

@@ -24,8 +24,8 @@ use core::arch::x86_64::{
     _mm256_xor_ps,
 };
 
-use crate::autodiff::real::{EXP_LN2_HI, EXP_LN2_LO, EXP_ROUND};
-use crate::autodiff::tape::Act;
+use crate::real::{EXP_LN2_HI, EXP_LN2_LO, EXP_ROUND};
+use crate::tape::Act;
 
 /// Inner dimension of the kernels.
 pub(crate) const K: usize = 32;
@@ -195,9 +195,9 @@ pub(crate) fn transposed(b: &[f32]) -> [f32; K * N] {
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
-    use crate::autodiff::Real;
-    use crate::autodiff::kernels::tests::data;
-    use crate::autodiff::kernels::{bias_act_body, mm_dyn, nt_dyn};
+    use crate::Real;
+    use crate::kernels::tests::data;
+    use crate::kernels::{bias_act_body, mm_dyn, nt_dyn};
     use core::arch::x86_64::{_mm256_loadu_ps, _mm256_storeu_ps};
 
     /// Both kernels against the runtime-shape ones on the blocked rows, bit for bit, and the

@@ -1,5 +1,7 @@
-//! Evaluation: NRMSE at prediction depths beside the persistence and DMDc floors, and the
-//! closed loop over the link with every controller.
+//! The slk closed loop: a plant and its link with every controller (latent MPC, LQR, the DMDc
+//! floor), packetised plans with plant-side tracking and episode records; and the evaluation
+//! beside honest floors: NRMSE at prediction depths against persistence and DMDc, and the
+//! physical check of a model's latent pair against the plant's linearisation.
 
 mod control;
 mod nrmse;
@@ -14,6 +16,8 @@ pub use control::{
 pub use nrmse::{
     Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, latent_rollout_at, nrmse, state_range,
 };
-pub(crate) use physics::latent_mpc_gain;
-pub use physics::{LinearCheck, encoder_jacobian, encoder_weight, least_squares_koopman, linear_check};
+mod error;
+
+pub use error::{Error, Result};
+pub use physics::{LinearCheck, encoder_jacobian, encoder_weight, latent_mpc_gain, linear_check};
 pub use tracking::{TrackLaw, Tracker};

@@ -8,13 +8,13 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::autodiff::{Tape, Var};
 use crate::error::{Error, Result};
-use crate::model::{
+use crate::train::{LogicLoss, Windows};
+use crate::{
     LossWeights, LskIds, NetDims, NetIds, NetVars, Normaliser, ParamId, ParamStore, StateScale, phase1_loss,
 };
-use crate::optim::{Adam, AdamConfig, Decision, Plateau, Schedule};
-use crate::train::{LogicLoss, Windows};
+use slk_autodiff::optim::{Adam, AdamConfig, Decision, Plateau, Schedule};
+use slk_autodiff::{Tape, Var};
 
 /// Losses of one epoch.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -57,7 +57,7 @@ impl Net<'_> {
 
     /// The deployable model of `store`.
     pub(crate) fn export(&self, store: &ParamStore) -> Result<slk_core::Model> {
-        Ok(crate::model::to_core_model_with(store, self.ids, self.lsk, self.dims, self.norm)?)
+        Ok(crate::to_core_model_with(store, self.ids, self.lsk, self.dims, self.norm)?)
     }
 }
 
@@ -83,15 +83,24 @@ pub(crate) struct FitSettings {
 /// How long and how a fit trains: the fields the presets set (docs/method.md, "training
 /// presets"); the one place their values are written.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Budget {
+pub struct Budget {
+    /// Mini-batch size.
     pub batch_size: usize,
+    /// Epoch cap.
     pub max_epochs: usize,
+    /// Epochs without a better validation loss before stopping.
     pub patience: usize,
+    /// Relative improvement that counts as better.
     pub min_delta: f64,
+    /// Learning-rate schedule.
     pub schedule: Schedule,
+    /// Adam's initial learning rate.
     pub lr: f64,
+    /// Whether the least-squares Koopman refit follows the fit.
     pub koopman_refit: bool,
+    /// Epochs of polish after the refit.
     pub polish_epochs: usize,
+    /// How the states are scaled.
     pub state_scale: StateScale,
 }
 
@@ -157,14 +166,14 @@ macro_rules! fit_fields {
             }
 
             /// These settings with the budget `b`.
-            pub(crate) const fn with_budget(self, b: crate::train::fit::Budget) -> Self {
+            pub const fn with_budget(self, b: crate::train::fit::Budget) -> Self {
                 $config {
                     batch_size: b.batch_size,
                     max_epochs: b.max_epochs,
                     patience: b.patience,
                     min_delta: b.min_delta,
                     schedule: b.schedule,
-                    adam: crate::optim::AdamConfig { lr: b.lr, ..self.adam },
+                    adam: slk_autodiff::optim::AdamConfig { lr: b.lr, ..self.adam },
                     koopman_refit: b.koopman_refit,
                     polish_epochs: b.polish_epochs,
                     state_scale: b.state_scale,
@@ -398,8 +407,8 @@ pub(crate) fn polish(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{NetDims, NetIds, Normaliser, StateScale};
     use crate::train::DskConfig;
+    use crate::{NetDims, NetIds, Normaliser, StateScale};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use slk_sim::{Dataset, DatasetConfig, Scenario};

@@ -4,11 +4,11 @@ use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, Stream};
 
 use crate::error::{Error, Result};
-use crate::model::{LossWeights, NetDims, NetIds, Normaliser, ParamStore, StateScale};
-use crate::optim::{Adam, AdamConfig, Schedule};
 use crate::train::fit::{EpochLog, EpochScratch, Fitted, Net, epoch, fit, polish};
 use crate::train::refit::{REFIT_RIDGE, refit_koopman};
 use crate::train::{LatentRule, LinkedData, LogicData, LogicLoss, LskConfig, Windows, complete};
+use crate::{LossWeights, NetDims, NetIds, Normaliser, ParamStore, StateScale};
+use slk_autodiff::optim::{Adam, AdamConfig, Schedule};
 
 /// Phase-1 settings; the defaults train to convergence, [`DskConfig::paper`] is the paper's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -189,7 +189,7 @@ impl DskOutcome {
             x_std: f64s(Section::XStd),
             u_scale: f64s(Section::UScale),
         };
-        let model = crate::model::to_core_model(&store, &ids, dims, &norm)?;
+        let model = crate::to_core_model(&store, &ids, dims, &norm)?;
         Ok(DskOutcome { model, store, ids, dims, norm, history: Vec::new(), best_epoch: 0 })
     }
 }
@@ -251,8 +251,7 @@ fn train(
     let mut init_rng = Stream::Init { phase: init }.rng(cfg.seed);
     let mut shuffle_rng = Stream::Shuffle { phase: shuffle }.rng(cfg.seed);
     let (mut store, ids) = NetIds::init(dims, &mut init_rng);
-    let goal =
-        if cfg.weights.goal > 0.0 { Some(crate::model::goal_gain(&data.scenario, &norm)?) } else { None };
+    let goal = if cfg.weights.goal > 0.0 { Some(crate::goal_gain(&data.scenario, &norm)?) } else { None };
     let net = Net { ids: &ids, lsk: None, dims, norm: &norm, goal };
     let mut logic = logic.and_then(|(l, d)| LogicLoss::new(l, d, &norm));
     let settings = cfg.fit_settings();

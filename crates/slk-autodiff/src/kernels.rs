@@ -9,10 +9,10 @@
 //! which path its shape took. On x86-64 each blocked kernel also has an AVX2 build, picked at
 //! run time; it gives the same bits as the plain (SSE2) build (tested), only wider lanes.
 
-use crate::autodiff::Real;
+use crate::Real;
 #[cfg(target_arch = "x86_64")]
-use crate::autodiff::narrow;
-use crate::autodiff::tape::Act;
+use crate::narrow;
+use crate::tape::Act;
 
 /// Whether this core has AVX2 (std caches the answer after the first question).
 #[cfg(target_arch = "x86_64")]

@@ -1,6 +1,6 @@
 //! Central finite-difference gradient checks in f64, for every op and for whole losses.
 
-use crate::autodiff::{Tape, Var};
+use crate::{Tape, Var};
 
 /// The worst entry of a gradient check.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -73,7 +73,7 @@ pub fn grad_check_worst(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::autodiff::Act;
+    use crate::Act;
 
     /// Deterministic values away from 0 (so ReLU has no kink within h).
     fn vals(n: usize, seed: u64) -> Vec<f64> {

@@ -12,8 +12,8 @@
 
 use slk_core::Model;
 
+use crate::Dmdc;
 use crate::error::Result;
-use crate::eval::Dmdc;
 
 /// The local law the actuator corrects with.
 #[derive(Debug, Clone)]

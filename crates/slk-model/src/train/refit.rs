@@ -6,11 +6,11 @@
 //! phase 2); the least-squares pair recovers the plant's linearisation through the encoder.
 
 use nalgebra::{DMatrix, DVector};
+use slk_core::Model;
 use slk_sim::Trajectory;
 
 use crate::error::{Error, Result};
-use crate::eval::least_squares_koopman;
-use crate::model::{LskIds, NetDims, NetIds, Normaliser, ParamStore, to_core_model_with};
+use crate::{LskIds, NetDims, NetIds, Normaliser, ParamStore, to_core_model_with};
 
 /// Ridge of the refit, relative to the transition count (a guard against collinear latents).
 pub(crate) const REFIT_RIDGE: f64 = 1e-8;
@@ -79,10 +79,58 @@ pub(crate) fn refit_koopman(
     Ok(())
 }
 
+/// The least-squares latent pair `z_{k+1} ≈ A z_k + B u_k` over `model`'s encoding of every
+/// transition of `trajs` (ridge `lambda` on the normal equations); (A d×d, B d×1) row-major.
+pub fn least_squares_koopman(
+    model: &Model,
+    trajs: &[Trajectory],
+    lambda: f64,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let d = model.dims().d;
+    let n = d + 1;
+    let mut g = DMatrix::<f64>::zeros(n, n);
+    let mut c = DMatrix::<f64>::zeros(n, d);
+    let (mut z, mut z1) = (vec![0f32; d], vec![0f32; d]);
+    let mut count = 0usize;
+    for t in trajs {
+        for (k, &u) in t.inputs.iter().enumerate() {
+            model.encode(&t.states[k].map(|v| v as f32), &mut z)?;
+            model.encode(&t.states[k + 1].map(|v| v as f32), &mut z1)?;
+            let phi: Vec<f64> = z.iter().map(|&v| f64::from(v)).chain([u]).collect();
+            for i in 0..n {
+                for j in 0..n {
+                    g[(i, j)] += phi[i] * phi[j];
+                }
+                for j in 0..d {
+                    c[(i, j)] += phi[i] * f64::from(z1[j]);
+                }
+            }
+            count += 1;
+        }
+    }
+    if count < 2 * n {
+        return Err(Error::Data(format!(
+            "least-squares latent pair needs {} transitions, has {count}",
+            2 * n
+        )));
+    }
+    for i in 0..n {
+        g[(i, i)] += lambda * count as f64;
+    }
+    let theta = g
+        .cholesky()
+        .ok_or_else(|| Error::Data("least-squares latent pair: singular normal equations".into()))?
+        .solve(&c);
+    // theta is n × d: rows are [A row-blocks (z part); B (u part)] transposed.
+    let a = (0..d).flat_map(|i| (0..d).map(move |j| (i, j))).map(|(i, j)| theta[(j, i)]).collect();
+    let b = (0..d).map(|i| theta[(d, i)]).collect();
+    Ok((a, b))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::LskIds;
+    use crate::LskIds;
     use rand::SeedableRng;
     use slk_sim::{Dataset, DatasetConfig, Scenario};
 
@@ -94,7 +142,7 @@ mod tests {
             3,
         )
         .unwrap();
-        let norm = Normaliser::fit(&data.train, crate::model::StateScale::PerState).unwrap();
+        let norm = Normaliser::fit(&data.train, crate::StateScale::PerState).unwrap();
         let dims = NetDims { p: 4, q: 1, d: 3, h1: 8 };
         for with_lsk in [false, true] {
             let (mut store, ids) = NetIds::init(dims, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));

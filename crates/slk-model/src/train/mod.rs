@@ -13,12 +13,12 @@ pub use dsk::{
     DskConfig, DskOutcome, train_dsk, train_dsk_restart, train_epoch, train_individual,
     train_individual_linked, train_shared,
 };
-pub(crate) use fit::Budget;
-pub use fit::{EpochLog, EpochScratch};
+pub use fit::{Budget, EpochLog, EpochScratch};
 pub use link_data::{LinkedData, Received, collect_over_link};
 pub use lsk::{
     LatentRule, LogicGradient, LskConfig, LskOutcome, Normalisation, rule_robustness, train_lsk,
     train_lsk_linked,
 };
 pub(crate) use lsk::{LogicData, LogicLoss, complete};
+pub use refit::least_squares_koopman;
 pub use windows::Windows;

@@ -152,7 +152,7 @@ mod tests {
 
     #[test]
     fn slk_to_safetensors_and_back_is_the_same_bytes_and_damage_is_named() {
-        let slk = include_bytes!("../../../slk-core/models/sensor_d2.slk");
+        let slk = include_bytes!("../../slk-core/models/sensor_d2.slk");
         let m = Model::from_bytes(slk).unwrap();
         let st = to_safetensors(&m).unwrap();
         assert_eq!(from_safetensors(&st).unwrap().to_bytes(), slk.to_vec());
@@ -160,13 +160,12 @@ mod tests {
         assert!(e.contains("safetensors"), "{e}");
         // A phase-2 model with its adapters.
         use rand::SeedableRng;
-        let dims = crate::model::NetDims { p: 4, q: 1, d: 3, h1: 8 };
-        let (mut store, ids) =
-            crate::model::NetIds::init(dims, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2));
-        let lsk = crate::model::LskIds::add_identity(&mut store, 3);
+        let dims = crate::NetDims { p: 4, q: 1, d: 3, h1: 8 };
+        let (mut store, ids) = crate::NetIds::init(dims, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2));
+        let lsk = crate::LskIds::add_identity(&mut store, 3);
         store.get_mut(lsk.qa).value[1] = 0.25;
-        let norm = crate::model::Normaliser { x_mean: vec![0.1; 4], x_std: vec![2.0; 4], u_scale: vec![3.0] };
-        let m = crate::model::to_core_model_with(&store, &ids, Some(&lsk), dims, &norm).unwrap();
+        let norm = crate::Normaliser { x_mean: vec![0.1; 4], x_std: vec![2.0; 4], u_scale: vec![3.0] };
+        let m = crate::to_core_model_with(&store, &ids, Some(&lsk), dims, &norm).unwrap();
         let back = from_safetensors(&to_safetensors(&m).unwrap()).unwrap();
         assert!(back.has_lsk());
         assert_eq!(back.to_bytes(), m.to_bytes());

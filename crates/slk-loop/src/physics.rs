@@ -7,10 +7,10 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use slk_core::Model;
-use slk_sim::{Scenario, Trajectory};
+use slk_sim::Scenario;
 
 use crate::error::{Error, Result};
-use crate::eval::{ControlConfig, TerminalCost};
+use crate::{ControlConfig, TerminalCost};
 use slk_core::mpc::{MpcConfig, Terminal};
 
 /// The latent spectrum and input direction of a model against the true linearisation.
@@ -101,11 +101,7 @@ pub fn linear_check(model: &Model, scenario: &Scenario, control: &ControlConfig)
 /// its unconstrained first input (the input bound lifted so that the local law shows).
 /// The latent MPC's local state feedback du/dx at the set-point (finite differences through
 /// the encoder); it needs the model and the controller's weights only.
-pub(crate) fn latent_mpc_gain(
-    model: &Model,
-    scenario: &Scenario,
-    control: &ControlConfig,
-) -> Result<[f64; 4]> {
+pub fn latent_mpc_gain(model: &Model, scenario: &Scenario, control: &ControlConfig) -> Result<[f64; 4]> {
     let xs = scenario.setpoint();
     let cfg = MpcConfig {
         horizon: control.horizon,
@@ -118,7 +114,7 @@ pub(crate) fn latent_mpc_gain(
         },
         ..Default::default()
     };
-    let mut mpc = crate::eval::latent_mpc(model, &xs, control, cfg)?;
+    let mut mpc = crate::latent_mpc(model, &xs, control, cfg)?;
     let d = model.dims().d;
     let mut z = vec![0f32; d];
     let mut u_of = |x: &[f64; 4]| -> Result<f64> {
@@ -147,52 +143,4 @@ pub fn encoder_weight(model: &Model, x_star: &[f64; 4], q_x: &[f64; 4]) -> Resul
     let q = DMatrix::from_diagonal(&DVector::from_column_slice(q_x));
     let w = pinv.transpose() * q * &pinv;
     Ok((0..d * d).map(|k| 0.5 * (w[(k / d, k % d)] + w[(k % d, k / d)])).collect())
-}
-
-/// The least-squares latent pair `z_{k+1} ≈ A z_k + B u_k` over `model`'s encoding of every
-/// transition of `trajs` (ridge `lambda` on the normal equations); (A d×d, B d×1) row-major.
-pub fn least_squares_koopman(
-    model: &Model,
-    trajs: &[Trajectory],
-    lambda: f64,
-) -> Result<(Vec<f64>, Vec<f64>)> {
-    let d = model.dims().d;
-    let n = d + 1;
-    let mut g = DMatrix::<f64>::zeros(n, n);
-    let mut c = DMatrix::<f64>::zeros(n, d);
-    let (mut z, mut z1) = (vec![0f32; d], vec![0f32; d]);
-    let mut count = 0usize;
-    for t in trajs {
-        for (k, &u) in t.inputs.iter().enumerate() {
-            model.encode(&t.states[k].map(|v| v as f32), &mut z)?;
-            model.encode(&t.states[k + 1].map(|v| v as f32), &mut z1)?;
-            let phi: Vec<f64> = z.iter().map(|&v| f64::from(v)).chain([u]).collect();
-            for i in 0..n {
-                for j in 0..n {
-                    g[(i, j)] += phi[i] * phi[j];
-                }
-                for j in 0..d {
-                    c[(i, j)] += phi[i] * f64::from(z1[j]);
-                }
-            }
-            count += 1;
-        }
-    }
-    if count < 2 * n {
-        return Err(Error::Data(format!(
-            "least-squares latent pair needs {} transitions, has {count}",
-            2 * n
-        )));
-    }
-    for i in 0..n {
-        g[(i, i)] += lambda * count as f64;
-    }
-    let theta = g
-        .cholesky()
-        .ok_or_else(|| Error::Data("least-squares latent pair: singular normal equations".into()))?
-        .solve(&c);
-    // theta is n × d: rows are [A row-blocks (z part); B (u part)] transposed.
-    let a = (0..d).flat_map(|i| (0..d).map(move |j| (i, j))).map(|(i, j)| theta[(j, i)]).collect();
-    let b = (0..d).map(|i| theta[(d, i)]).collect();
-    Ok((a, b))
 }
