@@ -1,5 +1,5 @@
 //! Closed-loop control over the link: the true plant, the sensor's encoder, uplink loss
-//! bridged by the model's prediction, one of three controllers, packetised predictive control
+//! bridged by the model's prediction, one of the controllers, packetised predictive control
 //! on the downlink (each packet carries the next M planned inputs; the actuator plays from its
 //! buffer through losses), the score, and the bits spent in each direction.
 //!
@@ -18,7 +18,7 @@ use slk_channel::{Direction, Link, LinkParams};
 use slk_core::layout::MAX_D;
 use slk_core::mpc::{Mpc, MpcConfig};
 use slk_core::{Model, Predictor};
-use slk_sim::{RuleFollower, Scenario, State, Stream};
+use slk_sim::{CartPole, Lqr, LqrConfig, RuleFollower, Scenario, State, Stream};
 
 use crate::Dmdc;
 use crate::error::{Error, Result};
@@ -30,10 +30,27 @@ use crate::tracking::{TrackLaw, Tracker};
 pub enum ControllerKind {
     /// Clarabel MPC on the model's latent dynamics, `Q_z = Jᵀ Q_x J` at the target.
     LatentMpc,
-    /// The system's own LQR on the decoded latent estimate.
+    /// Clarabel MPC on a full-state linear model fitted from the method's own training data,
+    /// started from the decoded latent estimate.
+    DecodedMpc,
+    /// The LQR gain of that fitted full-state model on the decoded latent estimate.
     DecodedLqr,
+    /// A reference that knows the plant: the true plant's LQR on the decoded latent estimate.
+    OracleLqr,
     /// The floor: the full state goes uplink, MPC on the DMDc model in state space.
     DmdcMpc,
+}
+
+impl ControllerKind {
+    /// The controllers a method is credited with: each uses only what the method learned from
+    /// data that crossed the link.
+    pub const LEARNED: [ControllerKind; 3] =
+        [ControllerKind::LatentMpc, ControllerKind::DecodedMpc, ControllerKind::DecodedLqr];
+
+    /// Whether the controller knows the true plant (a reference row, never a method's result).
+    pub fn is_oracle(self) -> bool {
+        self == ControllerKind::OracleLqr
+    }
 }
 
 /// What the actuator does when a command is lost.
@@ -192,8 +209,25 @@ impl ControlConfig {
 pub enum Controller<'a> {
     /// Clarabel MPC on the model's latent dynamics.
     LatentMpc(&'a Model),
-    /// The system's own LQR on the decoded latent estimate; its plan is the model's rollout.
-    DecodedLqr(&'a Model),
+    /// Clarabel MPC in state space on `plant` (fitted from the method's own data), from the
+    /// decoded latent estimate; the latent model bridges uplink gaps.
+    DecodedMpc {
+        /// The latent model the sensor encodes with and the controller decodes through.
+        model: &'a Model,
+        /// The full-state linear model the MPC plans with.
+        plant: &'a Dmdc,
+    },
+    /// The LQR of `plant` (fitted from the method's own data) on the decoded latent estimate;
+    /// its plan is the latent model's rollout.
+    DecodedLqr {
+        /// The latent model the sensor encodes with and the controller decodes through.
+        model: &'a Model,
+        /// The full-state linear model whose LQR gain is applied.
+        plant: &'a Dmdc,
+    },
+    /// A reference, not a method's controller: the true plant's LQR on the decoded latent
+    /// estimate; its plan is the model's rollout.
+    OracleLqr(&'a Model),
     /// The floor: full states uplink, MPC on the DMDc model.
     DmdcMpc(&'a Dmdc),
 }
@@ -203,8 +237,21 @@ impl Controller<'_> {
     pub fn kind(&self) -> ControllerKind {
         match self {
             Controller::LatentMpc(_) => ControllerKind::LatentMpc,
-            Controller::DecodedLqr(_) => ControllerKind::DecodedLqr,
+            Controller::DecodedMpc { .. } => ControllerKind::DecodedMpc,
+            Controller::DecodedLqr { .. } => ControllerKind::DecodedLqr,
+            Controller::OracleLqr(_) => ControllerKind::OracleLqr,
             Controller::DmdcMpc(_) => ControllerKind::DmdcMpc,
+        }
+    }
+
+    /// The latent model whose values cross the uplink (none for the full-state floor).
+    pub fn latent_model(&self) -> Option<&Model> {
+        match *self {
+            Controller::LatentMpc(m)
+            | Controller::DecodedMpc { model: m, .. }
+            | Controller::DecodedLqr { model: m, .. }
+            | Controller::OracleLqr(m) => Some(m),
+            Controller::DmdcMpc(_) => None,
         }
     }
 }
@@ -381,14 +428,15 @@ fn plan(
     controller: &Controller<'_>,
     mpc: Option<&mut Mpc>,
     est: &Estimate<'_>,
-    rf: &RuleFollower,
+    plant: &CartPole,
+    lqr: Option<&Lqr>,
     u_prev: f64,
     m: usize,
     steps: &mut u64,
     target: Option<(&[f64; 4], &State)>,
     out: &mut Vec<f64>,
 ) -> Result<()> {
-    let u_max = rf.plant.u_max();
+    let u_max = plant.u_max();
     out.clear();
     let mut from_mpc = |mpc: &mut Mpc, z: &[f64], out: &mut Vec<f64>| -> Result<()> {
         let mut u0 = [0.0];
@@ -420,13 +468,23 @@ fn plan(
                 Ok(())
             }
         },
-        (Controller::DecodedLqr(model), Estimate::Latent { pred, .. }, _) => {
+        (Controller::DecodedMpc { model, .. }, Estimate::Latent { pred, .. }, Some(mpc)) => {
+            let mut xh = [0f32; 4];
+            model.decode(pred.estimate(), &mut xh)?;
+            from_mpc(mpc, &xh.map(f64::from), out)
+        }
+        (
+            Controller::DecodedLqr { model, .. } | Controller::OracleLqr(model),
+            Estimate::Latent { pred, .. },
+            _,
+        ) if lqr.is_some() => {
+            let lqr = lqr.expect("guarded");
             let d = model.dims().d;
             let (mut z, mut next, mut xh) = ([0f32; MAX_D], [0f32; MAX_D], [0f32; 4]);
             z[..d].copy_from_slice(pred.estimate());
             for j in 0..m {
                 model.decode(&z[..d], &mut xh)?;
-                let u = rf.plant.saturate(rf.lqr.control(&xh.map(f64::from)));
+                let u = plant.saturate(lqr.control(&xh.map(f64::from)));
                 out.push(u);
                 if j + 1 < m {
                     model.predict(&z[..d], &[u as f32], &mut next[..d])?;
@@ -461,7 +519,9 @@ pub fn gauss_newton_target(model: &Model, z: &[f32], q_x: &[f64; 4], x_star: &St
 fn controller_label(c: &Controller<'_>) -> &'static str {
     match c.kind() {
         ControllerKind::LatentMpc => "latent-mpc",
+        ControllerKind::DecodedMpc => "decoded-mpc",
         ControllerKind::DecodedLqr => "decoded-lqr",
+        ControllerKind::OracleLqr => "oracle-lqr",
         ControllerKind::DmdcMpc => "dmdc-mpc",
     }
 }
@@ -539,6 +599,23 @@ fn latent_mpc_as_asked(
     }
 }
 
+/// The state-space MPC of `plant` towards `x_star` with the diagonal weight `cfg.q_x`.
+fn state_mpc(plant: &Dmdc, x_star: &State, cfg: &ControlConfig, mpc_cfg: MpcConfig) -> Result<Mpc> {
+    let a: Vec<f64> = plant.a.iter().flatten().copied().collect();
+    let q: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { cfg.q_x[k / 5] } else { 0.0 }).collect();
+    let mut mpc = Mpc::new(&a, &plant.b, &q, 4, 1, mpc_cfg)?;
+    mpc.set_target(x_star)?;
+    Ok(mpc)
+}
+
+/// The LQR of the fitted full-state model `plant` at `x_star`, with the data controller's
+/// weights `cfg` (the oracle's, so that the two differ by the model alone).
+pub fn fitted_lqr(plant: &Dmdc, cfg: &LqrConfig, x_star: State) -> Result<Lqr> {
+    let a = nalgebra::Matrix4::from_fn(|i, j| plant.a[i][j]);
+    let b = nalgebra::Vector4::from_column_slice(&plant.b);
+    Ok(Lqr::design(a, b, x_star, cfg)?)
+}
+
 /// Runs `cfg.episodes` episodes of `scenario` with `controller` over a link of `link`.
 pub fn run_control(
     scenario: &Scenario,
@@ -581,14 +658,17 @@ pub fn run_control_recorded(
     let asked_terminal = mpc_cfg.terminal;
     let mut mpc = match controller {
         Controller::LatentMpc(m) => Some(latent_mpc(m, &xs, cfg, mpc_cfg.clone())?),
-        Controller::DmdcMpc(m) => {
-            let a: Vec<f64> = m.a.iter().flatten().copied().collect();
-            let q: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { cfg.q_x[k / 5] } else { 0.0 }).collect();
-            let mut mpc = Mpc::new(&a, &m.b, &q, 4, 1, mpc_cfg)?;
-            mpc.set_target(&xs)?;
-            Some(mpc)
+        Controller::DmdcMpc(m) | Controller::DecodedMpc { plant: m, .. } => {
+            Some(state_mpc(m, &xs, cfg, mpc_cfg)?)
         }
-        Controller::DecodedLqr(_) => None,
+        Controller::DecodedLqr { .. } | Controller::OracleLqr(_) => None,
+    };
+    let lqr = match controller {
+        Controller::OracleLqr(_) => Some(rf.lqr.clone()),
+        Controller::DecodedLqr { plant, .. } | Controller::DecodedMpc { plant, .. } => {
+            Some(fitted_lqr(plant, &scenario.lqr, xs)?)
+        }
+        Controller::LatentMpc(_) | Controller::DmdcMpc(_) => None,
     };
     let m_inputs = cfg.packet_inputs;
     let mut summary = ControlSummary {
@@ -612,7 +692,7 @@ pub fn run_control_recorded(
         mpc_steps: 0,
         episode: None,
     };
-    let ctx = EpisodeContext { scenario, controller, link, cfg, rf: &rf, x_star: xs };
+    let ctx = EpisodeContext { scenario, controller, link, cfg, rf: &rf, lqr: lqr.as_ref(), x_star: xs };
     let mut ideal_states = Vec::new();
     let mut episodes = Vec::new();
     for e in 0..cfg.episodes {
@@ -660,6 +740,9 @@ struct EpisodeContext<'a> {
     link: &'a LinkParams,
     cfg: &'a ControlConfig,
     rf: &'a RuleFollower,
+    /// The gain the decoded controllers apply and track with (the fitted model's, or the
+    /// oracle's true one).
+    lqr: Option<&'a Lqr>,
     x_star: State,
 }
 
@@ -689,19 +772,20 @@ fn run_episode(
     e: u64,
     record: bool,
 ) -> Result<EpisodeRun> {
-    let EpisodeContext { scenario, controller, link, cfg, rf, x_star } = *ctx;
+    let EpisodeContext { scenario, controller, link, cfg, rf, lqr, x_star } = *ctx;
     let (x0, mut rng) = episode_start(scenario, cfg.seed, e);
     let ideal = rf.episode(x0, false, &mut rng.clone())?;
     let reference_score = scenario.score.score(&ideal.states, scenario.system.beta);
     let stream = Stream::EpisodeLink { system: scenario.system.id, index: e }.id();
     let mut channel = Link::with_stream(*link, cfg.seed, stream)?;
-    let mut est = match controller {
-        Controller::DmdcMpc(dmdc) => Estimate::State { dmdc, x: None },
-        Controller::LatentMpc(model) | Controller::DecodedLqr(model) => {
+    let mut est = match (controller, controller.latent_model()) {
+        (_, Some(model)) => {
             let mut z_star = vec![0f32; model.dims().d];
             model.encode(&x_star.map(|v| v as f32), &mut z_star)?;
             Estimate::Latent { model, pred: Predictor::with_initial(model, &z_star)? }
         }
+        (Controller::DmdcMpc(dmdc), None) => Estimate::State { dmdc, x: None },
+        (_, None) => unreachable!("only the floor has no latent model"),
     };
     let mut actuator = Actuator::new(cfg.on_loss);
     let mut tracker = match (cfg.tracking, controller, mpc.as_deref()) {
@@ -710,7 +794,13 @@ fn run_episode(
             model,
             gain: m.lqr_gain().map_or(vec![0.0; model.dims().d], <[f64]>::to_vec),
         }),
-        (true, Controller::DecodedLqr(model), _) => Some(TrackLaw::Decoded { model, gain: rf.lqr.gain() }),
+        (true, Controller::DecodedMpc { model, .. }, Some(m)) => Some(TrackLaw::Decoded {
+            model,
+            gain: m.lqr_gain().and_then(|k| k.try_into().ok()).or(lqr.map(Lqr::gain)).unwrap_or([0.0; 4]),
+        }),
+        (true, Controller::DecodedLqr { model, .. } | Controller::OracleLqr(model), _) => {
+            Some(TrackLaw::Decoded { model, gain: lqr.map_or([0.0; 4], Lqr::gain) })
+        }
         (true, Controller::DmdcMpc(dmdc), Some(m)) => {
             Some(TrackLaw::State { dmdc, gain: m.lqr_gain().map_or(vec![0.0; 4], <[f64]>::to_vec) })
         }
@@ -773,7 +863,8 @@ fn run_episode(
             &controller,
             mpc.as_deref_mut(),
             &est,
-            rf,
+            &rf.plant,
+            lqr,
             u_prev,
             cfg.packet_inputs,
             &mut mpc_steps,
@@ -871,7 +962,10 @@ fn loop_errors(controller: &Controller<'_>, episodes: &[EpisodeRun], range: f64)
 fn rollout_at(controller: &Controller<'_>, est: &[f64], us: &[f64]) -> [State; 2] {
     match controller {
         Controller::DmdcMpc(dmdc) => dmdc.predict_at(&[est[0], est[1], est[2], est[3]], us, LOOP_DEPTHS),
-        Controller::LatentMpc(m) | Controller::DecodedLqr(m) => {
+        Controller::LatentMpc(m)
+        | Controller::DecodedMpc { model: m, .. }
+        | Controller::DecodedLqr { model: m, .. }
+        | Controller::OracleLqr(m) => {
             // A belief wider than any latent is no model's: the rollout refuses it as well.
             let mut z = [0f32; slk_core::layout::MAX_D + 1];
             let z = &mut z[..est.len().min(slk_core::layout::MAX_D + 1)];

@@ -10,8 +10,8 @@ mod tracking;
 
 pub use control::{
     Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, LOOP_DEPTHS,
-    LatentTarget, LatentWeight, OnLoss, TerminalCost, episode_start, gauss_newton_target, latent_mpc,
-    loop_prediction_errors, run_control, run_control_recorded,
+    LatentTarget, LatentWeight, OnLoss, TerminalCost, episode_start, fitted_lqr, gauss_newton_target,
+    latent_mpc, loop_prediction_errors, run_control, run_control_recorded,
 };
 pub use nrmse::{
     Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, latent_rollout_at, nrmse, state_range,

@@ -53,7 +53,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         for goal in [0.0, 10.0] {
             let weights = LossWeights { goal, ..Default::default() };
             let m = train_dsk(&DskConfig { latent_dim: d, seed, weights, ..Default::default() }, &data)?;
-            for controller in [Controller::LatentMpc(&m.model), Controller::DecodedLqr(&m.model)] {
+            let (model, plant) = (&m.model, &dmdc);
+            for controller in [
+                Controller::LatentMpc(model),
+                Controller::DecodedMpc { model, plant },
+                Controller::DecodedLqr { model, plant },
+                Controller::OracleLqr(model),
+            ] {
                 row(&format!("DSK d = {d}, L5 = {goal}"), controller)?;
             }
         }

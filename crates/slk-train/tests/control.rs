@@ -48,7 +48,14 @@ fn latent_controllers_run_and_send_d_values_a_packet() {
     let data = Dataset::generate(&s, &DatasetConfig { trajectories: 20, ..Default::default() }, 1).unwrap();
     let dsk = train_dsk(&DskConfig { latent_dim: 2, max_epochs: 5, ..Default::default() }, &data).unwrap();
     let cfg = ControlConfig { episodes: 2, ..plain() };
-    for controller in [Controller::LatentMpc(&dsk.model), Controller::DecodedLqr(&dsk.model)] {
+    let plant = slk_loop::Dmdc::fit(&data.train).unwrap();
+    let model = &dsk.model;
+    for controller in [
+        Controller::LatentMpc(model),
+        Controller::DecodedMpc { model, plant: &plant },
+        Controller::DecodedLqr { model, plant: &plant },
+        Controller::OracleLqr(model),
+    ] {
         let out = run_control(&s, controller, &LinkParams::with_snr_db(15.0), &cfg).unwrap();
         assert!((0.0..=1.0).contains(&out.score), "{out:?}");
         assert_eq!(out.uplink_bits, out.uplink_packets * 2 * 32, "{controller:?}");

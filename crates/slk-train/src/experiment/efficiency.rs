@@ -89,8 +89,9 @@ pub fn run_efficiency(cfg: &Config, unit: &Unit) -> Result<EfficiencyResult> {
         )?;
         let test = full.test.clone();
         let range = state_range(&test);
-        let score = |model: &slk_core::Model| -> Result<Vec<(ControllerKind, f64)>> {
-            [Controller::LatentMpc(model), Controller::DecodedLqr(model)]
+        let score = |model: &slk_core::Model, data: &LinkedData| -> Result<Vec<(ControllerKind, f64)>> {
+            let plant = Dmdc::fit(&data.dataset.train)?;
+            crate::experiment::unit::controllers_of(model, &plant)
                 .into_iter()
                 .map(|c| {
                     Ok((c.kind(), run_control_recorded(&scenario, c, &link, &setup.control, false)?.score))
@@ -104,7 +105,7 @@ pub fn run_efficiency(cfg: &Config, unit: &Unit) -> Result<EfficiencyResult> {
                     method,
                     packets: data.ledger.uplink.packets_attempted,
                     nrmse: nrmse(&test, 1, range, |x, us| latent_predict(model, x, us)),
-                    scores: score(model)?,
+                    scores: score(model, data)?,
                 })
             };
         let mut points = Vec::new();

@@ -116,7 +116,9 @@ pub fn evaluate(
         row("dmdc", &|x, us| dmdc.predict(x, us)),
     ];
     let ccfg = slk_loop::ControlConfig { seed: s.seed, ..cfg.control };
-    let control = [Controller::LatentMpc(model), Controller::DecodedLqr(model), Controller::DmdcMpc(&dmdc)]
+    let mut controllers = crate::experiment::unit::controllers_of(model, &dmdc).to_vec();
+    controllers.push(Controller::DmdcMpc(&dmdc));
+    let control = controllers
         .into_iter()
         .map(|c| run_control(scenario, c, &link, &ccfg))
         .collect::<slk_loop::Result<Vec<_>>>()?;

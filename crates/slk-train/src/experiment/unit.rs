@@ -551,6 +551,9 @@ pub(super) struct SystemData {
 struct Trained {
     method: Method,
     model: slk_core::Model,
+    /// The full-state linear model fitted from the data the method trained on (the decoded
+    /// controllers plan with it).
+    plant: Dmdc,
     samples: Samples,
     epochs: usize,
     curve: LossCurve,
@@ -664,19 +667,26 @@ fn train_system(
     shared: Option<&DskOutcome>,
     stages: &mut Stages,
 ) -> Result<(Vec<Trained>, Option<LatentRule>)> {
-    let trained = |method, o: &DskOutcome, data: &LinkedData| Trained {
-        method,
-        model: o.model.clone(),
-        samples: ledger_of(data),
-        epochs: o.best_epoch + 1,
-        curve: LossCurve::of(&o.history),
+    let trained = |method, o: &DskOutcome, data: &LinkedData| -> Result<Trained> {
+        Ok(Trained {
+            method,
+            model: o.model.clone(),
+            plant: Dmdc::fit(&data.dataset.train)?,
+            samples: ledger_of(data),
+            epochs: o.best_epoch + 1,
+            curve: LossCurve::of(&o.history),
+        })
     };
     let mut learned = Vec::new();
     let mut rule = None;
     let (other_norm, other_method) = other_reading(cfg.lsk.normalisation);
     match &sd.small {
         // On the reference system both readings are the phase-1 model.
-        None => learned.extend([Method::Proposed, other_method].map(|m| trained(m, dsk, &sd.full))),
+        None => {
+            for m in [Method::Proposed, other_method] {
+                learned.push(trained(m, dsk, &sd.full)?);
+            }
+        }
         Some(small) => {
             for (method, normalisation) in
                 [(Method::Proposed, cfg.lsk.normalisation), (other_method, other_norm)]
@@ -688,6 +698,7 @@ fn train_system(
                 learned.push(Trained {
                     method,
                     model: o.model,
+                    plant: Dmdc::fit(&small.dataset.train)?,
                     samples: ledger_of(small),
                     epochs: o.best_epoch + 1,
                     curve: LossCurve::of(&o.history),
@@ -697,9 +708,9 @@ fn train_system(
     }
     stages.lap("phase 2");
     let (individual, _) = train_individual_linked(&setup.dsk, &setup.lsk, &sd.full)?;
-    learned.push(trained(Method::Individual, &individual, &sd.full));
+    learned.push(trained(Method::Individual, &individual, &sd.full)?);
     if let Some(s) = shared {
-        learned.push(trained(Method::Shared, s, &sd.full));
+        learned.push(trained(Method::Shared, s, &sd.full)?);
     }
     stages.lap("individual");
     Ok((learned, rule))
@@ -749,7 +760,7 @@ fn close_loops(
     for (ccfg, floor) in variants.iter().zip(floor) {
         let record = record && ccfg == &variants[0];
         for t in learned {
-            for controller in [Controller::LatentMpc(&t.model), Controller::DecodedLqr(&t.model)] {
+            for controller in controllers_of(&t.model, &t.plant) {
                 // On the reference system both readings are one model: run it once.
                 let same = (sd.small.is_none() && t.method == other_method)
                     .then(|| {
@@ -772,6 +783,17 @@ fn close_loops(
         control.push(ControlCell { method: Method::Dmdc, summary: floor.clone() });
     }
     Ok(control)
+}
+
+/// Every controller a learned model is scored with, in report order: those that use only what
+/// the method learned from data that crossed the link, then the oracle reference.
+pub(super) fn controllers_of<'a>(model: &'a slk_core::Model, plant: &'a Dmdc) -> [Controller<'a>; 4] {
+    [
+        Controller::LatentMpc(model),
+        Controller::DecodedMpc { model, plant },
+        Controller::DecodedLqr { model, plant },
+        Controller::OracleLqr(model),
+    ]
 }
 
 /// Phase 1 on the reference system; with `restarts` > 1, the fit whose latent MPC's local

@@ -171,7 +171,7 @@ pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_in
             }
         },
     ];
-    for k in [ControllerKind::DecodedLqr, ControllerKind::LatentMpc] {
+    for k in [ControllerKind::DecodedMpc, ControllerKind::DecodedLqr, ControllerKind::LatentMpc] {
         let gains: Vec<f64> = cell
             .iter()
             .filter_map(|u| {
@@ -228,7 +228,7 @@ pub fn worth_using(units: &[UnitResult]) -> Vec<WorthRow> {
                         let e = floor.entry((c.summary.packet_inputs, c.summary.tracking)).or_default();
                         e.0.push(rel(&c.summary));
                         e.1 = kbit;
-                    } else if c.method.is_proposed() {
+                    } else if c.method.is_proposed() && !c.summary.controller.is_oracle() {
                         let label = format!(
                             "d = {}, L5 = {}, {}, {}, M = {}{}",
                             u.unit.latent_dim,

@@ -20,6 +20,6 @@ pub use mcap_log::{SCHEMAS, write_episodes};
 pub use plots::write_plots;
 pub use report::{
     Cell, ControlStat, Headline, INTERPRETATIONS, NrmseStat, PhysicsStat, Report, SampleStat, Stat,
-    SystemSummary, controller_name, paper_nrmse,
+    SystemSummary, ORACLE_NOTE, controller_label, controller_name, paper_nrmse,
 };
 pub use run::{finish_run, utc_timestamp};

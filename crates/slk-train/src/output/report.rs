@@ -372,8 +372,10 @@ impl Report {
             let floor = mean_of(cell, Method::Dmdc, ControllerKind::DmdcMpc);
             let rows = [
                 (Method::Proposed, ControllerKind::LatentMpc),
+                (Method::Proposed, ControllerKind::DecodedMpc),
                 (Method::Proposed, ControllerKind::DecodedLqr),
                 (Method::Individual, ControllerKind::LatentMpc),
+                (Method::Individual, ControllerKind::DecodedMpc),
                 (Method::Individual, ControllerKind::DecodedLqr),
                 (Method::Dmdc, ControllerKind::DmdcMpc),
             ];
@@ -420,8 +422,8 @@ impl Report {
                     let _ = write!(s, " vs {floor} @{d} |");
                 }
             }
-            let _ = writeln!(s, " latent-mpc vs floor | decoded-lqr vs floor |");
-            let _ = writeln!(s, "|---|---|---|{}---|---|", "---|".repeat(2 * self.depths.len()));
+            let _ = writeln!(s, " latent-mpc vs floor | decoded-mpc vs floor | decoded-lqr vs floor |");
+            let _ = writeln!(s, "|---|---|---|{}---|---|---|", "---|".repeat(2 * self.depths.len()));
             for cell in self.cells.iter().filter(|c| c.snr_db == snr) {
                 let n = cell.systems.len();
                 for m in [
@@ -462,7 +464,7 @@ impl Report {
                             s += &mark(wins, pairs.iter().map(|(a, b)| b - a).collect());
                         }
                     }
-                    for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
+                    for kind in ControllerKind::LEARNED {
                         let pairs: Vec<(f64, f64)> = cell
                             .systems
                             .iter()
@@ -896,10 +898,11 @@ impl Report {
                 let cols = [
                     (Method::Proposed, None),
                     (Method::Proposed, Some(ControllerKind::LatentMpc)),
+                    (Method::Proposed, Some(ControllerKind::DecodedMpc)),
                     (Method::Proposed, Some(ControllerKind::DecodedLqr)),
-                    (Method::ProposedPerSystem, Some(ControllerKind::DecodedLqr)),
                     (Method::Individual, None),
                     (Method::Individual, Some(ControllerKind::LatentMpc)),
+                    (Method::Individual, Some(ControllerKind::DecodedMpc)),
                     (Method::Individual, Some(ControllerKind::DecodedLqr)),
                 ];
                 let _ = write!(s, "| system |");
@@ -1003,10 +1006,21 @@ pub fn paper_nrmse(method: Method, d: usize) -> Option<f64> {
 pub fn controller_name(c: ControllerKind) -> &'static str {
     match c {
         ControllerKind::LatentMpc => "latent-mpc",
+        ControllerKind::DecodedMpc => "decoded-mpc",
         ControllerKind::DecodedLqr => "decoded-lqr",
+        ControllerKind::OracleLqr => "oracle-lqr",
         ControllerKind::DmdcMpc => "dmdc-mpc",
     }
 }
+
+/// A controller's name in the report's tables: the oracle reference carries the mark † that
+/// [`ORACLE_NOTE`] explains.
+pub fn controller_label(c: ControllerKind) -> String {
+    if c.is_oracle() { format!("{} †", controller_name(c)) } else { controller_name(c).to_string() }
+}
+
+/// The footnote of every table that shows the oracle reference.
+pub const ORACLE_NOTE: &str = "† `oracle-lqr` is a reference, not a method's controller: the true plant's LQR gain on the decoded estimate. It is left out of every verdict, \"worth using\" row and per-bit comparison.";
 
 /// One cell of the report from its units (one per seed): every table's mean ± std. (Over 80
 /// lines on purpose: NRMSE, samples, control, physics, in the order of the tables.)
@@ -1194,7 +1208,7 @@ fn headline_of(config: &Config, c: &Cell, ours: Method) -> Vec<Headline> {
                 });
             }
         }
-        for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
+        for kind in ControllerKind::LEARNED {
             let score = |m: Method| -> Option<f64> {
                 let v: Vec<f64> = c
                     .systems
@@ -1275,7 +1289,7 @@ fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
             Method::Individual,
             Method::Shared,
         ] {
-            for kind in [ControllerKind::LatentMpc, ControllerKind::DecodedLqr] {
+            for kind in ControllerKind::LEARNED {
                 let losing: Vec<String> = c
                     .systems
                     .iter()
