@@ -400,8 +400,21 @@ impl Actuator {
 
 /// The controller's estimate of the plant.
 enum Estimate<'a> {
-    Latent { model: &'a Model, pred: Predictor },
-    State { dmdc: &'a Dmdc, x: Option<State> },
+    Latent {
+        model: &'a Model,
+        pred: Predictor,
+    },
+    State {
+        dmdc: &'a Dmdc,
+        x: Option<State>,
+    },
+    /// The decoded controllers' state estimate: the decoded latent when one arrives, else the
+    /// fitted full-state model's prediction.
+    Decoded {
+        model: &'a Model,
+        plant: &'a Dmdc,
+        x: State,
+    },
 }
 
 impl Estimate<'_> {
@@ -416,6 +429,7 @@ impl Estimate<'_> {
         match self {
             Estimate::Latent { pred, .. } => out.extend(pred.estimate().iter().map(|&v| f64::from(v))),
             Estimate::State { x, .. } => out.extend_from_slice(x.as_ref().map_or(&[][..], |v| &v[..])),
+            Estimate::Decoded { x, .. } => out.extend_from_slice(x),
         }
     }
 }
@@ -468,16 +482,20 @@ fn plan(
                 Ok(())
             }
         },
-        (Controller::DecodedMpc { model, .. }, Estimate::Latent { pred, .. }, Some(mpc)) => {
-            let mut xh = [0f32; 4];
-            model.decode(pred.estimate(), &mut xh)?;
-            from_mpc(mpc, &xh.map(f64::from), out)
+        (Controller::DecodedMpc { .. }, Estimate::Decoded { x, .. }, Some(mpc)) => from_mpc(mpc, x, out),
+        (Controller::DecodedLqr { .. }, Estimate::Decoded { plant: fitted, x, .. }, _) if lqr.is_some() => {
+            let lqr = lqr.expect("guarded");
+            let mut xj = *x;
+            for j in 0..m {
+                let u = plant.saturate(lqr.control(&xj));
+                out.push(u);
+                if j + 1 < m {
+                    xj = fitted.predict(&xj, &[u]);
+                }
+            }
+            Ok(())
         }
-        (
-            Controller::DecodedLqr { model, .. } | Controller::OracleLqr(model),
-            Estimate::Latent { pred, .. },
-            _,
-        ) if lqr.is_some() => {
+        (Controller::OracleLqr(model), Estimate::Latent { pred, .. }, _) if lqr.is_some() => {
             let lqr = lqr.expect("guarded");
             let d = model.dims().d;
             let (mut z, mut next, mut xh) = ([0f32; MAX_D], [0f32; MAX_D], [0f32; 4]);
@@ -779,6 +797,9 @@ fn run_episode(
     let stream = Stream::EpisodeLink { system: scenario.system.id, index: e }.id();
     let mut channel = Link::with_stream(*link, cfg.seed, stream)?;
     let mut est = match (controller, controller.latent_model()) {
+        (Controller::DecodedMpc { model, plant } | Controller::DecodedLqr { model, plant }, _) => {
+            Estimate::Decoded { model, plant, x: x_star }
+        }
         (_, Some(model)) => {
             let mut z_star = vec![0f32; model.dims().d];
             model.encode(&x_star.map(|v| v as f32), &mut z_star)?;
@@ -794,11 +815,18 @@ fn run_episode(
             model,
             gain: m.lqr_gain().map_or(vec![0.0; model.dims().d], <[f64]>::to_vec),
         }),
-        (true, Controller::DecodedMpc { model, .. }, Some(m)) => Some(TrackLaw::Decoded {
-            model,
-            gain: m.lqr_gain().and_then(|k| k.try_into().ok()).or(lqr.map(Lqr::gain)).unwrap_or([0.0; 4]),
+        (true, Controller::DecodedMpc { plant, .. }, Some(m)) => Some(TrackLaw::State {
+            dmdc: plant,
+            gain: m
+                .lqr_gain()
+                .map(<[f64]>::to_vec)
+                .or(lqr.map(|l| l.gain().to_vec()))
+                .unwrap_or(vec![0.0; 4]),
         }),
-        (true, Controller::DecodedLqr { model, .. } | Controller::OracleLqr(model), _) => {
+        (true, Controller::DecodedLqr { plant, .. }, _) => {
+            Some(TrackLaw::State { dmdc: plant, gain: lqr.map_or(vec![0.0; 4], |l| l.gain().to_vec()) })
+        }
+        (true, Controller::OracleLqr(model), _) => {
             Some(TrackLaw::Decoded { model, gain: lqr.map_or([0.0; 4], Lqr::gain) })
         }
         (true, Controller::DmdcMpc(dmdc), Some(m)) => {
@@ -824,7 +852,7 @@ fn run_episode(
         // Sensor → controller.
         payload.clear();
         match &est {
-            Estimate::Latent { model, .. } => {
+            Estimate::Latent { model, .. } | Estimate::Decoded { model, .. } => {
                 let mut z = [0f32; MAX_D];
                 let z = &mut z[..model.dims().d];
                 model.encode(&x.map(|v| v as f32), z)?;
@@ -833,7 +861,14 @@ fn run_episode(
             Estimate::State { .. } => payload.extend_from_slice(&x),
         }
         // What the plant side measures (the tracker's input) before the link quantises it.
-        measured.clone_from(&payload);
+        // The decoded controllers' tracker corrects on the measured state itself.
+        match &est {
+            Estimate::Decoded { .. } => {
+                measured.clear();
+                measured.extend_from_slice(&x);
+            }
+            _ => measured.clone_from(&payload),
+        }
         let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
         if cfg.ack && delivered && k > 0 {
             belief.clone_from(&belief_before);
@@ -856,6 +891,15 @@ fn run_episode(
                     *xhat = Some(dmdc.predict(prev, &[u_prev]));
                 }
             }
+            (Estimate::Decoded { model, x: xhat, .. }, true) => {
+                let mut z = [0f32; MAX_D];
+                let z = &mut z[..payload.len().min(MAX_D)];
+                z.iter_mut().zip(&payload).for_each(|(z, &v)| *z = v as f32);
+                let mut xd = [0f32; 4];
+                model.decode(z, &mut xd)?;
+                *xhat = xd.map(f64::from);
+            }
+            (Estimate::Decoded { plant, x: xhat, .. }, false) => *xhat = plant.predict(xhat, &[u_prev]),
         }
         estimates.push(est.values());
         // Controller → actuator.
@@ -962,10 +1006,10 @@ fn loop_errors(controller: &Controller<'_>, episodes: &[EpisodeRun], range: f64)
 fn rollout_at(controller: &Controller<'_>, est: &[f64], us: &[f64]) -> [State; 2] {
     match controller {
         Controller::DmdcMpc(dmdc) => dmdc.predict_at(&[est[0], est[1], est[2], est[3]], us, LOOP_DEPTHS),
-        Controller::LatentMpc(m)
-        | Controller::DecodedMpc { model: m, .. }
-        | Controller::DecodedLqr { model: m, .. }
-        | Controller::OracleLqr(m) => {
+        Controller::DecodedMpc { plant, .. } | Controller::DecodedLqr { plant, .. } => {
+            plant.predict_at(&[est[0], est[1], est[2], est[3]], us, LOOP_DEPTHS)
+        }
+        Controller::LatentMpc(m) | Controller::OracleLqr(m) => {
             // A belief wider than any latent is no model's: the rollout refuses it as well.
             let mut z = [0f32; slk_core::layout::MAX_D + 1];
             let z = &mut z[..est.len().min(slk_core::layout::MAX_D + 1)];

@@ -19,7 +19,7 @@ pub use mcap_log::{SCHEMAS, write_episodes};
 #[cfg(feature = "plots")]
 pub use plots::write_plots;
 pub use report::{
-    Cell, ControlStat, Headline, INTERPRETATIONS, NrmseStat, PhysicsStat, Report, SampleStat, Stat,
-    SystemSummary, ORACLE_NOTE, controller_label, controller_name, paper_nrmse,
+    Cell, ControlStat, Headline, INTERPRETATIONS, NrmseStat, ORACLE_NOTE, PhysicsStat, Report, SampleStat,
+    Stat, SystemSummary, controller_label, controller_name, paper_nrmse,
 };
 pub use run::{finish_run, utc_timestamp};
