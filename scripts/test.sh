@@ -45,6 +45,15 @@ if [ -x "$built/slk-train" ] && [ -x "$built/examples/parity" ]; then
 fi
 # The Ray and Gymnasium tests must run here, not skip.
 SLK_REQUIRE_OPTIONAL=1 "$venv/bin/python" -m pytest -q crates/slk-py/tests
+step "the default run and the control figures the docs quote (docs/control-bar.json)"
+if [ -x "$built/slk-train" ]; then
+  rm -rf target/default-run
+  "$built/slk-train" --out target/default-run >/dev/null
+  python3 scripts/control_bar.py target/default-run
+else
+  echo "error: $built/slk-train was not built by cargo test" >&2
+  exit 1
+fi
 step "mypy --strict, stubtest"
 "$venv/bin/python" -m mypy --strict crates/slk-py/python/slk
 "$venv/bin/python" -m mypy --strict crates/slk-py/tests/typed_usage.py
