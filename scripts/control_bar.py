@@ -4,7 +4,7 @@
     python3 scripts/control_bar.py RUN_DIR            # fails when a quoted figure drops by > 0.03
     python3 scripts/control_bar.py RUN_DIR --write    # writes the run's figures as the new bar
 
-A figure is a closed-loop score as a fraction of the reference, mean over seeds, for one
+A figure is a closed-loop score (the config's own loop) as a fraction of the reference, mean over seeds, for one
 (d, SNR, L5 weight, method, controller, system) of `docs/control-bar.json`. The check reads the
 run's `units/*.json` only, so it works on any finished run folder.
 """
@@ -37,8 +37,14 @@ def figures(run):
             u = json.load(fh)
         un = u["unit"]
         for s in u["systems"]:
+            seen = set()
             for c in s["control"]:
                 sm = c["summary"]
+                # The first row of each (method, controller) is the config's own loop; the
+                # others are the report's variants (buffer alone, neither).
+                if (c["method"], sm["controller"]) in seen:
+                    continue
+                seen.add((c["method"], sm["controller"]))
                 key = (un["latent_dim"], float(un["snr_db"]), float(un["goal"]), c["method"], sm["controller"], s["system"])
                 r = sm["score"] / sm["reference_score"] if sm["reference_score"] > 0 else 0.0
                 acc.setdefault(key, []).append(r)

@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
+use slk_loop::ControllerKind;
 use slk_model::train::Normalisation;
 use slk_sim::DatasetConfig;
 use slk_train::config::Config;
@@ -120,10 +121,11 @@ fn quick_run_report_is_complete_sane_and_resumable() {
                 }
             }
             assert_eq!(s.latent_rule.is_some(), s.system != cfg.reference, "system {}", s.system);
-            // Control: every learned method with both controllers, plus the floor, with the
-            // config's loop (buffer, ack, tracking), without tracking, and without either.
+            // Control: every learned method with its four controllers (three learned, the
+            // oracle reference), plus the floor, with the config's loop (buffer, ack,
+            // tracking), without tracking, and without either.
             let learned = if cell.goal == 0.0 { 4 } else { 3 };
-            assert_eq!(s.control.len(), 3 * (2 * learned + 1));
+            assert_eq!(s.control.len(), 3 * (4 * learned + 1));
             let m = cfg.control.packet_inputs;
             assert!(s.control.iter().any(|c| c.packet_inputs == m && c.ack && c.tracking));
             assert!(s.control.iter().any(|c| c.packet_inputs == m && c.ack && !c.tracking));
@@ -135,11 +137,14 @@ fn quick_run_report_is_complete_sane_and_resumable() {
                 assert!(c.reference.mean > 0.9, "the true-model LQR scores near 1: {}", c.reference.mean);
                 // One uplink packet per step (251 per episode) of d values (latent) or 4 (floor),
                 // 32 bits each, and the ack bit when on; downlink M values of 32 bits at most,
-                // and with tracking the plan's start estimate (as many values as the uplink's).
+                // and with tracking the plan's start estimate (as many values as the uplink's;
+                // the decoded controllers' is the decoded state, 4 values).
                 let values = if c.method == Method::Dmdc { 4.0 } else { cell.latent_dim as f64 };
                 let ack = if c.ack { 251.0 } else { 0.0 };
                 assert_eq!(c.uplink_bits_per_episode.mean, 251.0 * values * 32.0 + ack);
-                let down = c.packet_inputs as f64 + if c.tracking { values } else { 0.0 };
+                let decoded = matches!(c.controller, ControllerKind::DecodedMpc | ControllerKind::DecodedLqr);
+                let reference = if decoded { 4.0 } else { values };
+                let down = c.packet_inputs as f64 + if c.tracking { reference } else { 0.0 };
                 assert!(c.downlink_bits_per_episode.mean <= 251.0 * down * 32.0);
                 assert!(c.downlink_bits_per_episode.mean >= 251.0 * 32.0);
             }

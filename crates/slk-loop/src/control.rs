@@ -861,11 +861,17 @@ fn run_episode(
             Estimate::State { .. } => payload.extend_from_slice(&x),
         }
         // What the plant side measures (the tracker's input) before the link quantises it.
-        // The decoded controllers' tracker corrects on the measured state itself.
+        // The decoded controllers' tracker corrects on the sensor's own latent decoded, so the
+        // plant side knows no more of the state than the uplink carries.
         match &est {
-            Estimate::Decoded { .. } => {
+            Estimate::Decoded { model, .. } => {
+                let mut z = [0f32; MAX_D];
+                let z = &mut z[..payload.len().min(MAX_D)];
+                z.iter_mut().zip(&payload).for_each(|(z, &v)| *z = v as f32);
+                let mut xd = [0f32; 4];
+                model.decode(z, &mut xd)?;
                 measured.clear();
-                measured.extend_from_slice(&x);
+                measured.extend(xd.iter().map(|&v| f64::from(v)));
             }
             _ => measured.clone_from(&payload),
         }
