@@ -204,9 +204,14 @@ pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_in
     out
 }
 
-/// Per SNR and system, the best configuration of the proposed method (either normalisation
-/// reading, any d and L5 weight, either latent controller, with or without the buffer) against
-/// the DMDc-MPC floor.
+/// How far below the best score a configuration may be and still count as "as good" in
+/// [`worth_using`].
+pub const WORTH_MARGIN: f64 = 0.05;
+
+/// Per SNR and system, the proposed method's cheapest configuration (fewest uplink bits) among
+/// those within [`WORTH_MARGIN`] of its best score (either normalisation reading, any d and L5
+/// weight, any learned controller, with or without the buffer; never the oracle reference),
+/// against the DMDc-MPC floor.
 pub fn worth_using(units: &[UnitResult]) -> Vec<WorthRow> {
     let mut snrs: Vec<f64> = units.iter().map(|u| u.unit.snr_db).collect();
     snrs.sort_by(f64::total_cmp);
@@ -245,7 +250,13 @@ pub fn worth_using(units: &[UnitResult]) -> Vec<WorthRow> {
                 }
             }
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-            let best = options.iter().max_by(|a, b| mean(&a.1.0).total_cmp(&mean(&b.1.0)));
+            // Among the configurations within WORTH_MARGIN of the best score, the fewest uplink
+            // bits (then the higher score): what a user who wants the plant held at least cost picks.
+            let top = options.values().map(|(v, _)| mean(v)).fold(f64::NEG_INFINITY, f64::max);
+            let best = options
+                .iter()
+                .filter(|(_, (v, _))| mean(v) >= top - WORTH_MARGIN)
+                .min_by(|a, b| a.1.1.total_cmp(&b.1.1).then(mean(&b.1.0).total_cmp(&mean(&a.1.0))));
             let fl = floor.values().map(|(v, k)| (mean(v), *k)).max_by(|a, b| a.0.total_cmp(&b.0));
             if let (Some((label, (v, k))), Some((f, fk))) = (best, fl) {
                 out.push(WorthRow {

@@ -11,7 +11,7 @@ mod plots;
 mod report;
 mod run;
 
-pub use claims::{Claim, Verdict, WorthRow, claims, worth_using};
+pub use claims::{Claim, Verdict, WORTH_MARGIN, WorthRow, claims, worth_using};
 pub use efficiency::{EfficiencyCurve, EfficiencyRow, EfficiencySummary};
 pub use io::{create_dir, read_text, write_atomic};
 #[cfg(feature = "mcap")]

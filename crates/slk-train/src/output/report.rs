@@ -524,17 +524,21 @@ impl Report {
         }
         let _ = writeln!(
             s,
-            "\n### Where the method is worth using\n\nPer SNR and system, the best configuration of the proposed method (score as a fraction of the reference) against the best full-state floor (DMDc MPC); ✓ where it matches the floor within 0.05 or beats it, with a fraction of the floor's uplink bits.\n"
+            "\n### Where the method is worth using\n\nPer SNR and system, the proposed method's configuration with the fewest uplink bits among those within 0.05 of its best score (a fraction of the reference; only controllers learned from data that crossed the link), against the best full-state floor (DMDc MPC). \"holds\" where it matches the floor within 0.05 or beats it; \"per kbit\" is its score per uplink kbit over the floor's.\n"
         );
         let _ = writeln!(
             s,
-            "| SNR | system | best proposed configuration | score | floor | uplink kbit / episode (ours / floor) | |\n|---|---|---|---|---|---|---|"
+            "| SNR | system | cheapest proposed configuration within 0.05 of its best | score | floor | uplink kbit / episode (ours / floor) | per kbit vs floor | holds |\n|---|---|---|---|---|---|---|---|"
         );
         for w in &self.worth_using {
             let mark = if w.best_score >= w.floor_score - 0.05 { "✓" } else { "✗" };
+            let per = match (w.kbit.0 > 0.0, w.kbit.1 > 0.0 && w.floor_score > 0.0) {
+                (true, true) => format!("{:.2}×", (w.best_score / w.kbit.0) / (w.floor_score / w.kbit.1)),
+                _ => "—".to_string(),
+            };
             let _ = writeln!(
                 s,
-                "| {} dB | {} | {} | {:.2} | {:.2} | {:.1} / {:.1} | {mark} |",
+                "| {} dB | {} | {} | {:.2} | {:.2} | {:.1} / {:.1} | {per} | {mark} |",
                 w.snr_db, w.system, w.best, w.best_score, w.floor_score, w.kbit.0, w.kbit.1
             );
         }
