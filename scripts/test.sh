@@ -48,7 +48,8 @@ SLK_REQUIRE_OPTIONAL=1 "$venv/bin/python" -m pytest -q crates/slk-py/tests
 step "the default run and the control figures the docs quote (docs/control-bar.json)"
 if [ -x "$built/slk-train" ]; then
   rm -rf target/default-run
-  "$built/slk-train" --out target/default-run >/dev/null
+  "$built/slk-train" --out target/default-run >target/default-run.log 2>&1 \
+    || { tail -20 target/default-run.log; exit 1; }
   python3 scripts/control_bar.py target/default-run
 else
   echo "error: $built/slk-train was not built by cargo test" >&2
