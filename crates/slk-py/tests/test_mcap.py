@@ -43,11 +43,12 @@ def test_mcap_topics_schemas_and_counts(quick_run) -> None:
         assert all(c.message_encoding == "json" for c in channels)
         topics = {c.topic for c in channels}
         # The first unit (L5 = 0): proposed, the other normalisation reading, individual and
-        # shared with both controllers, and the DMDc floor, on every system.
+        # shared with their four controllers, and the DMDc floor, on every system.
         other = {"per-system": "proposed-reference", "reference": "proposed-per-system"}[
             report["config"]["lsk"]["normalisation"]
         ]
-        combos = [f"{m}/{k}" for m in ("proposed", other, "individual", "shared") for k in ("latent-mpc", "decoded-lqr")]
+        controllers = ("latent-mpc", "decoded-mpc", "decoded-lqr", "oracle-lqr")
+        combos = [f"{m}/{k}" for m in ("proposed", other, "individual", "shared") for k in controllers]
         combos.append("dmdc/dmdc-mpc")
         expected = {f"/system{i}/{c}/{s}" for i in range(1, 6) for c in combos for s in SUFFIXES}
         first_goal = report["config"]["goal_weights"][0]
