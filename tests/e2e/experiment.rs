@@ -125,7 +125,7 @@ fn quick_run_report_is_complete_sane_and_resumable() {
             // oracle reference), plus the floor, with the config's loop (buffer, ack,
             // tracking), without tracking, and without either.
             let learned = if cell.goal == 0.0 { 4 } else { 3 };
-            assert_eq!(s.control.len(), 3 * (4 * learned + 1));
+            assert_eq!(s.control.len(), 3 * (3 * learned + 1) + learned);
             let m = cfg.control.packet_inputs;
             assert!(s.control.iter().any(|c| c.packet_inputs == m && c.ack && c.tracking));
             assert!(s.control.iter().any(|c| c.packet_inputs == m && c.ack && !c.tracking));

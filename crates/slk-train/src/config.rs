@@ -285,7 +285,12 @@ impl Config {
             }
             Preset::Paper => {
                 let dsk = DskConfig { restarts: 1, ..DskConfig::paper() };
-                Config { preset, dsk, lsk: LskConfig::paper(), ..Config::default() }
+                Config {
+                    preset,
+                    dsk,
+                    lsk: LskConfig { restarts: 1, ..LskConfig::paper() },
+                    ..Config::default()
+                }
             }
         }
     }

@@ -96,6 +96,10 @@ pub struct LskConfig {
     /// How the per-system reading scales the target's states (default by the task, as in
     /// phase 1; paper each its own; the reference reading keeps phase 1's).
     pub state_scale: StateScale,
+    /// Phase-2 fits on a target, one from each of the best-ranked phase-1 restarts; the
+    /// experiment keeps the one whose latent MPC's local gain is closest to the target's data
+    /// controller (default 2; paper 1; docs/method.md#restarts).
+    pub restarts: usize,
 }
 
 impl Default for LskConfig {
@@ -120,6 +124,7 @@ impl Default for LskConfig {
             seed: 0,
             normalisation: Normalisation::PerSystem,
             state_scale: b.state_scale,
+            restarts: 2,
         }
     }
 }
@@ -132,6 +137,9 @@ impl LskConfig {
         let bad = |field, reason: &str| Err(Error::InvalidConfig { field, reason: reason.into() });
         if !(self.logic_weight.is_finite() && self.logic_weight >= 0.0) {
             return bad("logic_weight", "must be finite and >= 0");
+        }
+        if !(1..=16).contains(&self.restarts) {
+            return bad("restarts", "must be in 1..=16");
         }
         if let LogicGradient::Smooth { temperature } = self.logic_gradient
             && !(temperature.is_finite() && temperature > 0.0)

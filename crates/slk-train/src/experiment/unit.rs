@@ -663,7 +663,7 @@ fn train_system(
     cfg: &Config,
     setup: &UnitSetup,
     sd: &SystemData,
-    dsk: &DskOutcome,
+    restarts: &[DskOutcome],
     shared: Option<&DskOutcome>,
     stages: &mut Stages,
 ) -> Result<(Vec<Trained>, Option<LatentRule>)> {
@@ -684,14 +684,15 @@ fn train_system(
         // On the reference system both readings are the phase-1 model.
         None => {
             for m in [Method::Proposed, other_method] {
-                learned.push(trained(m, dsk, &sd.full)?);
+                learned.push(trained(m, &restarts[0], &sd.full)?);
             }
         }
         Some(small) => {
             for (method, normalisation) in
                 [(Method::Proposed, cfg.lsk.normalisation), (other_method, other_norm)]
             {
-                let o = train_lsk_linked(dsk, small, &LskConfig { normalisation, ..setup.lsk })?;
+                let lsk = LskConfig { normalisation, ..setup.lsk };
+                let o = phase2(setup, &sd.scenario, restarts, small, &lsk)?;
                 if method == Method::Proposed {
                     rule = o.rule.clone();
                 }
@@ -761,6 +762,10 @@ fn close_loops(
         let record = record && ccfg == &variants[0];
         for t in learned {
             for controller in controllers_of(&t.model, &t.plant) {
+                // The oracle is a reference for the config's own loop only.
+                if controller.kind().is_oracle() && ccfg != &variants[0] {
+                    continue;
+                }
                 // On the reference system both readings are one model: run it once.
                 let same = (sd.small.is_none() && t.method == other_method)
                     .then(|| {
@@ -785,6 +790,27 @@ fn close_loops(
     Ok(control)
 }
 
+/// Phase 2 on a target from each of the `lsk.restarts` best-ranked phase-1 restarts, keeping
+/// the fit whose latent-MPC local gain is closest to the target's data controller (ties keep
+/// the better-ranked restart; docs/method.md#restarts).
+fn phase2(
+    setup: &UnitSetup,
+    scenario: &Scenario,
+    restarts: &[DskOutcome],
+    small: &LinkedData,
+    lsk: &LskConfig,
+) -> Result<slk_model::train::LskOutcome> {
+    let mut best: Option<(f64, slk_model::train::LskOutcome)> = None;
+    for dsk in restarts.iter().take(lsk.restarts) {
+        let o = train_lsk_linked(dsk, small, lsk)?;
+        let miss = gain_miss(&o.model, scenario, &setup.control)?;
+        if best.as_ref().is_none_or(|(m, _)| miss < *m) {
+            best = Some((miss, o));
+        }
+    }
+    Ok(best.expect("at least one restart").1)
+}
+
 /// Every controller a learned model is scored with, in report order: those that use only what
 /// the method learned from data that crossed the link, then the oracle reference.
 pub(super) fn controllers_of<'a>(model: &'a slk_core::Model, plant: &'a Dmdc) -> [Controller<'a>; 4] {
@@ -802,25 +828,45 @@ pub(super) fn controllers_of<'a>(model: &'a slk_core::Model, plant: &'a Dmdc) ->
 /// gains are known without the true plant: the model's, and the controller that collected
 /// the data (docs/method.md#restarts).
 pub(super) fn phase1(setup: &UnitSetup, scenario: &Scenario, data: &Dataset) -> Result<DskOutcome> {
+    Ok(phase1_ranked(setup, scenario, data)?.swap_remove(0))
+}
+
+/// Every phase-1 restart, closest gain first (ties keep the earlier restart): the first is
+/// [`phase1`]'s.
+pub(super) fn phase1_ranked(
+    setup: &UnitSetup,
+    scenario: &Scenario,
+    data: &Dataset,
+) -> Result<Vec<DskOutcome>> {
     if setup.dsk.restarts <= 1 {
-        return Ok(train_dsk(&setup.dsk, data)?);
+        return Ok(vec![train_dsk(&setup.dsk, data)?]);
     }
-    let lqr = scenario.rule_follower()?.lqr.gain();
-    let mut best: Option<(f64, DskOutcome)> = None;
+    let mut fits: Vec<(f64, DskOutcome)> = Vec::new();
     for r in 0..setup.dsk.restarts {
         let fit = slk_model::train::train_dsk_restart(&setup.dsk, data, r as u8)?;
-        let k = slk_loop::latent_mpc_gain(&fit.model, scenario, &setup.control)?;
-        let miss = (0..4)
-            .map(|j| {
-                let want = -lqr[j]; // u = −K (x − x*): du/dx = −K
-                if k[j] * want > 0.0 { (k[j] / want).ln().abs() } else { f64::INFINITY }
-            })
-            .fold(0.0, f64::max);
-        if best.as_ref().is_none_or(|(m, _)| miss < *m) {
-            best = Some((miss, fit));
-        }
+        let miss = gain_miss(&fit.model, scenario, &setup.control)?;
+        fits.push((miss, fit));
     }
-    Ok(best.expect("restarts >= 1").1)
+    fits.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(fits.into_iter().map(|f| f.1).collect())
+}
+
+/// How far `model`'s latent-MPC local gain is from the gain of the controller that collected
+/// `scenario`'s data: the largest |ln(k_mpc / k_lqr)| over the four states, a sign change
+/// infinitely far.
+pub(super) fn gain_miss(
+    model: &slk_core::Model,
+    scenario: &Scenario,
+    control: &slk_loop::ControlConfig,
+) -> Result<f64> {
+    let lqr = scenario.rule_follower()?.lqr.gain();
+    let k = slk_loop::latent_mpc_gain(model, scenario, control)?;
+    Ok((0..4)
+        .map(|j| {
+            let want = -lqr[j]; // u = −K (x − x*): du/dx = −K
+            if k[j] * want > 0.0 { (k[j] / want).ln().abs() } else { f64::INFINITY }
+        })
+        .fold(0.0, f64::max))
 }
 
 /// Runs one unit: every method on every system. `record` keeps the first closed-loop
@@ -852,7 +898,7 @@ pub fn run_unit_with(
         .iter()
         .find(|s| s.scenario.system.id == cfg.reference)
         .ok_or(Error::InvalidConfig { field: "reference", reason: "must be one of `systems`".into() })?;
-    let dsk = phase1(&setup, &reference.scenario, &reference.full.dataset)?;
+    let restarts = phase1_ranked(&setup, &reference.scenario, &reference.full.dataset)?;
     stages.lap("phase 1");
     let shared = if unit.goal == 0.0 {
         let pooled: Vec<Dataset> = data.iter().map(|s| s.full.dataset.clone()).collect();
@@ -877,7 +923,7 @@ pub fn run_unit_with(
     let mut systems = Vec::new();
     for sd in data.iter() {
         let id = sd.scenario.system.id;
-        let (learned, rule) = train_system(cfg, &setup, sd, &dsk, shared.as_ref(), &mut stages)?;
+        let (learned, rule) = train_system(cfg, &setup, sd, &restarts, shared.as_ref(), &mut stages)?;
         for t in learned.iter().filter(|t| t.method != Method::Shared) {
             save(format!("{}_system{id}.slk", t.method.name()), &t.model)?;
         }

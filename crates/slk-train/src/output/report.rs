@@ -787,7 +787,7 @@ fn cell_control(cell: &Cell) -> String {
     let _ = writeln!(s, "\n### Closed-loop score (Fig. 4), reference score and score per uplink kbit\n");
     let _ = writeln!(
         s,
-        "M is the planned inputs per downlink packet (1: the actuator holds on a loss), ack the uplink acknowledgement bit, track the plant-side tracking of the plan (docs/control.md#tracking); the loop error is the controller's own prediction 10 / 20 steps ahead along the episodes (% of the state range).\n"
+        "M is the planned inputs per downlink packet (1: the actuator holds on a loss), ack the uplink acknowledgement bit, track the plant-side tracking of the plan (docs/control.md#tracking); the loop error is the controller's own prediction 10 / 20 steps ahead along the episodes (% of the state range). {ORACLE_NOTE}\n"
     );
     let _ = writeln!(
         s,
@@ -807,7 +807,7 @@ fn cell_control(cell: &Cell) -> String {
                 "| {} | {} | {} | {}{} | {} | {} | {} | {} | {} | {} | {} |",
                 sys.system,
                 cs.method.name(),
-                controller_name(cs.controller),
+                controller_label(cs.controller),
                 cs.packet_inputs,
                 match (cs.ack, cs.tracking) {
                     (true, true) => ", ack, track",
