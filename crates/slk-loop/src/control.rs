@@ -658,9 +658,62 @@ pub fn run_control_recorded(
     cfg: &ControlConfig,
     record: bool,
 ) -> Result<ControlSummary> {
+    run_control_in(scenario, controller, link, cfg, record, scenario.setpoint(), 0.0)
+}
+
+/// How the sensor and the controllers share a goal moved at run time from the rule's β.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GoalFrame {
+    /// The sensor encodes the state as it is and the controllers target the moved set-point
+    /// (β + Δ, 0, 0, 0): the models must describe positions around the new goal.
+    Absolute,
+    /// The sensor encodes the deviation from the goal, the state with its cart position moved
+    /// by −Δ, and the controllers target the trained set-point: the models see the positions
+    /// they were trained around (the cart's dynamics do not depend on where it stands).
+    Relative,
+}
+
+/// [`run_control`] with the rule's target moved by `delta` metres at run time (no model is
+/// retrained): the plant, its score and the reference follow β + Δ; `frame` says what the
+/// sensor encodes and what the controllers aim at.
+pub fn run_control_goal(
+    scenario: &Scenario,
+    controller: Controller<'_>,
+    link: &LinkParams,
+    cfg: &ControlConfig,
+    delta: f64,
+    frame: GoalFrame,
+) -> Result<ControlSummary> {
+    if !delta.is_finite() {
+        return Err(Error::InvalidConfig {
+            field: "goal delta",
+            reason: format!("must be finite, is {delta}"),
+        });
+    }
+    let mut moved = *scenario;
+    moved.system.beta += delta;
+    match frame {
+        GoalFrame::Absolute => run_control_in(&moved, controller, link, cfg, false, moved.setpoint(), 0.0),
+        GoalFrame::Relative => {
+            run_control_in(&moved, controller, link, cfg, false, scenario.setpoint(), delta)
+        }
+    }
+}
+
+/// The loop of `scenario` with the controllers aiming at `xs` and the sensor reading the cart
+/// position less `shift`.
+fn run_control_in(
+    scenario: &Scenario,
+    controller: Controller<'_>,
+    link: &LinkParams,
+    cfg: &ControlConfig,
+    record: bool,
+    xs: State,
+    shift: f64,
+) -> Result<ControlSummary> {
     cfg.validate()?;
     let rf = scenario.rule_follower()?;
-    let xs = scenario.setpoint();
     let mpc_cfg = MpcConfig {
         horizon: cfg.horizon,
         r: cfg.r,
@@ -682,7 +735,8 @@ pub fn run_control_recorded(
         Controller::DecodedLqr { .. } | Controller::OracleLqr(_) => None,
     };
     let lqr = match controller {
-        Controller::OracleLqr(_) => Some(rf.lqr.clone()),
+        Controller::OracleLqr(_) if rf.lqr.setpoint() == xs => Some(rf.lqr.clone()),
+        Controller::OracleLqr(_) => Some(Lqr::for_plant(&rf.plant, xs[0], &scenario.lqr)?),
         Controller::DecodedLqr { plant, .. } | Controller::DecodedMpc { plant, .. } => {
             Some(fitted_lqr(plant, &scenario.lqr, xs)?)
         }
@@ -710,7 +764,8 @@ pub fn run_control_recorded(
         mpc_steps: 0,
         episode: None,
     };
-    let ctx = EpisodeContext { scenario, controller, link, cfg, rf: &rf, lqr: lqr.as_ref(), x_star: xs };
+    let ctx =
+        EpisodeContext { scenario, controller, link, cfg, rf: &rf, lqr: lqr.as_ref(), x_star: xs, shift };
     let mut ideal_states = Vec::new();
     let mut episodes = Vec::new();
     for e in 0..cfg.episodes {
@@ -739,6 +794,12 @@ pub fn run_control_recorded(
     summary.reference_score /= n;
     summary.solver_failures = mpc.as_ref().map_or(0, Mpc::failures);
     summary.mpc_fast_steps = mpc.as_ref().map_or(0, Mpc::fast_steps);
+    if shift != 0.0 {
+        // The controllers predict in the goal's frame.
+        for run in &mut episodes {
+            run.states.iter_mut().for_each(|x| x[0] -= shift);
+        }
+    }
     summary.loop_prediction_error = loop_errors(&controller, &episodes, state_range_of(&ideal_states));
     Ok(summary)
 }
@@ -762,6 +823,8 @@ struct EpisodeContext<'a> {
     /// oracle's true one).
     lqr: Option<&'a Lqr>,
     x_star: State,
+    /// What the sensor subtracts from the cart position (a goal in the relative frame).
+    shift: f64,
 }
 
 /// One closed-loop episode as it happened.
@@ -790,7 +853,7 @@ fn run_episode(
     e: u64,
     record: bool,
 ) -> Result<EpisodeRun> {
-    let EpisodeContext { scenario, controller, link, cfg, rf, lqr, x_star } = *ctx;
+    let EpisodeContext { scenario, controller, link, cfg, rf, lqr, x_star, shift } = *ctx;
     let (x0, mut rng) = episode_start(scenario, cfg.seed, e);
     let ideal = rf.episode(x0, false, &mut rng.clone())?;
     let reference_score = scenario.score.score(&ideal.states, scenario.system.beta);
@@ -849,16 +912,17 @@ fn run_episode(
     let (mut payload, mut measured, mut planned, mut packet) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in 0..scenario.steps {
-        // Sensor → controller.
+        // Sensor → controller (in the goal's frame).
         payload.clear();
+        let xm = [x[0] - shift, x[1], x[2], x[3]];
         match &est {
             Estimate::Latent { model, .. } | Estimate::Decoded { model, .. } => {
                 let mut z = [0f32; MAX_D];
                 let z = &mut z[..model.dims().d];
-                model.encode(&x.map(|v| v as f32), z)?;
+                model.encode(&xm.map(|v| v as f32), z)?;
                 payload.extend(z.iter().map(|&v| f64::from(v)));
             }
-            Estimate::State { .. } => payload.extend_from_slice(&x),
+            Estimate::State { .. } => payload.extend_from_slice(&xm),
         }
         // What the plant side measures (the tracker's input) before the link quantises it.
         // The decoded controllers' tracker corrects on the sensor's own latent decoded, so the

@@ -221,6 +221,12 @@ pub struct Config {
     /// [0.05, 0.1, 0.2, 0.5] (`--efficiency`), each rounded to whole trajectories (at least
     /// 4); empty (default) computes none.
     pub efficiency: Vec<f64>,
+    /// Moves Δ (m) of the rule's target at run time, without retraining, for the moving-goal
+    /// evaluation of the proposed models in the L5 > 0 cells (default −1, −0.5, +0.5, +1;
+    /// empty: none; docs/control.md#goals-that-move).
+    pub goal_moves: Vec<f64>,
+    /// The grid's SNRs (dB) at which the moving-goal evaluation runs (default 15).
+    pub goal_moves_snr_db: Vec<f64>,
     /// Phase 1 and baselines (latent_dim, seed and weights.goal come from the grid).
     pub dsk: DskConfig,
     /// Phase 2 and the logic loss (seed and weights.goal come from the grid).
@@ -248,6 +254,8 @@ impl Default for Config {
             threads: 0,
             mcap: McapEpisodes::First,
             efficiency: Vec::new(),
+            goal_moves: vec![-1.0, -0.5, 0.5, 1.0],
+            goal_moves_snr_db: vec![15.0],
             dsk: DskConfig::default(),
             lsk: LskConfig::default(),
             control: ControlConfig::default(),
@@ -425,6 +433,12 @@ impl Config {
         }
         if self.depths.is_empty() || self.depths.iter().any(|d| !(1..=250).contains(d)) {
             return bad("depths", "must be a non-empty list of values in 1..=250");
+        }
+        if self.goal_moves.len() > 16 || self.goal_moves.iter().any(|d| !(d.is_finite() && d.abs() <= 10.0)) {
+            return bad("goal_moves", "must be at most 16 moves, each in [-10, 10] m");
+        }
+        if self.goal_moves_snr_db.len() > 16 || self.goal_moves_snr_db.iter().any(|s| !s.is_finite()) {
+            return bad("goal_moves_snr_db", "must be at most 16 finite SNRs");
         }
         if self.efficiency.len() > 20 || self.efficiency.iter().any(|f| !(*f > 0.0 && *f <= 1.0)) {
             return bad("efficiency", "must be at most 20 shares, each in (0, 1]");

@@ -2,7 +2,10 @@
 //! packetised predictive control plays its buffer.
 
 use slk_channel::LinkParams;
-use slk_loop::{ControlConfig, Controller, Dmdc, episode_start, run_control, run_control_recorded};
+use slk_loop::{
+    ControlConfig, Controller, Dmdc, GoalFrame, episode_start, run_control, run_control_goal,
+    run_control_recorded,
+};
 use slk_model::train::{DskConfig, train_dsk};
 use slk_sim::{Dataset, DatasetConfig, Scenario};
 
@@ -171,4 +174,35 @@ fn no_evaluation_episode_starts_where_a_data_trajectory_starts() {
     let cfg = ControlConfig { episodes: 1, seed: 3, ..plain() };
     let out = run_control_recorded(&s, Controller::DmdcMpc(&dmdc), &perfect(), &cfg, true).unwrap();
     assert_eq!(out.episode.unwrap().states[0], episode_start(&s, 3, 0).0);
+}
+
+#[test]
+fn a_goal_moved_by_nothing_is_the_loop_itself_and_a_bad_move_is_an_error() {
+    let s = Scenario::paper(2).unwrap();
+    let data = Dataset::generate(&s, &DatasetConfig { trajectories: 20, ..Default::default() }, 1).unwrap();
+    let dsk = train_dsk(&DskConfig { latent_dim: 2, max_epochs: 5, ..Default::default() }, &data).unwrap();
+    let plant = Dmdc::fit(&data.train).unwrap();
+    let cfg = ControlConfig { episodes: 2, ..Default::default() };
+    let link = LinkParams::with_snr_db(15.0);
+    for c in [Controller::DecodedMpc { model: &dsk.model, plant: &plant }, Controller::DmdcMpc(&plant)] {
+        let at = run_control(&s, c, &link, &cfg).unwrap();
+        for frame in [GoalFrame::Absolute, GoalFrame::Relative] {
+            assert_eq!(run_control_goal(&s, c, &link, &cfg, 0.0, frame).unwrap(), at, "{frame:?}");
+        }
+    }
+    let err = run_control_goal(&s, Controller::DmdcMpc(&plant), &link, &cfg, f64::NAN, GoalFrame::Relative);
+    assert!(err.unwrap_err().to_string().contains("goal delta"));
+}
+
+#[test]
+fn the_floor_in_the_goals_frame_scores_the_moved_goal_as_the_absolute_one_does() {
+    // The full-state floor with a moved goal: the relative frame shifts what the sensor sends
+    // and the target by the same Δ, and the cart's dynamics do not depend on its position, so
+    // on a perfect link both frames hold the moved target.
+    let (s, dmdc) = dmdc_of(2);
+    let cfg = ControlConfig { episodes: 3, ..plain() };
+    for frame in [GoalFrame::Absolute, GoalFrame::Relative] {
+        let out = run_control_goal(&s, Controller::DmdcMpc(&dmdc), &perfect(), &cfg, 0.5, frame).unwrap();
+        assert!(out.score >= 0.9 * out.reference_score && out.reference_score > 0.9, "{frame:?}: {out:?}");
+    }
 }

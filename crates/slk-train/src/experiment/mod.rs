@@ -10,6 +10,6 @@ pub use efficiency::{EfficiencyPoint, EfficiencyResult, EfficiencySystem, effici
 pub use shared::RunCache;
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
 pub use unit::{
-    ControlCell, Experiment, LossCurve, Method, NrmseCell, Progress, Samples, SystemResult, Unit, UnitResult,
-    run_unit, run_unit_with, units,
+    ControlCell, Experiment, LossCurve, Method, MovedGoal, NrmseCell, Progress, Samples, SystemResult, Unit,
+    UnitResult, run_unit, run_unit_with, units,
 };

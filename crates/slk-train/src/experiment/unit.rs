@@ -18,7 +18,10 @@ use crate::error::{Error, Result};
 use crate::experiment::efficiency::{EfficiencyResult, efficiency_units, run_efficiency};
 use crate::experiment::shared::{Floor, RunCache};
 use crate::output::{create_dir, read_text, write_atomic};
-use slk_loop::{ControlSummary, Controller, LinearCheck, linear_check, run_control_recorded};
+use slk_loop::{
+    ControlSummary, Controller, ControllerKind, GoalFrame, LinearCheck, linear_check, run_control_goal,
+    run_control_recorded,
+};
 use slk_loop::{Dmdc, latent_predict, nrmse, state_range};
 use slk_model::LossWeights;
 use slk_model::train::{
@@ -179,6 +182,27 @@ pub struct SystemResult {
     /// linearisation through its encoder, and its latent MPC's local closed loop.
     #[serde(default)]
     pub physics: Vec<(Method, LinearCheck)>,
+    /// The proposed model's controllers (and the floor) with the rule's target moved at run
+    /// time, when the config asks for this cell.
+    #[serde(default)]
+    pub moved_goals: Vec<MovedGoal>,
+}
+
+/// One controller's score with the goal moved by `delta` in one frame (config's own loop).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MovedGoal {
+    /// The move Δ of β (m).
+    pub delta: f64,
+    /// What the sensor encodes and the controllers aim at.
+    pub frame: GoalFrame,
+    /// The method whose model it is (the floor for `dmdc-mpc`).
+    pub method: Method,
+    /// The controller.
+    pub controller: ControllerKind,
+    /// Mean score over the episodes.
+    pub score: f64,
+    /// Mean score of the reference (the true LQR at the moved target, exact state).
+    pub reference_score: f64,
 }
 
 /// A fit's loss per epoch (f32 is plenty for a curve and halves the unit files).
@@ -811,6 +835,44 @@ fn phase2(
     Ok(best.expect("at least one restart").1)
 }
 
+/// The moving-goal evaluation of one system: in an L5 > 0 unit at one of
+/// `cfg.goal_moves_snr_db`, the proposed model's controllers and the floor with β moved by
+/// each of `cfg.goal_moves`, in both frames, on the config's own loop.
+fn move_goals(
+    cfg: &Config,
+    setup: &UnitSetup,
+    unit: &Unit,
+    sd: &SystemData,
+    learned: &[Trained],
+    floor: &Dmdc,
+) -> Result<Vec<MovedGoal>> {
+    let mut out = Vec::new();
+    if unit.goal == 0.0 || !cfg.goal_moves_snr_db.contains(&unit.snr_db) {
+        return Ok(out);
+    }
+    let Some(t) = learned.iter().find(|t| t.method == Method::Proposed) else { return Ok(out) };
+    let ccfg = &setup.control_variants()[0];
+    for frame in [GoalFrame::Absolute, GoalFrame::Relative] {
+        for &delta in &cfg.goal_moves {
+            let mut controllers: Vec<(Method, Controller<'_>)> =
+                controllers_of(&t.model, &t.plant).into_iter().map(|c| (Method::Proposed, c)).collect();
+            controllers.push((Method::Dmdc, Controller::DmdcMpc(floor)));
+            for (method, controller) in controllers {
+                let s = run_control_goal(&sd.scenario, controller, &sd.link, ccfg, delta, frame)?;
+                out.push(MovedGoal {
+                    delta,
+                    frame,
+                    method,
+                    controller: s.controller,
+                    score: s.score,
+                    reference_score: s.reference_score,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Every controller a learned model is scored with, in report order: those that use only what
 /// the method learned from data that crossed the link, then the oracle reference.
 pub(super) fn controllers_of<'a>(model: &'a slk_core::Model, plant: &'a Dmdc) -> [Controller<'a>; 4] {
@@ -946,6 +1008,7 @@ pub fn run_unit_with(
         samples.push((Method::Dmdc, ledger_of(&sd.full)));
         stages.lap("evaluation");
         let control = close_loops(cfg, &setup, sd, &learned, &floor_control, record)?;
+        let moved_goals = move_goals(cfg, &setup, unit, sd, &learned, &floor.dmdc)?;
         stages.lap("control");
         let latent_rule_robustness = match &rule {
             Some(r) => {
@@ -973,6 +1036,7 @@ pub fn run_unit_with(
                 .map(|t| Ok((t.method, linear_check(&t.model, &sd.scenario, &setup.control)?)))
                 .collect::<Result<_>>()?,
             curves: learned.into_iter().map(|t| (t.method, t.curve)).collect(),
+            moved_goals,
         });
     }
     Ok(UnitResult {

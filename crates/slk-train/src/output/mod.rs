@@ -3,6 +3,7 @@
 
 mod claims;
 mod efficiency;
+mod goals;
 mod io;
 #[cfg(feature = "mcap")]
 mod mcap_log;
@@ -13,6 +14,7 @@ mod run;
 
 pub use claims::{Claim, Verdict, WORTH_MARGIN, WorthRow, claims, worth_using};
 pub use efficiency::{EfficiencyCurve, EfficiencyRow, EfficiencySummary};
+pub use goals::{GoalRow, goal_rows, render_goals};
 pub use io::{create_dir, read_text, write_atomic};
 #[cfg(feature = "mcap")]
 pub use mcap_log::{SCHEMAS, write_episodes};

@@ -240,6 +240,9 @@ pub struct Report {
     /// The data-efficiency curve of the headline cell, when the config asked for it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub efficiency: Option<crate::output::EfficiencySummary>,
+    /// The moving-goal table, when the config asked for it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub moving_goals: Vec<crate::output::GoalRow>,
 }
 
 /// The readings of the paper's open points that this experiment implements.
@@ -326,6 +329,7 @@ impl Report {
                 .collect(),
             worth_using: crate::output::worth_using(units),
             efficiency: None,
+            moving_goals: crate::output::goal_rows(units),
         }
     }
 
@@ -583,6 +587,7 @@ impl Report {
             c.control.episodes,
         );
         s += &self.first_screen();
+        s += &crate::output::render_goals(&self.moving_goals);
         let _ = writeln!(s, "## Headline ratios (d = 2, 15 dB; L5 = 0 is the paper's set-up)\n");
         let _ = writeln!(s, "| quantity | against | ours | paper |\n|---|---|---|---|");
         for h in &self.headline {
