@@ -34,7 +34,8 @@ pub struct GoalRow {
 pub fn goal_rows(units: &[UnitResult]) -> Vec<GoalRow> {
     // (d, snr, goal, frame, method, controller) -> Δ -> system -> fractions over seeds
     type Key = (usize, u64, u64, u8, String, String);
-    let mut acc: BTreeMap<Key, (GoalRow, BTreeMap<u64, BTreeMap<u8, Vec<f64>>>)> = BTreeMap::new();
+    type BySystem = BTreeMap<u8, Vec<f64>>;
+    let mut acc: BTreeMap<Key, (GoalRow, BTreeMap<u64, BySystem>)> = BTreeMap::new();
     for u in units {
         for s in &u.systems {
             for m in &s.moved_goals {
