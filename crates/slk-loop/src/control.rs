@@ -617,8 +617,26 @@ fn latent_mpc_as_asked(
     }
 }
 
-/// The state-space MPC of `plant` towards `x_star` with the diagonal weight `cfg.q_x`.
-fn state_mpc(plant: &Dmdc, x_star: &State, cfg: &ControlConfig, mpc_cfg: MpcConfig) -> Result<Mpc> {
+/// The MPC settings of `cfg` for an actuator bounded by `u_max`: what every controller of the
+/// loop (and the Python package's `slk.Mpc`) solves with.
+pub fn mpc_config(cfg: &ControlConfig, u_max: f64) -> MpcConfig {
+    MpcConfig {
+        horizon: cfg.horizon,
+        r: cfg.r,
+        r_delta: cfg.r_delta,
+        u_max,
+        tol_gap: cfg.mpc_tol_gap,
+        terminal: match cfg.terminal {
+            TerminalCost::Stage => slk_core::mpc::Terminal::Stage,
+            TerminalCost::Riccati => slk_core::mpc::Terminal::Riccati,
+        },
+        ..Default::default()
+    }
+}
+
+/// The state-space MPC of `plant` towards `x_star` with the diagonal weight `cfg.q_x`: the
+/// floor's, and the decoded controllers' on their fitted model.
+pub fn state_mpc(plant: &Dmdc, x_star: &State, cfg: &ControlConfig, mpc_cfg: MpcConfig) -> Result<Mpc> {
     let a: Vec<f64> = plant.a.iter().flatten().copied().collect();
     let q: Vec<f64> = (0..16).map(|k| if k % 5 == 0 { cfg.q_x[k / 5] } else { 0.0 }).collect();
     let mut mpc = Mpc::new(&a, &plant.b, &q, 4, 1, mpc_cfg)?;
@@ -714,18 +732,7 @@ fn run_control_in(
 ) -> Result<ControlSummary> {
     cfg.validate()?;
     let rf = scenario.rule_follower()?;
-    let mpc_cfg = MpcConfig {
-        horizon: cfg.horizon,
-        r: cfg.r,
-        r_delta: cfg.r_delta,
-        u_max: rf.plant.u_max(),
-        tol_gap: cfg.mpc_tol_gap,
-        terminal: match cfg.terminal {
-            TerminalCost::Stage => slk_core::mpc::Terminal::Stage,
-            TerminalCost::Riccati => slk_core::mpc::Terminal::Riccati,
-        },
-        ..Default::default()
-    };
+    let mpc_cfg = mpc_config(cfg, rf.plant.u_max());
     let asked_terminal = mpc_cfg.terminal;
     let mut mpc = match controller {
         Controller::LatentMpc(m) => Some(latent_mpc(m, &xs, cfg, mpc_cfg.clone())?),

@@ -11,7 +11,8 @@ mod tracking;
 pub use control::{
     Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, GoalFrame, LOOP_DEPTHS,
     LatentTarget, LatentWeight, OnLoss, TerminalCost, episode_start, fitted_lqr, gauss_newton_target,
-    latent_mpc, loop_prediction_errors, run_control, run_control_goal, run_control_recorded,
+    latent_mpc, loop_prediction_errors, mpc_config, run_control, run_control_goal, run_control_recorded,
+    state_mpc,
 };
 pub use nrmse::{
     Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, latent_rollout_at, nrmse, state_range,

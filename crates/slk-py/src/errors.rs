@@ -87,6 +87,9 @@ pub enum Error {
     /// A formula, trace or monitor (slk-stl).
     #[error(transparent)]
     Stl(#[from] slk_stl::Error),
+    /// The closed loop and its controllers (slk-loop).
+    #[error(transparent)]
+    Loop(#[from] slk_loop::Error),
     /// A model's training or its safetensors file (slk-model).
     #[error(transparent)]
     Learn(#[from] slk_model::Error),

@@ -27,6 +27,8 @@ fn _slk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(stl::parse, m)?)?;
     m.add_class::<model::Model>()?;
     m.add_class::<model::Mpc>()?;
+    m.add_class::<model::DecodedMpc>()?;
+    m.add_function(wrap_pyfunction!(model::fit_state_model, m)?)?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::default_config, m)?)?;
     m.add_function(wrap_pyfunction!(train::quick_config, m)?)?;

@@ -6,10 +6,11 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 use slk_core::ModelError;
-use slk_core::mpc::{MpcConfig, MpcStatus};
+use slk_core::mpc::MpcStatus;
 
 use crate::arrays::{rows, vector};
 use crate::errors::{file, invalid, py_err, value};
+use slk_loop::{ControlConfig, Dmdc, TerminalCost, latent_mpc, mpc_config, state_mpc};
 
 /// Returns a 1-D array when the input was one row, else (m, width).
 fn out<'py>(py: Python<'py>, data: Vec<f64>, m: usize, width: usize, batch: bool) -> Bound<'py, PyAny> {
@@ -229,8 +230,51 @@ fn status_name(s: MpcStatus) -> &'static str {
     }
 }
 
-/// Latent MPC (docs/control.md): min Σ (ẑ − z*)ᵀ Q_z (ẑ − z*) + r u² over the model's latent dynamics
-/// with |u| ≤ u_max, Q_z = Jᵀ Q_x J from the decoder's Jacobian at the target.
+/// The experiment's closed-loop settings with the caller's overrides, checked by the config's
+/// own validator (the horizon cap, positive weights).
+fn control_config(
+    q_x: Option<&Bound<'_, PyAny>>,
+    horizon: Option<usize>,
+    r: Option<f64>,
+    terminal: &str,
+) -> PyResult<ControlConfig> {
+    let base = ControlConfig::default();
+    let q_x = match q_x {
+        Some(q) => {
+            let v = vector(q, "q_x", 4)?;
+            [v[0], v[1], v[2], v[3]]
+        }
+        None => base.q_x,
+    };
+    let terminal = match terminal {
+        "riccati" => TerminalCost::Riccati,
+        "stage" => TerminalCost::Stage,
+        other => {
+            return Err(invalid(format!(
+                "`terminal` must be \"riccati\" or \"stage\", got {:?}",
+                other.chars().take(40).collect::<String>()
+            )));
+        }
+    };
+    let cfg = ControlConfig {
+        q_x,
+        horizon: horizon.unwrap_or(base.horizon),
+        r: r.unwrap_or(base.r),
+        terminal,
+        ..base
+    };
+    cfg.validate().map_err(value("MPC"))?;
+    Ok(cfg)
+}
+
+/// A bound on |u| that is not NaN and > 0.
+fn input_bound(u_max: f64) -> PyResult<f64> {
+    if u_max > 0.0 { Ok(u_max) } else { Err(invalid(format!("`u_max` must be > 0, got {u_max}"))) }
+}
+
+/// The experiment's `latent-mpc` (docs/control.md): Clarabel MPC over the model's latent
+/// dynamics towards the encoded target, with the loop's defaults (Q_x, r, horizon and the
+/// Riccati terminal weight, or the stage weight where the model's pair cannot be stabilised).
 #[pyclass(module = "slk._slk")]
 pub struct Mpc {
     inner: slk_core::mpc::Mpc,
@@ -240,27 +284,38 @@ pub struct Mpc {
 
 #[pymethods]
 impl Mpc {
-    /// Mpc(model, target, q_x=(1, 0.1, 10, 0.1), horizon=20, r=1e-3, u_max=inf).
+    /// Mpc(model, target, q_x=None, horizon=None, r=None, u_max=inf, terminal="riccati").
     #[new]
-    #[pyo3(signature = (model, target, q_x = None, horizon = 20, r = 1e-3, u_max = f64::INFINITY))]
+    #[pyo3(signature = (model, target, q_x = None, horizon = None, r = None, u_max = f64::INFINITY, terminal = "riccati"))]
     fn new(
         model: &Model,
         target: &Bound<'_, PyAny>,
         q_x: Option<&Bound<'_, PyAny>>,
-        horizon: usize,
-        r: f64,
+        horizon: Option<usize>,
+        r: Option<f64>,
         u_max: f64,
+        terminal: &str,
     ) -> PyResult<Self> {
         let dims = model.inner.dims();
-        let target: Vec<f32> = vector(target, "target", dims.p)?.iter().map(|&v| v as f32).collect();
-        let q_x = match q_x {
-            Some(q) => vector(q, "q_x", dims.p)?,
-            None if dims.p == 4 => vec![1.0, 0.1, 10.0, 0.1],
-            None => vec![1.0; dims.p],
-        };
-        let cfg = MpcConfig { horizon, r, u_max, ..Default::default() };
-        let inner = slk_core::mpc::Mpc::for_model(&model.inner, &target, &q_x, cfg).map_err(value("MPC"))?;
+        if dims.p != 4 {
+            return Err(invalid(format!("`model` must have the cart-pole's 4 states, has {}", dims.p)));
+        }
+        let t = vector(target, "target", 4)?;
+        let cfg = control_config(q_x, horizon, r, terminal)?;
+        let mpc_cfg = mpc_config(&cfg, input_bound(u_max)?);
+        let inner =
+            latent_mpc(&model.inner, &[t[0], t[1], t[2], t[3]], &cfg, mpc_cfg).map_err(value("MPC"))?;
         Ok(Mpc { inner, d: dims.d, q: dims.q })
+    }
+
+    /// The terminal weight in use: "riccati" or "stage" (the fallback of a pair that cannot
+    /// be stabilised).
+    #[getter]
+    fn terminal(&self) -> &'static str {
+        match self.inner.config().terminal {
+            slk_core::mpc::Terminal::Riccati => "riccati",
+            _ => "stage",
+        }
     }
 
     /// step(z, u_prev) -> (u, status): one solve from latent `z` (d,), previous input (q,).
@@ -282,4 +337,110 @@ impl Mpc {
     fn failures(&self) -> u64 {
         self.inner.failures()
     }
+}
+
+/// The experiment's `decoded-mpc` (docs/control.md): Clarabel MPC in state space on a
+/// full-state linear model `x' = A x + B u` (fit it with `slk.fit_state_model` on the data
+/// that crossed the link), from the decoded latent `Ψ⁻¹(z)`, with the loop's defaults.
+#[pyclass(module = "slk._slk")]
+pub struct DecodedMpc {
+    inner: slk_core::mpc::Mpc,
+    model: slk_core::Model,
+}
+
+#[pymethods]
+impl DecodedMpc {
+    /// DecodedMpc(model, a, b, target, q_x=None, horizon=None, r=None, u_max=inf, terminal="riccati").
+    #[new]
+    #[pyo3(signature = (model, a, b, target, q_x = None, horizon = None, r = None, u_max = f64::INFINITY, terminal = "riccati"))]
+    #[allow(clippy::too_many_arguments)] // the Python signature
+    fn new(
+        model: &Model,
+        a: &Bound<'_, PyAny>,
+        b: &Bound<'_, PyAny>,
+        target: &Bound<'_, PyAny>,
+        q_x: Option<&Bound<'_, PyAny>>,
+        horizon: Option<usize>,
+        r: Option<f64>,
+        u_max: f64,
+        terminal: &str,
+    ) -> PyResult<Self> {
+        if model.inner.dims().p != 4 {
+            return Err(invalid(format!(
+                "`model` must have the cart-pole's 4 states, has {}",
+                model.inner.dims().p
+            )));
+        }
+        let (a, rows_a, _) = rows(a, "a", 4)?;
+        if rows_a != 4 {
+            return Err(invalid(format!("`a` must have shape (4, 4), got {rows_a} rows")));
+        }
+        let b = vector(b, "b", 4)?;
+        let t = vector(target, "target", 4)?;
+        let plant = Dmdc {
+            a: [0, 1, 2, 3].map(|i| [a[4 * i], a[4 * i + 1], a[4 * i + 2], a[4 * i + 3]]),
+            b: [b[0], b[1], b[2], b[3]],
+        };
+        let cfg = control_config(q_x, horizon, r, terminal)?;
+        let mpc_cfg = mpc_config(&cfg, input_bound(u_max)?);
+        let inner = state_mpc(&plant, &[t[0], t[1], t[2], t[3]], &cfg, mpc_cfg).map_err(value("MPC"))?;
+        Ok(DecodedMpc { inner, model: model.inner.clone() })
+    }
+
+    /// step(z, u_prev) -> (u, status): decodes latent `z` (d,) and solves from that state.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        z: &Bound<'py, PyAny>,
+        u_prev: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, &'static str)> {
+        let dims = self.model.dims();
+        let z: Vec<f32> = vector(z, "z", dims.d)?.iter().map(|&v| v as f32).collect();
+        let u = vector(u_prev, "u_prev", dims.q)?;
+        let mut x = [0f32; 4];
+        self.model.decode(&z, &mut x).map_err(value("decode"))?;
+        let x = x.map(f64::from);
+        let inner = &mut self.inner;
+        let s = py.detach(|| inner.step(&x, &u)).map_err(value("MPC"))?;
+        Ok((Array1::from(s.u).into_pyarray(py), status_name(s.status)))
+    }
+
+    /// Solves that fell back to the previous input.
+    #[getter]
+    fn failures(&self) -> u64 {
+        self.inner.failures()
+    }
+}
+
+/// The (A, B) pair of [`fit_state_model`].
+type StateModel<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
+/// fit_state_model(states, inputs) -> (A (4, 4), B (4,)): the least-squares full-state model
+/// `x' = A x + B u` over one trajectory (states (n+1, 4), inputs (n,)), as the experiment fits
+/// the decoded controllers' model (and the DMDc floor's).
+#[pyfunction]
+pub fn fit_state_model<'py>(
+    py: Python<'py>,
+    states: &Bound<'py, PyAny>,
+    inputs: &Bound<'py, PyAny>,
+) -> PyResult<StateModel<'py>> {
+    let (x, n_states, _) = rows(states, "states", 4)?;
+    let u = crate::arrays::floats(inputs, "inputs")?;
+    if u.shape != [n_states.saturating_sub(1)] {
+        return Err(invalid(format!(
+            "`inputs` must have shape ({},), one per transition of `states`, got {:?}",
+            n_states.saturating_sub(1),
+            u.shape
+        )));
+    }
+    if x.iter().chain(&u.data).any(|v| !v.is_finite()) {
+        return Err(invalid("`states` and `inputs` must be finite"));
+    }
+    let trajectory = slk_sim::Trajectory {
+        states: (0..n_states).map(|k| [x[4 * k], x[4 * k + 1], x[4 * k + 2], x[4 * k + 3]]).collect(),
+        inputs: u.data,
+    };
+    let fit = Dmdc::fit(&[trajectory]).map_err(value("fit_state_model"))?;
+    let a = Array2::from_shape_vec((4, 4), fit.a.iter().flatten().copied().collect()).expect("4 × 4");
+    Ok((a.into_pyarray(py), Array1::from(fit.b.to_vec()).into_pyarray(py)))
 }

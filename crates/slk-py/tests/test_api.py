@@ -90,3 +90,44 @@ def test_model_equals_the_same_network_written_in_numpy() -> None:
     # slk computes in float32 (as on the device); numpy here in float64.
     assert np.allclose(model.encode(x), z, atol=1e-5)
     assert np.allclose(model.predict_state(x, u), x1, atol=1e-4)
+
+
+def test_mpc_takes_the_experiments_defaults_and_its_validator() -> None:
+    model = slk.Model.load(MODEL)
+    mpc = slk.Mpc(model, [0.0, 0.0, 0.0, 0.0], u_max=30.0)
+    assert mpc.terminal in ("riccati", "stage")
+    assert slk.Mpc(model, np.zeros(4), terminal="stage").terminal == "stage"
+    for bad in (
+        dict(horizon=10**7),
+        dict(horizon=0),
+        dict(q_x=[-1.0, 1.0, 1.0, 1.0]),
+        dict(r=0.0),
+        dict(terminal="neither"),
+        dict(u_max=float("nan")),
+        dict(u_max=-1.0),
+    ):
+        try:
+            slk.Mpc(model, np.zeros(4), **bad)  # type: ignore[arg-type]
+        except slk.InvalidValue:
+            continue
+        raise AssertionError(f"accepted {bad}")
+
+
+def test_decoded_mpc_plans_on_a_state_model_fitted_from_data() -> None:
+    model = slk.Model.load(MODEL)
+    sim = slk.simulate(1, 1, seed=3)
+    a, b = slk.fit_state_model(sim["states"][0], sim["inputs"][0])
+    assert a.shape == (4, 4) and b.shape == (4,)
+    # The fitted model predicts the data's next states closely.
+    x, u = sim["states"][0], sim["inputs"][0]
+    pred = x[:-1] @ a.T + np.outer(u, b)
+    assert np.abs(pred - x[1:]).max() < 0.05
+    mpc = slk.DecodedMpc(model, a, b, [0.0, 0.0, 0.0, 0.0], u_max=30.0)
+    u0, status = mpc.step(model.encode(np.array([0.3, 0.0, 0.05, 0.0])), [0.0])
+    assert status in ("solved", "almost-solved") and abs(u0[0]) <= 30.0 + 1e-9
+    try:
+        slk.fit_state_model(x, u[:-1])
+    except slk.InvalidValue as e:
+        assert "inputs" in str(e)
+    else:
+        raise AssertionError("accepted mismatched inputs")

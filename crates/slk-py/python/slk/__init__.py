@@ -2,7 +2,8 @@
 
 The paper's cart-pole plants (:class:`CartPole`, :func:`simulate`), the wireless link
 (:class:`Link`), signal temporal logic (:mod:`slk.stl`), trained latent models
-(:class:`Model`), latent MPC (:class:`Mpc`), the whole experiment (:func:`train`) and its
+(:class:`Model`), the experiment's controllers (latent MPC :class:`Mpc`; :class:`DecodedMpc` on a
+full-state model from :func:`fit_state_model`), the whole experiment (:func:`train`) and its
 units one by one (:mod:`slk.experiment`; Ray sweeps in :mod:`slk.sweep`), and many plants
 with their links in one call (:class:`LinkedPlants`; Gymnasium environments in :mod:`slk.gym`).
 Arrays are float64 numpy arrays in and out. Every error is an :class:`SlkError`; bad
@@ -13,12 +14,14 @@ values raise :class:`InvalidValue` (a ``ValueError``), files :class:`FileError` 
 from slk import experiment, stl
 from slk._slk import (
     CartPole,
+    DecodedMpc,
     Link,
     LinkedPlants,
     Model,
     Mpc,
     __version__,
     default_config,
+    fit_state_model,
     quick_config,
     simulate,
     train,
@@ -27,6 +30,7 @@ from slk.errors import FileError, InvalidValue, SlkError
 
 __all__ = [
     "CartPole",
+    "DecodedMpc",
     "FileError",
     "InvalidValue",
     "Link",
@@ -37,6 +41,7 @@ __all__ = [
     "__version__",
     "default_config",
     "experiment",
+    "fit_state_model",
     "quick_config",
     "simulate",
     "stl",

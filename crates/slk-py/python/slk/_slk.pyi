@@ -132,20 +132,61 @@ class Model:
 
 @final
 class Mpc:
-    """Latent MPC on Clarabel."""
+    """The experiment's latent MPC on Clarabel.
+
+    ``target`` is the state (4,) to hold (cart position m, velocity m/s, angle rad, angular
+    velocity rad/s); unset ``q_x``, ``horizon`` and ``r`` take the experiment's defaults
+    (``slk.default_config()``'s ``[control]``); ``u_max`` bounds |u| (N, default none);
+    ``terminal`` is ``"riccati"`` (default; ``"stage"`` where the model's pair cannot be
+    stabilised) or ``"stage"``. ``step`` returns the plan's first input (q,) and a status:
+    ``"solved"``, ``"almost-solved"``, ``"max-iterations"``, ``"infeasible"`` or
+    ``"numerical-error"`` (the last three apply the previous input).
+    """
 
     def __new__(
         cls,
         model: Model,
         target: _ArrayLike,
         q_x: Optional[_ArrayLike] = None,
-        horizon: int = 20,
-        r: float = 1e-3,
-        u_max: float = ...,
+        horizon: Optional[int] = None,
+        r: Optional[float] = None,
+        u_max: float = float("inf"),
+        terminal: str = "riccati",
     ) -> Mpc: ...
     def step(self, z: _ArrayLike, u_prev: _ArrayLike) -> Tuple[_Array, str]: ...
     @property
     def failures(self) -> int: ...
+    @property
+    def terminal(self) -> str: ...
+
+@final
+class DecodedMpc:
+    """The experiment's decoded-state MPC: state-space MPC on ``x' = A x + B u`` from the decoded latent.
+
+    ``a`` (4, 4) and ``b`` (4,) come from :func:`fit_state_model` on data that crossed the
+    link; the other arguments and the statuses are :class:`Mpc`'s. ``step(z, u_prev)`` decodes
+    the latent ``z`` (d,) and returns the first input (q,) and the status.
+    """
+
+    def __new__(
+        cls,
+        model: Model,
+        a: _ArrayLike,
+        b: _ArrayLike,
+        target: _ArrayLike,
+        q_x: Optional[_ArrayLike] = None,
+        horizon: Optional[int] = None,
+        r: Optional[float] = None,
+        u_max: float = float("inf"),
+        terminal: str = "riccati",
+    ) -> DecodedMpc: ...
+    def step(self, z: _ArrayLike, u_prev: _ArrayLike) -> Tuple[_Array, str]: ...
+    @property
+    def failures(self) -> int: ...
+
+def fit_state_model(states: _ArrayLike, inputs: _ArrayLike) -> Tuple[_Array, _Array]:
+    """Least-squares ``x' = A x + B u`` over one trajectory: states (n+1, 4), inputs (n,) -> (A (4, 4), B (4,))."""
+    ...
 
 def train(
     config: Union[None, Mapping[str, Any], str] = None,
