@@ -3,11 +3,11 @@
 //! | bytes | content |
 //! |---|---|
 //! | 0..4 | magic `SLKM` |
-//! | 4..6 | format version (u16, currently 1) |
-//! | 6..8 | flags (u16; bit 0: LSK block present) |
+//! | 4..6 | format version (u16): 2 with the plant block, else 1 (both read) |
+//! | 6..8 | flags (u16; bit 0: LSK block present; bit 1: plant block present, version 2) |
 //! | 8..12 | total file length in bytes (u32), CRC included |
 //! | 12..20 | p, q, d, h1 (u16 each) |
-//! | 20.. | every [`Section`] in order, f32 little-endian (LSK sections only with flag bit 0) |
+//! | 20.. | every [`Section`] in order, f32 little-endian (LSK sections only with flag bit 0, plant sections only with bit 1) |
 //! | last 4 | CRC-32 (IEEE) of every byte before it |
 //!
 //! Checks run in this order, each with its own error: length of the header, magic, version,
@@ -21,10 +21,13 @@ use crate::model::Model;
 
 /// File magic.
 pub const MAGIC: [u8; 4] = *b"SLKM";
-/// The format version this build writes and reads.
-pub const VERSION: u16 = 1;
+/// The newest format version this build writes and reads (a model without the plant block is
+/// written as version 1, which every earlier reader reads).
+pub const VERSION: u16 = 2;
 /// Flag bit: the LSK block is present.
 pub const FLAG_LSK: u16 = 1;
+/// Flag bit: the decoded controllers' plant block is present (version 2).
+pub const FLAG_PLANT: u16 = 2;
 /// Bytes before the first section.
 pub const HEADER_LEN: usize = 20;
 const CRC_LEN: usize = 4;
@@ -38,8 +41,8 @@ fn u32_at(b: &[u8], at: usize) -> u32 {
 }
 
 /// File length of a model with these dimensions.
-pub fn file_len(dims: &Dims, lsk: bool) -> usize {
-    HEADER_LEN + 4 * dims.param_count(lsk) + CRC_LEN
+pub fn file_len(dims: &Dims, lsk: bool, plant: bool) -> usize {
+    HEADER_LEN + 4 * dims.param_count(lsk, plant) + CRC_LEN
 }
 
 impl Model {
@@ -54,11 +57,12 @@ impl Model {
             return Err(ModelError::BadMagic { found: magic });
         }
         let version = u16_at(bytes, 4);
-        if version != VERSION {
+        if !(1..=VERSION).contains(&version) {
             return Err(ModelError::UnsupportedVersion { found: version, supported: VERSION });
         }
         let flags = u16_at(bytes, 6);
-        if flags & !FLAG_LSK != 0 {
+        let known = if version >= 2 { FLAG_LSK | FLAG_PLANT } else { FLAG_LSK };
+        if flags & !known != 0 {
             return Err(ModelError::UnknownFlags { flags });
         }
         let stated = u32_at(bytes, 8) as usize;
@@ -82,11 +86,12 @@ impl Model {
         };
         dims.validate()?;
         let has_lsk = flags & FLAG_LSK != 0;
-        let count = dims.param_count(has_lsk);
+        let has_plant = flags & FLAG_PLANT != 0;
+        let count = dims.param_count(has_lsk, has_plant);
         if count > MAX_PARAMS {
             return Err(ModelError::Capacity { needed: count, max: MAX_PARAMS });
         }
-        let implied = file_len(&dims, has_lsk);
+        let implied = file_len(&dims, has_lsk, has_plant);
         if implied != stated {
             return Err(ModelError::DimensionMismatch { implied, stated });
         }
@@ -94,12 +99,12 @@ impl Model {
         for (v, chunk) in params.iter_mut().zip(body[HEADER_LEN..].chunks_exact(4)) {
             *v = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
         }
-        Model::from_params(dims, has_lsk, Layout::new(&dims, has_lsk), params)
+        Model::from_params(dims, has_lsk, has_plant, Layout::new(&dims, has_lsk, has_plant), params)
     }
 
     /// Length of this model's file.
     pub fn encoded_len(&self) -> usize {
-        file_len(&self.dims(), self.has_lsk())
+        file_len(&self.dims(), self.has_lsk(), self.has_plant())
     }
 
     /// Writes the file into `buf` (exactly [`Model::encoded_len`] bytes; no allocation).
@@ -107,9 +112,10 @@ impl Model {
         let n = self.encoded_len();
         crate::error::check_len("buf", buf.len(), n)?;
         let d = self.dims();
-        let flags = if self.has_lsk() { FLAG_LSK } else { 0 };
+        let flags = if self.has_lsk() { FLAG_LSK } else { 0 } | if self.has_plant() { FLAG_PLANT } else { 0 };
+        let version: u16 = if self.has_plant() { 2 } else { 1 };
         buf[0..4].copy_from_slice(&MAGIC);
-        buf[4..6].copy_from_slice(&VERSION.to_le_bytes());
+        buf[4..6].copy_from_slice(&version.to_le_bytes());
         buf[6..8].copy_from_slice(&flags.to_le_bytes());
         buf[8..12].copy_from_slice(&(n as u32).to_le_bytes());
         for (i, v) in [d.p, d.q, d.d, d.h1].into_iter().enumerate() {
@@ -166,7 +172,7 @@ impl Model {
 
 /// Helper for tests and tools: which section and index a byte offset of a file falls in.
 pub fn locate(dims: &Dims, lsk: bool, offset: usize) -> Option<(Section, usize)> {
-    let layout = Layout::new(dims, lsk);
+    let layout = Layout::new(dims, lsk, false);
     let idx = offset.checked_sub(HEADER_LEN)? / 4;
     Section::ALL
         .into_iter()
@@ -206,6 +212,42 @@ mod tests {
     }
 
     #[test]
+    fn the_plant_block_is_version_2_and_a_model_without_it_stays_version_1() {
+        let m = random_model(Dims { d: 2, ..dims() }, true, 5);
+        let v1 = m.to_bytes();
+        assert_eq!(u16_at(&v1, 4), 1, "without the plant block the file is what version-1 readers read");
+        let dm = m.dims();
+        let a: std::vec::Vec<f32> = (0..dm.p * dm.p).map(|i| 0.5 + i as f32 * 0.01).collect();
+        let b: std::vec::Vec<f32> = (0..dm.p * dm.q).map(|i| 0.1 * i as f32).collect();
+        let k: std::vec::Vec<f32> = (0..dm.q * dm.p).map(|i| -(i as f32)).collect();
+        let with = m.with_plant(&a, &b, &k).unwrap();
+        let v2 = with.to_bytes();
+        assert_eq!((u16_at(&v2, 4), u16_at(&v2, 6)), (2, FLAG_LSK | FLAG_PLANT));
+        assert_eq!(v2.len(), v1.len() + 4 * (a.len() + b.len() + k.len()));
+        let back = Model::from_bytes(&v2).unwrap();
+        assert_eq!(back, with);
+        assert_eq!(back.plant(), Some((&a[..], &b[..], &k[..])));
+        assert_eq!(back.to_bytes(), v2);
+        // Everything else is the model without the block: same encoder, decoder and pair.
+        let (mut z1, mut z2) = ([0f32; 2], [0f32; 2]);
+        m.encode(&[0.1, 0.2, 0.3, 0.4], &mut z1).unwrap();
+        back.encode(&[0.1, 0.2, 0.3, 0.4], &mut z2).unwrap();
+        assert_eq!(z1, z2);
+        assert_eq!(back.koopman_a(), m.koopman_a());
+        assert!(Model::from_bytes(&v1).unwrap().plant().is_none());
+        // The plant flag in a version-1 header is unknown there.
+        let mut b1 = v2.clone();
+        b1[4] = 1;
+        fix_crc(&mut b1);
+        assert!(matches!(Model::from_bytes(&b1), Err(ModelError::UnknownFlags { .. })));
+        // A plant block of the wrong size or with a NaN names its section.
+        assert!(m.with_plant(&a[1..], &b, &k).unwrap_err().to_string().contains("plant.a"));
+        let mut nan = k.clone();
+        nan[2] = f32::NAN;
+        assert_eq!(m.with_plant(&a, &b, &nan), Err(ModelError::NonFinite { section: "plant.k", index: 2 }));
+    }
+
+    #[test]
     fn every_damage_has_its_own_error() {
         let m = random_model(dims(), true, 3);
         let good = m.to_bytes();
@@ -223,7 +265,10 @@ mod tests {
         assert!(matches!(Model::from_bytes(&b), Err(ModelError::BadMagic { .. })));
         let mut b = good.clone();
         b[4] = 9;
-        assert_eq!(Model::from_bytes(&b), Err(ModelError::UnsupportedVersion { found: 9, supported: 1 }));
+        assert_eq!(Model::from_bytes(&b), Err(ModelError::UnsupportedVersion { found: 9, supported: 2 }));
+        let mut b = good.clone();
+        b[4] = 0;
+        assert_eq!(Model::from_bytes(&b), Err(ModelError::UnsupportedVersion { found: 0, supported: 2 }));
         let mut b = good.clone();
         b[6] = 0x83;
         assert!(matches!(Model::from_bytes(&b), Err(ModelError::UnknownFlags { .. })));

@@ -39,9 +39,9 @@ impl Dims {
         Ok(())
     }
 
-    /// Number of stored parameters, with or without the LSK block.
-    pub fn param_count(&self, lsk: bool) -> usize {
-        Section::ALL.iter().filter(|s| lsk || !s.is_lsk()).map(|s| s.len(self)).sum()
+    /// Number of stored parameters, with or without the LSK block and the plant block.
+    pub fn param_count(&self, lsk: bool, plant: bool) -> usize {
+        Section::ALL.iter().filter(|s| s.present(lsk, plant)).map(|s| s.len(self)).sum()
     }
 }
 
@@ -82,11 +82,18 @@ pub enum Section {
     LA,
     /// LSK input adapter L_B (d × d), optional block.
     LB,
+    /// The decoded controllers' full-state model, state matrix A (p × p, row-major), optional
+    /// plant block: `x' = A x + B u`, fitted from the method's own training data.
+    PlantA,
+    /// Its input matrix B (p × q, row-major), in physical input units.
+    PlantB,
+    /// Its LQR gain K (q × p, row-major): `u = −K (x − x*)`, what the actuator tracks with.
+    PlantK,
 }
 
 impl Section {
     /// Every section in file order.
-    pub const ALL: [Section; 15] = [
+    pub const ALL: [Section; 18] = [
         Section::XMean,
         Section::XStd,
         Section::UScale,
@@ -102,6 +109,9 @@ impl Section {
         Section::DB,
         Section::LA,
         Section::LB,
+        Section::PlantA,
+        Section::PlantB,
+        Section::PlantK,
     ];
 
     /// Number of values in this section for `dims`.
@@ -117,7 +127,19 @@ impl Section {
             Section::DecW2 => p * h1,
             Section::DA | Section::LA | Section::LB => d * d,
             Section::DB => d * q,
+            Section::PlantA => p * p,
+            Section::PlantB | Section::PlantK => p * q,
         }
+    }
+
+    /// Whether the section belongs to the optional plant block.
+    pub fn is_plant(self) -> bool {
+        matches!(self, Section::PlantA | Section::PlantB | Section::PlantK)
+    }
+
+    /// Whether the section is stored in a model with (or without) these optional blocks.
+    pub fn present(self, lsk: bool, plant: bool) -> bool {
+        (lsk || !self.is_lsk()) && (plant || !self.is_plant())
     }
 
     /// Whether the section belongs to the optional LSK block.
@@ -143,6 +165,9 @@ impl Section {
             Section::DB => "dsk.b",
             Section::LA => "lsk.a",
             Section::LB => "lsk.b",
+            Section::PlantA => "plant.a",
+            Section::PlantB => "plant.b",
+            Section::PlantK => "plant.k",
         }
     }
 
@@ -155,14 +180,14 @@ impl Section {
 /// Start of every section in the parameter buffer (prefix sums in file order).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Layout {
-    start: [usize; 16],
+    start: [usize; Section::ALL.len() + 1],
 }
 
 impl Layout {
-    pub(crate) fn new(dims: &Dims, lsk: bool) -> Self {
-        let mut start = [0usize; 16];
+    pub(crate) fn new(dims: &Dims, lsk: bool, plant: bool) -> Self {
+        let mut start = [0usize; Section::ALL.len() + 1];
         for (i, s) in Section::ALL.iter().enumerate() {
-            let len = if s.is_lsk() && !lsk { 0 } else { s.len(dims) };
+            let len = if s.present(lsk, plant) { s.len(dims) } else { 0 };
             start[i + 1] = start[i] + len;
         }
         Layout { start }
@@ -173,7 +198,7 @@ impl Layout {
     }
 
     pub(crate) fn total(&self) -> usize {
-        self.start[15]
+        self.start[Section::ALL.len()]
     }
 }
 
@@ -186,9 +211,13 @@ mod tests {
         let d = Dims { p: 4, q: 1, d: 2, h1: 32 };
         d.validate().unwrap();
         // 4+4+1 + 128+32+64+2 + 64+32+128+4 + 4+2 = 469; LSK adds 8.
-        assert_eq!(d.param_count(false), 469);
-        assert_eq!(d.param_count(true), 477);
-        let l = Layout::new(&d, false);
+        assert_eq!(d.param_count(false, false), 469);
+        assert_eq!(d.param_count(true, false), 477);
+        // The plant block: A 16, B 4, K 4.
+        assert_eq!(d.param_count(true, true), 501);
+        assert!(Layout::new(&d, true, false).range(Section::PlantA).is_empty());
+        assert_eq!(Layout::new(&d, false, true).range(Section::PlantK), 489..493);
+        let l = Layout::new(&d, false, false);
         assert_eq!(l.total(), 469);
         assert_eq!(l.range(Section::EncW1), 9..137);
         assert!(l.range(Section::LA).is_empty());

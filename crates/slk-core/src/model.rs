@@ -58,6 +58,7 @@ impl<'a> ModelParts<'a> {
             Section::DB => self.d_b,
             Section::LA => self.lsk.map_or(&[], |l| l.0),
             Section::LB => self.lsk.map_or(&[], |l| l.1),
+            Section::PlantA | Section::PlantB | Section::PlantK => &[],
         }
     }
 }
@@ -67,6 +68,7 @@ impl<'a> ModelParts<'a> {
 pub struct Model {
     dims: Dims,
     has_lsk: bool,
+    has_plant: bool,
     layout: Layout,
     params: [f32; MAX_PARAMS],
     inv_std: [f32; MAX_P],
@@ -84,13 +86,17 @@ impl core::fmt::Debug for Model {
         f.debug_struct("Model")
             .field("dims", &self.dims)
             .field("has_lsk", &self.has_lsk)
+            .field("has_plant", &self.has_plant)
             .finish_non_exhaustive()
     }
 }
 
 impl PartialEq for Model {
     fn eq(&self, o: &Self) -> bool {
-        self.dims == o.dims && self.has_lsk == o.has_lsk && self.stored() == o.stored()
+        self.dims == o.dims
+            && self.has_lsk == o.has_lsk
+            && self.has_plant == o.has_plant
+            && self.stored() == o.stored()
     }
 }
 
@@ -100,27 +106,67 @@ impl Model {
         let dims = parts.dims;
         dims.validate()?;
         let has_lsk = parts.lsk.is_some();
-        let needed = dims.param_count(has_lsk);
+        let needed = dims.param_count(has_lsk, false);
         if needed > MAX_PARAMS {
             return Err(ModelError::Capacity { needed, max: MAX_PARAMS });
         }
-        let layout = Layout::new(&dims, has_lsk);
+        let layout = Layout::new(&dims, has_lsk, false);
         let mut params = [0f32; MAX_PARAMS];
         for s in Section::ALL {
-            if s.is_lsk() && !has_lsk {
+            if !s.present(has_lsk, false) {
                 continue;
             }
             let src = parts.section(s);
             check_len(s.name(), src.len(), s.len(&dims))?;
             params[layout.range(s)].copy_from_slice(src);
         }
-        Self::from_params(dims, has_lsk, layout, params)
+        Self::from_params(dims, has_lsk, false, layout, params)
+    }
+
+    /// This model with the decoded controllers' plant block: the full-state model
+    /// `x' = A x + B u` (A p × p, B p × q, row-major, physical units) and its LQR gain K
+    /// (q × p); errors name the section and index at fault.
+    pub fn with_plant(&self, a: &[f32], b: &[f32], k: &[f32]) -> Result<Model, ModelError> {
+        let dims = self.dims;
+        let needed = dims.param_count(self.has_lsk, true);
+        if needed > MAX_PARAMS {
+            return Err(ModelError::Capacity { needed, max: MAX_PARAMS });
+        }
+        let layout = Layout::new(&dims, self.has_lsk, true);
+        let mut params = [0f32; MAX_PARAMS];
+        for s in Section::ALL {
+            if !s.present(self.has_lsk, true) {
+                continue;
+            }
+            let src = match s {
+                Section::PlantA => a,
+                Section::PlantB => b,
+                Section::PlantK => k,
+                _ => self.section(s),
+            };
+            check_len(s.name(), src.len(), s.len(&dims))?;
+            params[layout.range(s)].copy_from_slice(src);
+        }
+        Self::from_params(dims, self.has_lsk, true, layout, params)
+    }
+
+    /// Whether the decoded controllers' plant block is present.
+    pub fn has_plant(&self) -> bool {
+        self.has_plant
+    }
+
+    /// The plant block, (A p × p, B p × q, K q × p) row-major, when present.
+    pub fn plant(&self) -> Option<(&[f32], &[f32], &[f32])> {
+        self.has_plant.then(|| {
+            (self.section(Section::PlantA), self.section(Section::PlantB), self.section(Section::PlantK))
+        })
     }
 
     /// Validates the stored parameters and derives the effective Koopman pair.
     pub(crate) fn from_params(
         dims: Dims,
         has_lsk: bool,
+        has_plant: bool,
         layout: Layout,
         params: [f32; MAX_PARAMS],
     ) -> Result<Model, ModelError> {
@@ -137,6 +183,7 @@ impl Model {
         let mut m = Model {
             dims,
             has_lsk,
+            has_plant,
             layout,
             params,
             inv_std: [0.0; MAX_P],
@@ -203,7 +250,7 @@ impl Model {
         self.has_lsk
     }
 
-    /// The stored values of one section (empty for an absent LSK block).
+    /// The stored values of one section (empty for an absent optional block).
     pub fn section(&self, s: Section) -> &[f32] {
         &self.params[self.layout.range(s)]
     }

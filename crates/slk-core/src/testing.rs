@@ -32,7 +32,7 @@ impl SplitMix {
 /// normalisation (input scale 10), D_A = 0.9 I plus noise, LSK blocks near the identity.
 pub fn random_model(dims: Dims, lsk: bool, seed: u64) -> Model {
     let mut rng = SplitMix::new(seed);
-    let layout = Layout::new(&dims, lsk);
+    let layout = Layout::new(&dims, lsk, false);
     let mut params = [0f32; MAX_PARAMS];
     let Dims { p, q, d, h1 } = dims;
     for s in Section::ALL {
@@ -51,9 +51,11 @@ pub fn random_model(dims: Dims, lsk: bool, seed: u64) -> Model {
                 Section::DA => f32::from(u8::from(i / d == i % d)) * 0.9 + rng.uniform(0.05),
                 Section::DB => rng.uniform(0.2),
                 Section::LA | Section::LB => f32::from(u8::from(i / d == i % d)) + rng.uniform(0.05),
+                Section::PlantA | Section::PlantB | Section::PlantK => 0.0,
             };
         }
     }
     let _ = q;
-    Model::from_params(dims, lsk, layout, params).expect("random weights are finite and scales positive")
+    Model::from_params(dims, lsk, false, layout, params)
+        .expect("random weights are finite and scales positive")
 }

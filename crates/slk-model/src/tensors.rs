@@ -13,6 +13,7 @@
 //! | `decoder.w2`, `decoder.b2` | [h1, p], [p] | `x = (h W2 + b2) x_std + x_mean` |
 //! | `koopman.d_a`, `koopman.d_b` | [d, d], [d, q] | `z' = K_A z + K_B u_n` with `K_A = L_A D_A`, `K_B = L_B D_B` |
 //! | `lsk.l_a`, `lsk.l_b` | [d, d] | the adapters (only in a phase-2 model; identity otherwise) |
+//! | `plant.a`, `plant.b`, `plant.k` | [p, p], [p, q], [q, p] | the decoded controllers' full-state model `x' = A x + B u` and LQR gain (only with the plant block) |
 //!
 //! The metadata carries `format = "slk"`, the `.slk` format version and p, q, d, h1.
 
@@ -27,7 +28,7 @@ use crate::error::{Error, Result};
 /// (tensor name, section, shape from (p, q, d, h1)).
 type Entry = (&'static str, Section, fn(usize, usize, usize, usize) -> Vec<usize>);
 
-const ENTRIES: [Entry; 15] = [
+const ENTRIES: [Entry; 18] = [
     ("norm.x_mean", Section::XMean, |p, _, _, _| vec![p]),
     ("norm.x_std", Section::XStd, |p, _, _, _| vec![p]),
     ("norm.u_scale", Section::UScale, |_, q, _, _| vec![q]),
@@ -43,6 +44,9 @@ const ENTRIES: [Entry; 15] = [
     ("koopman.d_b", Section::DB, |_, q, d, _| vec![d, q]),
     ("lsk.l_a", Section::LA, |_, _, d, _| vec![d, d]),
     ("lsk.l_b", Section::LB, |_, _, d, _| vec![d, d]),
+    ("plant.a", Section::PlantA, |p, _, _, _| vec![p, p]),
+    ("plant.b", Section::PlantB, |p, q, _, _| vec![p, q]),
+    ("plant.k", Section::PlantK, |p, q, _, _| vec![q, p]),
 ];
 
 fn st_err(what: &str) -> impl Fn(safetensors::SafeTensorError) -> Error + '_ {
@@ -55,7 +59,7 @@ pub fn to_safetensors(model: &Model) -> Result<Vec<u8>> {
     let (p, q, d, h) = (dm.p, dm.q, dm.d, dm.h1);
     let bytes: Vec<(&str, Vec<usize>, Vec<u8>)> = ENTRIES
         .iter()
-        .filter(|(_, s, _)| model.has_lsk() || !matches!(s, Section::LA | Section::LB))
+        .filter(|(_, s, _)| s.present(model.has_lsk(), model.has_plant()))
         .map(|&(name, s, shape)| {
             (name, shape(p, q, d, h), model.section(s).iter().flat_map(|v| v.to_le_bytes()).collect())
         })
@@ -68,7 +72,7 @@ pub fn to_safetensors(model: &Model) -> Result<Vec<u8>> {
         .collect::<Result<Vec<_>>>()?;
     let meta: HashMap<String, String> = [
         ("format", "slk".to_string()),
-        ("slk_format_version", slk_core::format::VERSION.to_string()),
+        ("slk_format_version", if model.has_plant() { slk_core::format::VERSION } else { 1 }.to_string()),
         ("p", p.to_string()),
         ("q", q.to_string()),
         ("d", d.to_string()),
@@ -115,8 +119,9 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<Model> {
     };
     let mut values: HashMap<&str, Vec<f32>> = HashMap::new();
     let lsk = get("lsk.l_a")?.is_some();
+    let plant = get("plant.a")?.is_some();
     for &(name, s, shape) in &ENTRIES {
-        if !lsk && matches!(s, Section::LA | Section::LB) {
+        if !s.present(lsk, plant) {
             continue;
         }
         let (got, v) = need(name)?;
@@ -127,7 +132,7 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<Model> {
         values.insert(name, v);
     }
     let v = |n: &str| values[n].as_slice();
-    Ok(Model::from_parts(&slk_core::ModelParts {
+    let model = Model::from_parts(&slk_core::ModelParts {
         dims: slk_core::Dims { p, q, d, h1: h },
         x_mean: v("norm.x_mean"),
         x_std: v("norm.x_std"),
@@ -143,7 +148,8 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<Model> {
         d_a: v("koopman.d_a"),
         d_b: v("koopman.d_b"),
         lsk: lsk.then(|| (v("lsk.l_a"), v("lsk.l_b"))),
-    })?)
+    })?;
+    Ok(if plant { model.with_plant(v("plant.a"), v("plant.b"), v("plant.k"))? } else { model })
 }
 
 #[cfg(test)]
@@ -169,5 +175,11 @@ mod tests {
         let back = from_safetensors(&to_safetensors(&m).unwrap()).unwrap();
         assert!(back.has_lsk());
         assert_eq!(back.to_bytes(), m.to_bytes());
+        // With the decoded controllers' plant block.
+        let a: Vec<f32> = (0..16).map(|i| i as f32 * 0.01).collect();
+        let with = m.with_plant(&a, &[0.0, 0.1, 0.0, 0.2], &[1.0, 2.0, 30.0, 4.0]).unwrap();
+        let back = from_safetensors(&to_safetensors(&with).unwrap()).unwrap();
+        assert!(back.has_plant() && back.has_lsk());
+        assert_eq!(back.to_bytes(), with.to_bytes());
     }
 }

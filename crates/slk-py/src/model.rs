@@ -21,6 +21,9 @@ fn out<'py>(py: Python<'py>, data: Vec<f64>, m: usize, width: usize, batch: bool
     }
 }
 
+/// The (A, B, K) arrays of [`Model::plant`].
+type PlantBlock<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+
 /// A trained latent Koopman model (the `.slk` file of slk-core): encoder Ψ, decoder Ψ⁻¹ and
 /// the latent dynamics z' = K_A z + K_B u (the LSK block folded in). Arrays are float64; the
 /// model computes in float32, as on the device.
@@ -127,6 +130,20 @@ impl Model {
         )
     }
 
+    /// The decoded controllers' plant block, (A (p, p), B (p, q), K (q, p)), or None: the
+    /// full-state model `x' = A x + B u` fitted from the method's data and its LQR gain
+    /// (`u = −K (x − x*)`), as the experiment writes it into a method's `.slk` file.
+    fn plant<'py>(&self, py: Python<'py>) -> Option<PlantBlock<'py>> {
+        let dm = self.inner.dims();
+        let (a, b, k) = self.inner.plant()?;
+        let m = |v: &[f32], r: usize, c: usize| {
+            Array2::from_shape_vec((r, c), v.iter().map(|&x| f64::from(x)).collect())
+                .expect("section sizes")
+                .into_pyarray(py)
+        };
+        Some((m(a, dm.p, dm.p), m(b, dm.p, dm.q), m(k, dm.q, dm.p)))
+    }
+
     /// Every weight section by name (`enc_w1` as (p, h1) input-major, …, `x_mean`, `x_std`,
     /// `u_scale`), as float64 arrays.
     fn weights<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
@@ -145,6 +162,9 @@ impl Model {
                 Section::DecW2 => Some((dm.h1, dm.p)),
                 Section::DA | Section::LA | Section::LB => Some((dm.d, dm.d)),
                 Section::DB => Some((dm.d, dm.q)),
+                Section::PlantA => Some((dm.p, dm.p)),
+                Section::PlantB => Some((dm.p, dm.q)),
+                Section::PlantK => Some((dm.q, dm.p)),
                 _ => None,
             };
             match shape {

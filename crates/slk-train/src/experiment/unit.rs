@@ -873,6 +873,20 @@ fn move_goals(
     Ok(out)
 }
 
+/// The model file a deployment of the decoded controllers needs: `model` with the plant block
+/// (the fitted full-state model and its LQR gain at the scenario's target).
+pub(super) fn deployable(
+    model: &slk_core::Model,
+    plant: &Dmdc,
+    scenario: &Scenario,
+) -> Result<slk_core::Model> {
+    let gain = slk_loop::fitted_lqr(plant, &scenario.lqr, scenario.setpoint())?.gain();
+    let a: Vec<f32> = plant.a.iter().flatten().map(|&v| v as f32).collect();
+    let b: Vec<f32> = plant.b.iter().map(|&v| v as f32).collect();
+    let k: Vec<f32> = gain.iter().map(|&v| v as f32).collect();
+    Ok(model.with_plant(&a, &b, &k)?)
+}
+
 /// Every controller a learned model is scored with, in report order: those that use only what
 /// the method learned from data that crossed the link, then the oracle reference.
 pub(super) fn controllers_of<'a>(model: &'a slk_core::Model, plant: &'a Dmdc) -> [Controller<'a>; 4] {
@@ -987,7 +1001,10 @@ pub fn run_unit_with(
         let id = sd.scenario.system.id;
         let (learned, rule) = train_system(cfg, &setup, sd, &restarts, shared.as_ref(), &mut stages)?;
         for t in learned.iter().filter(|t| t.method != Method::Shared) {
-            save(format!("{}_system{id}.slk", t.method.name()), &t.model)?;
+            save(
+                format!("{}_system{id}.slk", t.method.name()),
+                &deployable(&t.model, &t.plant, &sd.scenario)?,
+            )?;
         }
         let make = || -> Result<Floor> {
             let dmdc = Dmdc::fit(&sd.full.dataset.train)?;
