@@ -91,7 +91,7 @@ pub fn run_efficiency(cfg: &Config, unit: &Unit) -> Result<EfficiencyResult> {
         let range = state_range(&test);
         let score = |model: &slk_core::Model, data: &LinkedData| -> Result<Vec<(ControllerKind, f64)>> {
             let plant = Dmdc::fit(&data.dataset.train)?;
-            crate::experiment::unit::controllers_of(model, &plant)
+            crate::experiment::unit::controllers_of(model, None, &plant)
                 .into_iter()
                 .map(|c| {
                     Ok((c.kind(), run_control_recorded(&scenario, c, &link, &setup.control, false)?.score))

@@ -116,7 +116,7 @@ pub fn evaluate(
         row("dmdc", &|x, us| dmdc.predict(x, us)),
     ];
     let ccfg = slk_loop::ControlConfig { seed: s.seed, ..cfg.control };
-    let mut controllers = crate::experiment::unit::controllers_of(model, &dmdc).to_vec();
+    let mut controllers = crate::experiment::unit::controllers_of(model, None, &dmdc).to_vec();
     controllers.push(Controller::DmdcMpc(&dmdc));
     let control = controllers
         .into_iter()

@@ -575,6 +575,8 @@ pub(super) struct SystemData {
 struct Trained {
     method: Method,
     model: slk_core::Model,
+    /// The fit the decoded controllers use, where phase 2 chose another than `model`.
+    decoded: Option<slk_core::Model>,
     /// The full-state linear model fitted from the data the method trained on (the decoded
     /// controllers plan with it).
     plant: Dmdc,
@@ -695,6 +697,7 @@ fn train_system(
         Ok(Trained {
             method,
             model: o.model.clone(),
+            decoded: None,
             plant: Dmdc::fit(&data.dataset.train)?,
             samples: ledger_of(data),
             epochs: o.best_epoch + 1,
@@ -716,13 +719,14 @@ fn train_system(
                 [(Method::Proposed, cfg.lsk.normalisation), (other_method, other_norm)]
             {
                 let lsk = LskConfig { normalisation, ..setup.lsk };
-                let o = phase2(setup, &sd.scenario, restarts, small, &lsk)?;
+                let (o, decoded) = phase2(setup, &sd.scenario, restarts, small, &lsk)?;
                 if method == Method::Proposed {
                     rule = o.rule.clone();
                 }
                 learned.push(Trained {
                     method,
                     model: o.model,
+                    decoded: decoded.map(|d| d.model),
                     plant: Dmdc::fit(&small.dataset.train)?,
                     samples: ledger_of(small),
                     epochs: o.best_epoch + 1,
@@ -785,7 +789,7 @@ fn close_loops(
     for (ccfg, floor) in variants.iter().zip(floor) {
         let record = record && ccfg == &variants[0];
         for t in learned {
-            for controller in controllers_of(&t.model, &t.plant) {
+            for controller in controllers_of(&t.model, t.decoded.as_ref(), &t.plant) {
                 // The oracle is a reference for the config's own loop only.
                 if controller.kind().is_oracle() && ccfg != &variants[0] {
                     continue;
@@ -814,25 +818,33 @@ fn close_loops(
     Ok(control)
 }
 
-/// Phase 2 on a target from each of the `lsk.restarts` best-ranked phase-1 restarts, keeping
-/// the fit whose latent-MPC local gain is closest to the target's data controller (ties keep
-/// the better-ranked restart; docs/method.md#restarts).
+/// Phase 2 on a target from each of the `lsk.restarts` best-ranked phase-1 restarts. Each
+/// controller family gets the fit its own data-only check prefers (ties keep the better-ranked
+/// restart; docs/method.md#restarts): the latent MPC the one whose local gain is closest to the
+/// target's data controller, the decoded controllers the one with the smallest
+/// [`decoded_loop_error`]. The second is returned only when it differs from the first.
 fn phase2(
     setup: &UnitSetup,
     scenario: &Scenario,
     restarts: &[DskOutcome],
     small: &LinkedData,
     lsk: &LskConfig,
-) -> Result<slk_model::train::LskOutcome> {
-    let mut best: Option<(f64, slk_model::train::LskOutcome)> = None;
+) -> Result<(slk_model::train::LskOutcome, Option<slk_model::train::LskOutcome>)> {
+    let mut fits = Vec::new();
     for dsk in restarts.iter().take(lsk.restarts) {
         let o = train_lsk_linked(dsk, small, lsk)?;
         let miss = gain_miss(&o.model, scenario, &setup.control)?;
-        if best.as_ref().is_none_or(|(m, _)| miss < *m) {
-            best = Some((miss, o));
-        }
+        let stray = decoded_loop_error(&o.model, small)?;
+        fits.push((miss, stray, o));
     }
-    Ok(best.expect("at least one restart").1)
+    let first_min = |key: &dyn Fn(&(f64, f64, slk_model::train::LskOutcome)) -> f64| {
+        (0..fits.len()).fold(0, |best, i| if key(&fits[i]) < key(&fits[best]) { i } else { best })
+    };
+    let (latent, decoded) = (first_min(&|f| f.0), first_min(&|f| f.1));
+    let mut fits: Vec<Option<slk_model::train::LskOutcome>> = fits.into_iter().map(|f| Some(f.2)).collect();
+    let for_latent = fits[latent].take().expect("each index taken once");
+    let for_decoded = if decoded == latent { None } else { fits[decoded].take() };
+    Ok((for_latent, for_decoded))
 }
 
 /// The moving-goal evaluation of one system: in an L5 > 0 unit at one of
@@ -855,7 +867,10 @@ fn move_goals(
     for frame in [GoalFrame::Absolute, GoalFrame::Relative] {
         for &delta in &cfg.goal_moves {
             let mut controllers: Vec<(Method, Controller<'_>)> =
-                controllers_of(&t.model, &t.plant).into_iter().map(|c| (Method::Proposed, c)).collect();
+                controllers_of(&t.model, t.decoded.as_ref(), &t.plant)
+                    .into_iter()
+                    .map(|c| (Method::Proposed, c))
+                    .collect();
             controllers.push((Method::Dmdc, Controller::DmdcMpc(floor)));
             for (method, controller) in controllers {
                 let s = run_control_goal(&sd.scenario, controller, &sd.link, ccfg, delta, frame)?;
@@ -871,6 +886,44 @@ fn move_goals(
         }
     }
     Ok(out)
+}
+
+/// How far the decoded controllers' prediction strays on data that crossed the link: from the
+/// decoded estimate Ψ⁻¹(Ψ(x_k)) of every fifth validation state, the full-state model fitted
+/// on the training split rolled 10 steps under the data's inputs, against x_{k+10}; the median
+/// over starts of the error with each state scaled by its spread in the data.
+pub(super) fn decoded_loop_error(model: &slk_core::Model, data: &LinkedData) -> Result<f64> {
+    const DEPTH: usize = 10;
+    let plant = Dmdc::fit(&data.dataset.train)?;
+    let states: Vec<&slk_sim::State> = data.dataset.train.iter().flat_map(|t| &t.states).collect();
+    let n = states.len().max(1) as f64;
+    let scale: Vec<f64> = (0..4)
+        .map(|i| {
+            let m = states.iter().map(|x| x[i]).sum::<f64>() / n;
+            (states.iter().map(|x| (x[i] - m).powi(2)).sum::<f64>() / n).sqrt().max(1e-9)
+        })
+        .collect();
+    let d = model.dims().d;
+    let mut errors = Vec::new();
+    for t in &data.dataset.validation {
+        for k in (0..t.inputs.len().saturating_sub(DEPTH)).step_by(5) {
+            let mut z = vec![0f32; d];
+            let mut xd = [0f32; 4];
+            model.encode(&t.states[k].map(|v| v as f32), &mut z)?;
+            model.decode(&z, &mut xd)?;
+            let pred = plant.predict(&xd.map(f64::from), &t.inputs[k..k + DEPTH]);
+            let truth = t.states[k + DEPTH];
+            let e = (0..4).map(|i| ((pred[i] - truth[i]) / scale[i]).powi(2)).sum::<f64>().sqrt();
+            if e.is_finite() {
+                errors.push(e);
+            }
+        }
+    }
+    if errors.is_empty() {
+        return Ok(f64::INFINITY);
+    }
+    errors.sort_by(f64::total_cmp);
+    Ok(errors[errors.len() / 2])
 }
 
 /// The model file a deployment of the decoded controllers needs: `model` with the plant block
@@ -889,12 +942,18 @@ pub(super) fn deployable(
 
 /// Every controller a learned model is scored with, in report order: those that use only what
 /// the method learned from data that crossed the link, then the oracle reference.
-pub(super) fn controllers_of<'a>(model: &'a slk_core::Model, plant: &'a Dmdc) -> [Controller<'a>; 4] {
+/// `decoded`, when given, is the fit the decoded controllers (and their oracle reference) use.
+pub(super) fn controllers_of<'a>(
+    model: &'a slk_core::Model,
+    decoded: Option<&'a slk_core::Model>,
+    plant: &'a Dmdc,
+) -> [Controller<'a>; 4] {
+    let dec = decoded.unwrap_or(model);
     [
         Controller::LatentMpc(model),
-        Controller::DecodedMpc { model, plant },
-        Controller::DecodedLqr { model, plant },
-        Controller::OracleLqr(model),
+        Controller::DecodedMpc { model: dec, plant },
+        Controller::DecodedLqr { model: dec, plant },
+        Controller::OracleLqr(dec),
     ]
 }
 
@@ -1005,6 +1064,12 @@ pub fn run_unit_with(
                 format!("{}_system{id}.slk", t.method.name()),
                 &deployable(&t.model, &t.plant, &sd.scenario)?,
             )?;
+            if let Some(d) = &t.decoded {
+                save(
+                    format!("{}_system{id}_decoded.slk", t.method.name()),
+                    &deployable(d, &t.plant, &sd.scenario)?,
+                )?;
+            }
         }
         let make = || -> Result<Floor> {
             let dmdc = Dmdc::fit(&sd.full.dataset.train)?;

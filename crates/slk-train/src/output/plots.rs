@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use crate::error::{Error, Result};
 use crate::experiment::{Method, UnitResult};
 use crate::output::write_atomic;
-use crate::output::{Report, controller_name, paper_nrmse};
+use crate::output::{Report, controller_label, controller_name, paper_nrmse};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
@@ -345,13 +345,15 @@ fn fig4(
     tag: &str,
     groups: &[String],
 ) -> Result<String> {
-    // Fig. 4: control scores, the config's packetised loop (the M = 1 variants are in the
-    // report's tables).
+    // Fig. 4: control scores of the proposed models' controllers (the oracle marked †), the
+    // full-state floor and the reference, the config's packetised loop; one colour each (the
+    // other methods and the M = 1 variants are in the report's tables).
     let (m_loop, track) = (report.config.control.packet_inputs, report.config.control.tracking);
     let combos: Vec<_> = cell.systems[0]
         .control
         .iter()
         .filter(|c| c.packet_inputs == m_loop && c.tracking == track)
+        .filter(|c| matches!(c.method, Method::Proposed | Method::Dmdc))
         .map(|c| (c.method, c.controller))
         .collect();
     let mut series: Vec<(String, Vec<Option<f64>>)> = combos
@@ -372,7 +374,7 @@ fn fig4(
                         .map(|c| c.score.mean)
                 })
                 .collect();
-            (format!("{} / {}", m.name(), controller_name(k)), v)
+            (format!("{} / {}", m.name(), controller_label(k)), v)
         })
         .collect();
     series.push((
