@@ -29,6 +29,7 @@ fn _slk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::Mpc>()?;
     m.add_class::<model::DecodedMpc>()?;
     m.add_function(wrap_pyfunction!(model::fit_state_model, m)?)?;
+    m.add_function(wrap_pyfunction!(model::lqr_gain, m)?)?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::default_config, m)?)?;
     m.add_function(wrap_pyfunction!(train::quick_config, m)?)?;

@@ -432,6 +432,34 @@ impl DecodedMpc {
     }
 }
 
+/// lqr_gain(a, b, target) -> K (4,): the experiment's `decoded-lqr` gain, the LQR of the
+/// full-state model `x' = A x + B u` (A (4, 4), B (4,), e.g. from [`fit_state_model`]) with the
+/// data controller's weights, for `u = −K (x − target)`.
+#[pyfunction]
+pub fn lqr_gain<'py>(
+    py: Python<'py>,
+    a: &Bound<'py, PyAny>,
+    b: &Bound<'py, PyAny>,
+    target: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (a, rows_a, _) = rows(a, "a", 4)?;
+    if rows_a != 4 {
+        return Err(invalid(format!("`a` must have shape (4, 4), got {rows_a} rows")));
+    }
+    let b = vector(b, "b", 4)?;
+    let t = vector(target, "target", 4)?;
+    if a.iter().chain(&b).chain(&t).any(|v| !v.is_finite()) {
+        return Err(invalid("`a`, `b` and `target` must be finite"));
+    }
+    let plant = Dmdc {
+        a: [0, 1, 2, 3].map(|i| [a[4 * i], a[4 * i + 1], a[4 * i + 2], a[4 * i + 3]]),
+        b: [b[0], b[1], b[2], b[3]],
+    };
+    let lqr = slk_loop::fitted_lqr(&plant, &slk_sim::LqrConfig::default(), [t[0], t[1], t[2], t[3]])
+        .map_err(value("lqr_gain"))?;
+    Ok(Array1::from(lqr.gain().to_vec()).into_pyarray(py))
+}
+
 /// The (A, B) pair of [`fit_state_model`].
 type StateModel<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
 

@@ -122,6 +122,9 @@ def test_decoded_mpc_plans_on_a_state_model_fitted_from_data() -> None:
     x, u = sim["states"][0], sim["inputs"][0]
     pred = x[:-1] @ a.T + np.outer(u, b)
     assert np.abs(pred - x[1:]).max() < 0.05
+    # The decoded LQR's gain of the fitted model: the loop x' = (A - B K) x is stable.
+    k = slk.lqr_gain(a, b, np.zeros(4))
+    assert k.shape == (4,) and max(abs(np.linalg.eigvals(a - np.outer(b, k)))) < 1.0
     mpc = slk.DecodedMpc(model, a, b, [0.0, 0.0, 0.0, 0.0], u_max=30.0)
     u0, status = mpc.step(model.encode(np.array([0.3, 0.0, 0.05, 0.0])), [0.0])
     assert status in ("solved", "almost-solved") and abs(u0[0]) <= 30.0 + 1e-9

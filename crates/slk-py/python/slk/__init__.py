@@ -3,7 +3,7 @@
 The paper's cart-pole plants (:class:`CartPole`, :func:`simulate`), the wireless link
 (:class:`Link`), signal temporal logic (:mod:`slk.stl`), trained latent models
 (:class:`Model`), the experiment's controllers (latent MPC :class:`Mpc`; :class:`DecodedMpc` on a
-full-state model from :func:`fit_state_model`), the whole experiment (:func:`train`) and its
+full-state model from :func:`fit_state_model`, whose LQR gain :func:`lqr_gain` is the decoded LQR's), the whole experiment (:func:`train`) and its
 units one by one (:mod:`slk.experiment`; Ray sweeps in :mod:`slk.sweep`), and many plants
 with their links in one call (:class:`LinkedPlants`; Gymnasium environments in :mod:`slk.gym`).
 Arrays are float64 numpy arrays in and out. Every error is an :class:`SlkError`; bad
@@ -22,6 +22,7 @@ from slk._slk import (
     __version__,
     default_config,
     fit_state_model,
+    lqr_gain,
     quick_config,
     simulate,
     train,
@@ -42,6 +43,7 @@ __all__ = [
     "default_config",
     "experiment",
     "fit_state_model",
+    "lqr_gain",
     "quick_config",
     "simulate",
     "stl",

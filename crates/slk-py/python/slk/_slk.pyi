@@ -24,6 +24,7 @@ __all__ = [
     "Mpc",
     "DecodedMpc",
     "fit_state_model",
+    "lqr_gain",
     "train",
     "default_config",
     "quick_config",
@@ -186,6 +187,10 @@ class DecodedMpc:
     def step(self, z: _ArrayLike, u_prev: _ArrayLike) -> Tuple[_Array, str]: ...
     @property
     def failures(self) -> int: ...
+
+def lqr_gain(a: _ArrayLike, b: _ArrayLike, target: _ArrayLike) -> _Array:
+    """The experiment's decoded-lqr gain K (4,) of ``x' = A x + B u`` with the data controller's weights: ``u = -K (x - target)``."""
+    ...
 
 def fit_state_model(states: _ArrayLike, inputs: _ArrayLike) -> Tuple[_Array, _Array]:
     """Least-squares ``x' = A x + B u`` over one trajectory: states (n+1, 4), inputs (n,) -> (A (4, 4), B (4,))."""

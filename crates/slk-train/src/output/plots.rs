@@ -414,7 +414,7 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
             c.summary
                 .episode
                 .as_ref()
-                .map(|e| (format!("{} / {}", c.method.name(), controller_name(c.summary.controller)), e))
+                .map(|e| (format!("{} / {}", c.method.name(), controller_label(c.summary.controller)), e))
         })
         .collect();
     render(path, |root| {
