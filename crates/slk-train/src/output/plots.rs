@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use crate::error::{Error, Result};
 use crate::experiment::{Method, UnitResult};
 use crate::output::write_atomic;
-use crate::output::{Report, controller_label, controller_name, paper_nrmse};
+use crate::output::{Report, controller_label, paper_nrmse};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
