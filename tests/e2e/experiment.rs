@@ -260,12 +260,24 @@ fn a_user_defined_plant_runs_as_target_and_as_reference() {
         for n in &plant.nrmse {
             assert!(n.values.iter().all(|v| v.is_some_and(f64::is_finite)), "{n:?}");
         }
-        // The saved models of the plant load in slk-core.
+        // The saved models of the plant load in slk-core, with the decoded controllers' plant
+        // block (format version 2): the fitted full-state model and a stabilising gain.
         for m in ["proposed", "individual"] {
             let path = out.join("models").join(results[0].unit.name()).join(format!("{m}_system101.slk"));
             let bytes = std::fs::read(&path).unwrap();
-            slk_core::Model::from_bytes(&bytes).unwrap();
+            let model = slk_core::Model::from_bytes(&bytes).unwrap();
+            let (a, b, k) = model.plant().expect("every method's file carries its plant block");
+            assert_eq!((a.len(), b.len(), k.len()), (16, 4, 4));
+            assert!(k.iter().any(|v| *v != 0.0), "{k:?}");
         }
+        // Goals that move (L5 > 0 at 15 dB): the proposed model's four controllers and the floor,
+        // both frames, every move of the config.
+        assert_eq!(plant.moved_goals.len(), 2 * cfg.goal_moves.len() * 5);
+        for g in &plant.moved_goals {
+            assert!((0.0..=1.0).contains(&g.score) && g.reference_score > 0.9, "{g:?}");
+        }
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(md.contains("## Goals that move") && md.contains("oracle-lqr †"));
         std::fs::remove_dir_all(&out).unwrap();
     }
 }

@@ -287,6 +287,30 @@ fn control_config(
     Ok(cfg)
 }
 
+/// One solve of `mpc` from `x` with the previous input `u` (the GIL released), as (u, status).
+fn solve<'py>(
+    py: Python<'py>,
+    mpc: &mut slk_core::mpc::Mpc,
+    x: &[f64],
+    u: &[f64],
+) -> PyResult<(Bound<'py, PyArray1<f64>>, &'static str)> {
+    let s = py.detach(|| mpc.step(x, u)).map_err(value("MPC"))?;
+    Ok((Array1::from(s.u).into_pyarray(py), status_name(s.status)))
+}
+
+/// A full-state model `x' = A x + B u` from Python arrays: A (4, 4), B (4,), finite.
+fn state_model(a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>) -> PyResult<Dmdc> {
+    let (a, rows_a, _) = rows(a, "a", 4)?;
+    if rows_a != 4 {
+        return Err(invalid(format!("`a` must have shape (4, 4), got {rows_a} rows")));
+    }
+    let b = vector(b, "b", 4)?;
+    Ok(Dmdc {
+        a: [0, 1, 2, 3].map(|i| [a[4 * i], a[4 * i + 1], a[4 * i + 2], a[4 * i + 3]]),
+        b: [b[0], b[1], b[2], b[3]],
+    })
+}
+
 /// A bound on |u| that is not NaN and > 0.
 fn input_bound(u_max: f64) -> PyResult<f64> {
     if u_max > 0.0 { Ok(u_max) } else { Err(invalid(format!("`u_max` must be > 0, got {u_max}"))) }
@@ -347,9 +371,7 @@ impl Mpc {
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, &'static str)> {
         let z = vector(z, "z", self.d)?;
         let u = vector(u_prev, "u_prev", self.q)?;
-        let inner = &mut self.inner;
-        let s = py.detach(|| inner.step(&z, &u)).map_err(value("MPC"))?;
-        Ok((Array1::from(s.u).into_pyarray(py), status_name(s.status)))
+        solve(py, &mut self.inner, &z, &u)
     }
 
     /// Solves that fell back to the previous input.
@@ -391,16 +413,8 @@ impl DecodedMpc {
                 model.inner.dims().p
             )));
         }
-        let (a, rows_a, _) = rows(a, "a", 4)?;
-        if rows_a != 4 {
-            return Err(invalid(format!("`a` must have shape (4, 4), got {rows_a} rows")));
-        }
-        let b = vector(b, "b", 4)?;
+        let plant = state_model(a, b)?;
         let t = vector(target, "target", 4)?;
-        let plant = Dmdc {
-            a: [0, 1, 2, 3].map(|i| [a[4 * i], a[4 * i + 1], a[4 * i + 2], a[4 * i + 3]]),
-            b: [b[0], b[1], b[2], b[3]],
-        };
         let cfg = control_config(q_x, horizon, r, terminal)?;
         let mpc_cfg = mpc_config(&cfg, input_bound(u_max)?);
         let inner = state_mpc(&plant, &[t[0], t[1], t[2], t[3]], &cfg, mpc_cfg).map_err(value("MPC"))?;
@@ -419,10 +433,7 @@ impl DecodedMpc {
         let u = vector(u_prev, "u_prev", dims.q)?;
         let mut x = [0f32; 4];
         self.model.decode(&z, &mut x).map_err(value("decode"))?;
-        let x = x.map(f64::from);
-        let inner = &mut self.inner;
-        let s = py.detach(|| inner.step(&x, &u)).map_err(value("MPC"))?;
-        Ok((Array1::from(s.u).into_pyarray(py), status_name(s.status)))
+        solve(py, &mut self.inner, &x.map(f64::from), &u)
     }
 
     /// Solves that fell back to the previous input.
@@ -442,19 +453,8 @@ pub fn lqr_gain<'py>(
     b: &Bound<'py, PyAny>,
     target: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let (a, rows_a, _) = rows(a, "a", 4)?;
-    if rows_a != 4 {
-        return Err(invalid(format!("`a` must have shape (4, 4), got {rows_a} rows")));
-    }
-    let b = vector(b, "b", 4)?;
+    let plant = state_model(a, b)?;
     let t = vector(target, "target", 4)?;
-    if a.iter().chain(&b).chain(&t).any(|v| !v.is_finite()) {
-        return Err(invalid("`a`, `b` and `target` must be finite"));
-    }
-    let plant = Dmdc {
-        a: [0, 1, 2, 3].map(|i| [a[4 * i], a[4 * i + 1], a[4 * i + 2], a[4 * i + 3]]),
-        b: [b[0], b[1], b[2], b[3]],
-    };
     let lqr = slk_loop::fitted_lqr(&plant, &slk_sim::LqrConfig::default(), [t[0], t[1], t[2], t[3]])
         .map_err(value("lqr_gain"))?;
     Ok(Array1::from(lqr.gain().to_vec()).into_pyarray(py))
