@@ -176,6 +176,10 @@ fn quick_run_report_is_complete_sane_and_resumable() {
     let (claims, worth) =
         (at("## Does the method work here?").unwrap(), at("### Where the method is worth using").unwrap());
     assert!(claims < worth, "{head:#?}");
+    // The one-paragraph answer opens the first screen: how many pairs hold, or that none does.
+    let short = at("**In short.**").expect("the first screen opens with its answer");
+    assert!(claims < short && short < worth, "{head:#?}");
+    assert!(head[short].contains("(SNR, system) pairs"), "{}", head[short]);
     let rows = |from: usize, to: usize| {
         head[from..to]
             .iter()

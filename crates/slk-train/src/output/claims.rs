@@ -17,6 +17,10 @@ pub enum Verdict {
     Partly,
     /// Ours does not go the paper's way (or is undefined).
     DoesNot,
+    /// Not testable in this cell: every model compared scores (about) 0.
+    Untestable,
+    /// Both sides at the ceiling: no margin is left to improve by.
+    Tie,
 }
 
 impl Verdict {
@@ -26,6 +30,8 @@ impl Verdict {
             Verdict::Holds => "holds",
             Verdict::Partly => "partly",
             Verdict::DoesNot => "does not hold",
+            Verdict::Untestable => "cannot be tested here",
+            Verdict::Tie => "tie at the ceiling",
         }
     }
 
@@ -162,7 +168,7 @@ pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_in
                     Verdict::Partly => {
                         "adapted models predict better, by less than the paper's margin".into()
                     }
-                    Verdict::DoesNot => {
+                    Verdict::DoesNot | Verdict::Untestable | Verdict::Tie => {
                         "adapted models predict no better than models trained on all of a system's data"
                             .into()
                     }
@@ -190,14 +196,31 @@ pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_in
             if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
         };
         let (p, i) = (level(Method::Proposed), level(Method::Individual));
+        // Scores are fractions of the reference: within 0.01 of 0 or of 1 on both sides, the
+        // ratio measures nothing.
+        let v = if p < 0.01 && i < 0.01 {
+            Verdict::Untestable
+        } else if p > 0.99 && i > 0.99 {
+            Verdict::Tie
+        } else {
+            v
+        };
         out.push(Claim {
             claim: format!("better control than the individual models ({}, {at})", controller_name(k)),
             paper: 92.91,
             verdict: v,
-            reason: format!(
-                "of the reference score, the proposed models reach {p:.2} and the individual ones {i:.2}{}",
-                if ours.is_none() { ", so the ratio is undefined" } else { "" }
-            ),
+            reason: match v {
+                Verdict::Untestable => format!(
+                    "no learned model controls the plants here: of the reference score the proposed models reach {p:.2} and the individual ones {i:.2}"
+                ),
+                Verdict::Tie => format!(
+                    "both hold every plant: of the reference score the proposed models reach {p:.2} and the individual ones {i:.2}"
+                ),
+                _ => format!(
+                    "of the reference score, the proposed models reach {p:.2} and the individual ones {i:.2}{}",
+                    if ours.is_none() { ", so the ratio is undefined" } else { "" }
+                ),
+            },
             ours,
         });
     }

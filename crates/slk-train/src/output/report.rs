@@ -500,7 +500,73 @@ impl Report {
         s
     }
 
-    /// The first screen: the claims with verdicts and where the method is worth using.
+    /// The one-paragraph answer: where the proposed method matches the full-state floor, at
+    /// what uplink cost, from the "worth using" rows.
+    fn answer(&self) -> String {
+        let rows = &self.worth_using;
+        if rows.is_empty() {
+            return String::new();
+        }
+        let held: Vec<&crate::output::WorthRow> =
+            rows.iter().filter(|w| w.best_score >= w.floor_score - crate::output::WORTH_MARGIN).collect();
+        let range = |v: &mut dyn Iterator<Item = f64>| {
+            v.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x), hi.max(x)))
+        };
+        let mut s = String::from("**In short.** ");
+        if held.is_empty() {
+            let _ = write!(
+                s,
+                "no configuration of the proposed method comes within {} of the full-state DMDc floor on any (SNR, system) pair; see the table below.",
+                crate::output::WORTH_MARGIN
+            );
+        } else {
+            let (k_lo, k_hi) = range(&mut held.iter().map(|w| w.kbit.0));
+            let (f_lo, f_hi) = range(&mut held.iter().map(|w| w.kbit.1));
+            let (s_lo, s_hi) = range(&mut held.iter().map(|w| w.best_score));
+            let (r_lo, r_hi) =
+                range(&mut held.iter().map(|w| (w.best_score / w.kbit.0) / (w.floor_score / w.kbit.1)));
+            let kbit = |lo: f64, hi: f64| {
+                if (hi - lo).abs() < 0.05 { format!("{lo:.1}") } else { format!("{lo:.1}–{hi:.1}") }
+            };
+            let _ = write!(
+                s,
+                "The proposed method, with controllers learned only from data that crossed the link, matches or beats the full-state DMDc floor (within {}) on {} of {} (SNR, system) pairs, at {} kbit of uplink an episode against the floor's {}: {:.2}–{:.2} of the reference, {:.2}–{:.2}× the floor's score per kbit.",
+                crate::output::WORTH_MARGIN,
+                held.len(),
+                rows.len(),
+                kbit(k_lo, k_hi),
+                kbit(f_lo, f_hi),
+                s_lo,
+                s_hi,
+                r_lo,
+                r_hi
+            );
+            // The cells of the cheapest configurations ("d = 2, L5 = 10" of the row's label).
+            let mut cells: Vec<String> =
+                held.iter().map(|w| w.best.split(", ").take(2).collect::<Vec<_>>().join(", ")).collect();
+            cells.sort();
+            cells.dedup();
+            let _ = write!(s, " The cheapest such configurations are in the cells {}.", cells.join("; "));
+            let missed: Vec<String> = rows
+                .iter()
+                .filter(|w| w.best_score < w.floor_score - crate::output::WORTH_MARGIN)
+                .map(|w| {
+                    format!(
+                        "system {} at {} dB ({:.2} against {:.2})",
+                        w.system, w.snr_db, w.best_score, w.floor_score
+                    )
+                })
+                .collect();
+            if !missed.is_empty() {
+                let _ = write!(s, " It loses to the floor on {}.", missed.join(", "));
+            }
+        }
+        let _ = writeln!(s, " Each pair's configuration is in \"Where the method is worth using\" below.\n");
+        s
+    }
+
+    /// The first screen: the one-paragraph answer, the claims with verdicts and where the
+    /// method is worth using.
     fn first_screen(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(
@@ -508,6 +574,7 @@ impl Report {
             "## Does the method work here?
 "
         );
+        s += &self.answer();
         let _ = writeln!(
             s,
             "Training preset `{}`. The paper's three claims, ours as mean ± std over seeds:
