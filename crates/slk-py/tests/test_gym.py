@@ -123,3 +123,12 @@ def test_bad_arguments_raise_named_errors() -> None:
         plants.reset([1], [5])
     with pytest.raises(slk.InvalidValue, match=r"skip\[0\]"):
         plants.step([0.0, 0.0], [9])
+
+
+def test_import_slk_alone_registers_the_environment() -> None:
+    import subprocess
+    import sys
+
+    code = "import gymnasium, slk; e = gymnasium.make('slk/CartPoleLink-v0'); e.reset(seed=0); print('ok')"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

@@ -29,6 +29,24 @@ from slk._slk import (
 )
 from slk.errors import FileError, InvalidValue, SlkError
 
+
+def _register_gym() -> None:
+    """Registers ``slk/CartPoleLink-v0`` with Gymnasium when it is installed (Gymnasium 1.x
+    loads no plugins), without importing :mod:`slk.gym` until an environment is made."""
+    try:
+        import gymnasium
+    except ImportError:
+        return
+    if "slk/CartPoleLink-v0" not in gymnasium.registry:
+        gymnasium.register(
+            id="slk/CartPoleLink-v0",
+            entry_point="slk.gym:CartPoleLinkEnv",
+            vector_entry_point="slk.gym:CartPoleLinkVecEnv",
+        )
+
+
+_register_gym()
+
 __all__ = [
     "CartPole",
     "DecodedMpc",

@@ -1,9 +1,11 @@
 """Gymnasium environments: a cart-pole with the wireless link in the loop.
 
-``import slk.gym`` registers ``slk/CartPoleLink-v0`` (``gymnasium.make`` and, with
-``vectorization_mode="vector_entry_point"``, ``gymnasium.make_vec``)::
+``import slk`` registers ``slk/CartPoleLink-v0`` when Gymnasium is installed
+(``gymnasium.make`` and, with ``vectorization_mode="vector_entry_point"``,
+``gymnasium.make_vec``; ``gymnasium.make("slk.gym:slk/CartPoleLink-v0")`` imports this module
+first)::
 
-    import gymnasium, slk.gym
+    import gymnasium, slk
     env = gymnasium.make("slk/CartPoleLink-v0", system=3, snr_db=5.0)
     obs, info = env.reset(seed=0)
 
