@@ -18,15 +18,16 @@ pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 
 /// A named set of training defaults; fields a config gives override it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// Train every phase to convergence (default): batches of 64, Adam at 6e-3 annealed along
     /// a cosine to 1e-5 over 50 epochs (phase 2: 100), stopped earlier after 20 flat epochs.
     #[default]
     Converged,
-    /// The default of sessions 13 to 19: batches of 256, Adam at 2e-3 halved on plateaus,
-    /// until 20 flat epochs or the cap of 400 (phase 2: 1000); 2.4 to 2.6 times the training
-    /// time of `converged` (benches/README.md, session 21).
+    /// The earlier default: batches of 256, Adam at 2e-3 halved on plateaus, until 20 flat
+    /// epochs or the cap of 400 (phase 2: 1000); 2.4 to 2.6 times the training time of
+    /// `converged` (docs/method.md, "training presets").
     Plateau,
     /// The paper's literal training: batches of 256, 50 epochs, patience 10, constant
     /// learning rate.
@@ -46,6 +47,7 @@ impl Preset {
 
 /// Which units' closed-loop episodes go into MCAP logs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum McapEpisodes {
     /// The first unit's, as `episodes.mcap` (default).

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use slk_model::train::{DskConfig, LskConfig};
-use slk_train::config::{Config, DEFAULT_TOML};
+use slk_train::config::{Config, DEFAULT_TOML, McapEpisodes, Preset};
 use slk_train::experiment::{Experiment, Progress, StepSettings, adapt, evaluate, fit, plant_of};
 use slk_train::output::write_atomic;
 use slk_train::output::{finish_run, utc_timestamp};
@@ -43,8 +43,8 @@ struct Cli {
     /// Training preset: `converged` (default), `plateau` (the earlier default, 2.5 times the
     /// training time) or `paper` (50 epochs, patience 10, constant learning rate); with --config,
     /// the file's own `preset` is used instead.
-    #[arg(long, value_name = "NAME", conflicts_with = "config")]
-    preset: Option<String>,
+    #[arg(long, value_name = "NAME", value_enum, conflicts_with = "config")]
+    preset: Option<Preset>,
     /// Seeds, comma-separated (overrides the config).
     #[arg(long, value_delimiter = ',', value_name = "LIST")]
     seeds: Option<Vec<u64>>,
@@ -62,8 +62,8 @@ struct Cli {
     threads: Option<usize>,
     /// Closed-loop episodes as MCAP: `first` (the first unit's, default), `all` (one file per
     /// unit under mcap/) or `none` (overrides the config).
-    #[arg(long, value_name = "WHICH")]
-    mcap: Option<String>,
+    #[arg(long, value_name = "WHICH", value_enum)]
+    mcap: Option<McapEpisodes>,
     /// Also compute the data-efficiency curve of the headline cell (shares 5, 10, 20 and 50 %
     /// of the target's data, unless the config lists its own `efficiency` shares).
     #[arg(long)]
@@ -267,8 +267,10 @@ fn report(dir: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
 
 /// The experiment from the command line: config, run folder, progress, units, report. (Over
 /// 80 lines on purpose: one flow from arguments to files, each step a few lines.)
-fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
-    let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(utc_timestamp()));
+/// The run's config from the arguments (and the files they name): the config file, `--quick`
+/// or the default, then the preset and the grid overrides; with `--resume`, the run folder's
+/// own `config.toml`. Reads files, writes nothing.
+fn resolve_config(cli: &Cli, out: &std::path::Path) -> Result<Config, Box<dyn std::error::Error>> {
     let config = if cli.resume {
         let p = out.join("config.toml");
         Config::from_toml(&slk_train::output::read_text(&p)?, &p.display().to_string())?
@@ -278,9 +280,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             (None, true) => Config::quick(),
             (None, false) => Config::default(),
         };
-        if let Some(name) = &cli.preset {
-            let text = format!("preset = {name:?}");
-            let preset = Config::from_toml(&text, "--preset")?.preset;
+        if let Some(preset) = cli.preset {
             let base = Config::preset(preset);
             (c.preset, c.dsk, c.lsk) = (preset, DskConfig { ..base.dsk }, LskConfig { ..base.lsk });
             if cli.quick {
@@ -288,17 +288,17 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                     (Config::quick().dsk.max_epochs, Config::quick().lsk.max_epochs);
             }
         }
-        if let Some(v) = cli.seeds {
-            c.seeds = v;
+        if let Some(v) = &cli.seeds {
+            c.seeds.clone_from(v);
         }
-        if let Some(v) = cli.d {
-            c.latent_dims = v;
+        if let Some(v) = &cli.d {
+            c.latent_dims.clone_from(v);
         }
-        if let Some(v) = cli.snr {
-            c.snr_db = v;
+        if let Some(v) = &cli.snr {
+            c.snr_db.clone_from(v);
         }
-        if let Some(v) = cli.goal {
-            c.goal_weights = v;
+        if let Some(v) = &cli.goal {
+            c.goal_weights.clone_from(v);
         }
         c
     };
@@ -306,12 +306,18 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(t) = cli.threads {
         config.threads = t;
     }
-    if let Some(m) = &cli.mcap {
-        config.mcap = Config::from_toml(&format!("mcap = {m:?}"), "--mcap")?.mcap;
+    if let Some(m) = cli.mcap {
+        config.mcap = m;
     }
     if cli.efficiency && config.efficiency.is_empty() {
         config.efficiency = vec![0.05, 0.1, 0.2, 0.5];
     }
+    Ok(config)
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(utc_timestamp()));
+    let config = resolve_config(&cli, &out)?;
     let exp = Experiment::create(config, &out, cli.resume)?;
     eprintln!("slk-train: run folder {}", out.display());
     let start = Instant::now();
@@ -384,4 +390,38 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config_of(args: &[&str]) -> Config {
+        let cli = Cli::try_parse_from(std::iter::once("slk-train").chain(args.iter().copied())).unwrap();
+        resolve_config(&cli, std::path::Path::new("unused")).unwrap()
+    }
+
+    #[test]
+    fn arguments_resolve_to_the_config_they_name() {
+        assert_eq!(config_of(&[]), Config::default());
+        let c = config_of(&["--quick", "--seeds", "3,4", "--d", "4", "--snr", "-2.5", "--mcap", "none"]);
+        assert_eq!((c.seeds, c.latent_dims, c.snr_db), (vec![3, 4], vec![4], vec![-2.5]));
+        assert_eq!(c.mcap, McapEpisodes::None);
+        assert_eq!(c.trajectories, Config::quick().trajectories);
+        let p = config_of(&["--preset", "paper"]);
+        assert_eq!((p.preset, p.dsk.restarts, p.lsk.restarts), (Preset::Paper, 1, 1));
+        assert_eq!(p.dsk.max_epochs, Config::preset(Preset::Paper).dsk.max_epochs);
+        // --quick keeps its short epochs under a preset.
+        let q = config_of(&["--quick", "--preset", "plateau"]);
+        assert_eq!((q.preset, q.dsk.max_epochs), (Preset::Plateau, Config::quick().dsk.max_epochs));
+        assert_eq!(config_of(&["--efficiency"]).efficiency, vec![0.05, 0.1, 0.2, 0.5]);
+    }
+
+    #[test]
+    fn a_value_outside_an_enum_is_refused_by_the_parser() {
+        for args in [["--preset", "fast"], ["--mcap", "some"]] {
+            let e = Cli::try_parse_from(std::iter::once("slk-train").chain(args)).unwrap_err();
+            assert!(e.to_string().contains(args[1]), "{e}");
+        }
+    }
 }
