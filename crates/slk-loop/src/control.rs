@@ -866,17 +866,16 @@ fn run_episode(
     let reference_score = scenario.score.score(&ideal.states, scenario.system.beta);
     let stream = Stream::EpisodeLink { system: scenario.system.id, index: e }.id();
     let mut channel = Link::with_stream(*link, cfg.seed, stream)?;
-    let mut est = match (controller, controller.latent_model()) {
-        (Controller::DecodedMpc { model, plant } | Controller::DecodedLqr { model, plant }, _) => {
+    let mut est = match controller {
+        Controller::DecodedMpc { model, plant } | Controller::DecodedLqr { model, plant } => {
             Estimate::Decoded { model, plant, x: x_star }
         }
-        (_, Some(model)) => {
+        Controller::LatentMpc(model) | Controller::OracleLqr(model) => {
             let mut z_star = vec![0f32; model.dims().d];
             model.encode(&x_star.map(|v| v as f32), &mut z_star)?;
             Estimate::Latent { model, pred: Predictor::with_initial(model, &z_star)? }
         }
-        (Controller::DmdcMpc(dmdc), None) => Estimate::State { dmdc, x: None },
-        (_, None) => unreachable!("only the floor has no latent model"),
+        Controller::DmdcMpc(dmdc) => Estimate::State { dmdc, x: None },
     };
     let mut actuator = Actuator::new(cfg.on_loss);
     let mut tracker = match (cfg.tracking, controller, mpc.as_deref()) {
