@@ -14,15 +14,14 @@
 //! controller corrects its record of the input applied last period.
 
 use serde::{Deserialize, Serialize};
-use slk_channel::{Direction, Link, LinkParams};
-use slk_core::layout::MAX_D;
+use slk_channel::LinkParams;
+use slk_core::Model;
 use slk_core::mpc::{Mpc, MpcConfig};
-use slk_core::{Model, Predictor};
-use slk_sim::{CartPole, Lqr, LqrConfig, RuleFollower, Scenario, State, Stream};
+use slk_sim::{Lqr, LqrConfig, Scenario, State, Stream};
 
 use crate::Dmdc;
+use crate::episode::{EpisodeContext, EpisodeRun, LoopRecord, run_episode};
 use crate::error::{Error, Result};
-use crate::tracking::{TrackLaw, Tracker};
 
 /// Which controller closes the loop (the name of a [`Controller`] in results).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -396,122 +395,10 @@ impl Actuator {
     pub fn applied(&self) -> f64 {
         self.applied
     }
-}
 
-/// The controller's estimate of the plant.
-enum Estimate<'a> {
-    Latent {
-        model: &'a Model,
-        pred: Predictor,
-    },
-    State {
-        dmdc: &'a Dmdc,
-        x: Option<State>,
-    },
-    /// The decoded controllers' state estimate: the decoded latent when one arrives, else the
-    /// fitted full-state model's prediction.
-    Decoded {
-        model: &'a Model,
-        plant: &'a Dmdc,
-        x: State,
-    },
-}
-
-impl Estimate<'_> {
-    fn values(&self) -> Vec<f64> {
-        let mut v = Vec::new();
-        self.append_values(&mut v);
-        v
-    }
-
-    /// Appends the estimate's values (none for the floor before its first state) to `out`.
-    fn append_values(&self, out: &mut Vec<f64>) {
-        match self {
-            Estimate::Latent { pred, .. } => out.extend(pred.estimate().iter().map(|&v| f64::from(v))),
-            Estimate::State { x, .. } => out.extend_from_slice(x.as_ref().map_or(&[][..], |v| &v[..])),
-            Estimate::Decoded { x, .. } => out.extend_from_slice(x),
-        }
-    }
-}
-
-/// The plan of `m` inputs from the estimate: the MPC's first m inputs (its first alone when the
-/// solve fell back), or the decoded LQR along the model's rollout, into `out` (cleared first);
-/// `steps` counts MPC steps.
-#[allow(clippy::too_many_arguments)] // one controller step's inputs; a struct would only rename them
-fn plan(
-    controller: &Controller<'_>,
-    mpc: Option<&mut Mpc>,
-    est: &Estimate<'_>,
-    plant: &CartPole,
-    lqr: Option<&Lqr>,
-    u_prev: f64,
-    m: usize,
-    steps: &mut u64,
-    target: Option<(&[f64; 4], &State)>,
-    out: &mut Vec<f64>,
-) -> Result<()> {
-    let u_max = plant.u_max();
-    out.clear();
-    let mut from_mpc = |mpc: &mut Mpc, z: &[f64], out: &mut Vec<f64>| -> Result<()> {
-        let mut u0 = [0.0];
-        let step = mpc.step_into(z, &[u_prev], &mut u0)?;
-        *steps += 1;
-        out.push(u0[0]);
-        if m > 1
-            && step.status.is_ok()
-            && let Some(all) = mpc.planned_inputs()
-        {
-            out.extend(all.iter().skip(1).take(m - 1).map(|u| u.clamp(-u_max, u_max)));
-        }
-        Ok(())
-    };
-    match (controller, est, mpc) {
-        (Controller::LatentMpc(model), Estimate::Latent { pred, .. }, Some(mpc)) => {
-            let mut z = [0.0; MAX_D];
-            let z = &mut z[..pred.estimate().len()];
-            z.iter_mut().zip(pred.estimate()).for_each(|(z, &v)| *z = f64::from(v));
-            if let Some((q_x, x_star)) = target {
-                mpc.set_target(&gauss_newton_target(model, pred.estimate(), q_x, x_star)?)?;
-            }
-            from_mpc(mpc, z, out)
-        }
-        (Controller::DmdcMpc(_), Estimate::State { x, .. }, Some(mpc)) => match x {
-            Some(x) => from_mpc(mpc, x, out),
-            None => {
-                out.push(0.0);
-                Ok(())
-            }
-        },
-        (Controller::DecodedMpc { .. }, Estimate::Decoded { x, .. }, Some(mpc)) => from_mpc(mpc, x, out),
-        (Controller::DecodedLqr { .. }, Estimate::Decoded { plant: fitted, x, .. }, _) if lqr.is_some() => {
-            let lqr = lqr.expect("guarded");
-            let mut xj = *x;
-            for j in 0..m {
-                let u = plant.saturate(lqr.control(&xj));
-                out.push(u);
-                if j + 1 < m {
-                    xj = fitted.predict(&xj, &[u]);
-                }
-            }
-            Ok(())
-        }
-        (Controller::OracleLqr(model), Estimate::Latent { pred, .. }, _) if lqr.is_some() => {
-            let lqr = lqr.expect("guarded");
-            let d = model.dims().d;
-            let (mut z, mut next, mut xh) = ([0f32; MAX_D], [0f32; MAX_D], [0f32; 4]);
-            z[..d].copy_from_slice(pred.estimate());
-            for j in 0..m {
-                model.decode(&z[..d], &mut xh)?;
-                let u = plant.saturate(lqr.control(&xh.map(f64::from)));
-                out.push(u);
-                if j + 1 < m {
-                    model.predict(&z[..d], &[u as f32], &mut next[..d])?;
-                    z[..d].copy_from_slice(&next[..d]);
-                }
-            }
-            Ok(())
-        }
-        _ => Err(Error::Controller { controller: controller_label(controller), reason: "no planner".into() }),
+    /// Whether inputs of the last plan remain to be played.
+    pub fn buffered(&self) -> bool {
+        self.next < self.plan.len()
     }
 }
 
@@ -534,7 +421,7 @@ pub fn gauss_newton_target(model: &Model, z: &[f32], q_x: &[f64; 4], x_star: &St
     })
 }
 
-fn controller_label(c: &Controller<'_>) -> &'static str {
+pub(crate) fn controller_label(c: &Controller<'_>) -> &'static str {
     match c.kind() {
         ControllerKind::LatentMpc => "latent-mpc",
         ControllerKind::DecodedMpc => "decoded-mpc",
@@ -779,7 +666,7 @@ fn run_control_in(
         let mut run = run_episode(&ctx, mpc.as_mut(), e, record && e == 0)?;
         summary.reference_score += run.reference_score;
         ideal_states.append(&mut run.ideal_states);
-        summary.score += scenario.score.score(&run.states, scenario.system.beta);
+        summary.score += scenario.score.score(&run.record.states, scenario.system.beta);
         let ledger = run.ledger;
         summary.uplink_packets += ledger.uplink.packets_attempted;
         summary.uplink_delivered += ledger.uplink.packets_delivered;
@@ -788,10 +675,10 @@ fn run_control_in(
         summary.downlink_packets += ledger.downlink.packets_attempted;
         summary.downlink_delivered += ledger.downlink.packets_delivered;
         summary.downlink_bits += ledger.downlink.bits_attempted;
-        summary.buffered_steps += run.buffered_steps;
-        summary.mpc_steps += run.mpc_steps;
-        if let Some(mut l) = run.log.take() {
-            l.states = run.states.clone();
+        summary.buffered_steps += run.record.buffered_steps;
+        summary.mpc_steps += run.record.mpc_steps;
+        if let Some(mut l) = run.record.log.take() {
+            l.states = run.record.states.clone();
             summary.episode = Some(l);
         }
         episodes.push(run);
@@ -804,7 +691,7 @@ fn run_control_in(
     if shift != 0.0 {
         // The controllers predict in the goal's frame.
         for run in &mut episodes {
-            run.states.iter_mut().for_each(|x| x[0] -= shift);
+            run.record.states.iter_mut().for_each(|x| x[0] -= shift);
         }
     }
     summary.loop_prediction_error = loop_errors(&controller, &episodes, state_range_of(&ideal_states));
@@ -819,230 +706,6 @@ pub fn episode_start(scenario: &Scenario, seed: u64, e: u64) -> (State, slk_sim:
     (x0, rng)
 }
 
-/// What every episode of one controller on one system shares.
-struct EpisodeContext<'a> {
-    scenario: &'a Scenario,
-    controller: Controller<'a>,
-    link: &'a LinkParams,
-    cfg: &'a ControlConfig,
-    rf: &'a RuleFollower,
-    /// The gain the decoded controllers apply and track with (the fitted model's, or the
-    /// oracle's true one).
-    lqr: Option<&'a Lqr>,
-    x_star: State,
-    /// What the sensor subtracts from the cart position (a goal in the relative frame).
-    shift: f64,
-}
-
-/// One closed-loop episode as it happened.
-struct EpisodeRun {
-    /// True states x_0.. (cut where they left the finite numbers).
-    states: Vec<State>,
-    /// The controller's estimate after the uplink at every k.
-    estimates: Vec<Vec<f64>>,
-    /// The input the actuator applied at every k.
-    applied: Vec<f64>,
-    /// The same episode with the reference controller (true LQR, exact state, perfect link).
-    ideal_states: Vec<State>,
-    reference_score: f64,
-    ledger: slk_channel::Ledger,
-    buffered_steps: u64,
-    mpc_steps: u64,
-    log: Option<EpisodeLog>,
-}
-
-/// Episode `e`: sensor, uplink, estimate, plan, downlink, actuator buffer, plant, step by step.
-/// (Over 80 lines on purpose: one sampling period of the loop, read top to bottom in the order
-/// the packets flow.)
-fn run_episode(
-    ctx: &EpisodeContext<'_>,
-    mut mpc: Option<&mut Mpc>,
-    e: u64,
-    record: bool,
-) -> Result<EpisodeRun> {
-    let EpisodeContext { scenario, controller, link, cfg, rf, lqr, x_star, shift } = *ctx;
-    let (x0, mut rng) = episode_start(scenario, cfg.seed, e);
-    let ideal = rf.episode(x0, false, &mut rng.clone())?;
-    let reference_score = scenario.score.score(&ideal.states, scenario.system.beta);
-    let stream = Stream::EpisodeLink { system: scenario.system.id, index: e }.id();
-    let mut channel = Link::with_stream(*link, cfg.seed, stream)?;
-    let mut est = match controller {
-        Controller::DecodedMpc { model, plant } | Controller::DecodedLqr { model, plant } => {
-            Estimate::Decoded { model, plant, x: x_star }
-        }
-        Controller::LatentMpc(model) | Controller::OracleLqr(model) => {
-            let mut z_star = vec![0f32; model.dims().d];
-            model.encode(&x_star.map(|v| v as f32), &mut z_star)?;
-            Estimate::Latent { model, pred: Predictor::with_initial(model, &z_star)? }
-        }
-        Controller::DmdcMpc(dmdc) => Estimate::State { dmdc, x: None },
-    };
-    let mut actuator = Actuator::new(cfg.on_loss);
-    let mut tracker = match (cfg.tracking, controller, mpc.as_deref()) {
-        (false, ..) => None,
-        (true, Controller::LatentMpc(model), Some(m)) => Some(TrackLaw::Latent {
-            model,
-            gain: m.lqr_gain().map_or(vec![0.0; model.dims().d], <[f64]>::to_vec),
-        }),
-        (true, Controller::DecodedMpc { plant, .. }, Some(m)) => Some(TrackLaw::State {
-            dmdc: plant,
-            gain: m
-                .lqr_gain()
-                .map(<[f64]>::to_vec)
-                .or(lqr.map(|l| l.gain().to_vec()))
-                .unwrap_or(vec![0.0; 4]),
-        }),
-        (true, Controller::DecodedLqr { plant, .. }, _) => {
-            Some(TrackLaw::State { dmdc: plant, gain: lqr.map_or(vec![0.0; 4], |l| l.gain().to_vec()) })
-        }
-        (true, Controller::OracleLqr(model), _) => {
-            Some(TrackLaw::Decoded { model, gain: lqr.map_or([0.0; 4], Lqr::gain) })
-        }
-        (true, Controller::DmdcMpc(dmdc), Some(m)) => {
-            Some(TrackLaw::State { dmdc, gain: m.lqr_gain().map_or(vec![0.0; 4], <[f64]>::to_vec) })
-        }
-        (true, ..) => None,
-    }
-    .map(Tracker::new);
-    // The controller's record of the actuator: after this period's send (assumed delivered),
-    // and as it was before it, for the acknowledgement to correct.
-    let (mut belief, mut belief_before) = (actuator.clone(), actuator.clone());
-    let (mut last_plan, mut last_down): (Vec<f64>, bool) = (Vec::new(), false);
-    let (mut buffered_steps, mut mpc_steps) = (0u64, 0u64);
-    let mut x = x0;
-    let mut states = vec![x];
-    let (mut estimates, mut applied_log) = (Vec::new(), Vec::new());
-    let mut log = record.then(EpisodeLog::default);
-    let target = (cfg.latent_target == LatentTarget::GaussNewton).then_some((&cfg.q_x, &x_star));
-    // This step's uplink payload, what the plant side measured, plan and downlink packet.
-    let (mut payload, mut measured, mut planned, mut packet) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for k in 0..scenario.steps {
-        // Sensor → controller (in the goal's frame).
-        payload.clear();
-        let xm = [x[0] - shift, x[1], x[2], x[3]];
-        match &est {
-            Estimate::Latent { model, .. } | Estimate::Decoded { model, .. } => {
-                let mut z = [0f32; MAX_D];
-                let z = &mut z[..model.dims().d];
-                model.encode(&xm.map(|v| v as f32), z)?;
-                payload.extend(z.iter().map(|&v| f64::from(v)));
-            }
-            Estimate::State { .. } => payload.extend_from_slice(&xm),
-        }
-        // What the plant side measures (the tracker's input) before the link quantises it.
-        // The decoded controllers' tracker corrects on the sensor's own latent decoded, so the
-        // plant side knows no more of the state than the uplink carries.
-        match &est {
-            Estimate::Decoded { model, .. } => {
-                let mut z = [0f32; MAX_D];
-                let z = &mut z[..payload.len().min(MAX_D)];
-                z.iter_mut().zip(&payload).for_each(|(z, &v)| *z = v as f32);
-                let mut xd = [0f32; 4];
-                model.decode(z, &mut xd)?;
-                measured.clear();
-                measured.extend(xd.iter().map(|&v| f64::from(v)));
-            }
-            _ => measured.clone_from(&payload),
-        }
-        let delivered = channel.transmit(Direction::Uplink, &mut payload).delivered;
-        if cfg.ack && delivered && k > 0 {
-            belief.clone_from(&belief_before);
-            belief.receive(last_down.then_some(last_plan.as_slice()));
-        }
-        let u_prev = belief.applied();
-        match (&mut est, delivered) {
-            (Estimate::Latent { pred, .. }, true) => {
-                let mut z = [0f32; MAX_D];
-                let z = &mut z[..payload.len().min(MAX_D)];
-                z.iter_mut().zip(&payload).for_each(|(z, &v)| *z = v as f32);
-                pred.observe(z)?
-            }
-            (Estimate::Latent { model, pred }, false) => pred.propagate(model, &[u_prev as f32])?,
-            (Estimate::State { x: xhat, .. }, true) => {
-                *xhat = Some([payload[0], payload[1], payload[2], payload[3]])
-            }
-            (Estimate::State { dmdc, x: xhat }, false) => {
-                if let Some(prev) = xhat {
-                    *xhat = Some(dmdc.predict(prev, &[u_prev]));
-                }
-            }
-            (Estimate::Decoded { model, x: xhat, .. }, true) => {
-                let mut z = [0f32; MAX_D];
-                let z = &mut z[..payload.len().min(MAX_D)];
-                z.iter_mut().zip(&payload).for_each(|(z, &v)| *z = v as f32);
-                let mut xd = [0f32; 4];
-                model.decode(z, &mut xd)?;
-                *xhat = xd.map(f64::from);
-            }
-            (Estimate::Decoded { plant, x: xhat, .. }, false) => *xhat = plant.predict(xhat, &[u_prev]),
-        }
-        estimates.push(est.values());
-        // Controller → actuator.
-        plan(
-            &controller,
-            mpc.as_deref_mut(),
-            &est,
-            &rf.plant,
-            lqr,
-            u_prev,
-            cfg.packet_inputs,
-            &mut mpc_steps,
-            target,
-            &mut planned,
-        )?;
-        belief_before.clone_from(&belief);
-        belief.receive(Some(&planned));
-        // With tracking the packet leads with the estimate the plan starts from (none before the
-        // floor's first state).
-        packet.clear();
-        if tracker.is_some() {
-            est.append_values(&mut packet);
-        }
-        let reference_len = packet.len();
-        packet.extend_from_slice(&planned);
-        let down = channel.transmit(Direction::Downlink, &mut packet).delivered;
-        let buffered_before = actuator.next < actuator.plan.len();
-        let (sent_reference, sent_plan) = packet.split_at(reference_len);
-        let mut applied = actuator.receive(down.then_some(sent_plan));
-        if let Some(t) = &mut tracker {
-            let r = (down && !sent_reference.is_empty()).then_some(sent_reference);
-            applied = rf.plant.saturate(t.apply(r, applied, &measured)?);
-        }
-        if !down && buffered_before {
-            buffered_steps += 1;
-        }
-        // The plan sent is the last one; its buffer takes the next plan.
-        core::mem::swap(&mut last_plan, &mut planned);
-        last_down = down;
-        applied_log.push(applied);
-        if let Some(l) = &mut log {
-            l.estimates.push(est.values());
-            l.commanded.push(last_plan[0]);
-            l.applied.push(applied);
-            l.uplink.push(delivered);
-            l.downlink.push(down);
-            l.packets.push(packet.clone());
-        }
-        x = rf.plant.step_noisy(&x, applied, &mut rng);
-        if !x.iter().all(|v| v.is_finite()) {
-            break;
-        }
-        states.push(x);
-    }
-    Ok(EpisodeRun {
-        states,
-        estimates,
-        applied: applied_log,
-        ideal_states: ideal.states,
-        reference_score,
-        ledger: *channel.ledger(),
-        buffered_steps,
-        mpc_steps,
-        log,
-    })
-}
-
 /// The closed-loop prediction error at [`LOOP_DEPTHS`]: the median over every start of every
 /// episode of the controller's own model rolled from its estimate under the applied inputs.
 /// Each start is rolled once, to the deepest depth it reaches, and read at every depth on the
@@ -1050,7 +713,7 @@ fn run_episode(
 fn loop_errors(controller: &Controller<'_>, episodes: &[EpisodeRun], range: f64) -> [Option<f64>; 2] {
     let mut all: [Vec<f64>; 2] = Default::default();
     if range > 0.0 {
-        for EpisodeRun { states, estimates, applied, .. } in episodes {
+        for LoopRecord { states, estimates, applied, .. } in episodes.iter().map(|e| &e.record) {
             for k in 0..applied.len() {
                 // The depths with their inputs applied and their true state recorded.
                 let reach = LOOP_DEPTHS.map(|depth| k + depth <= applied.len() && k + depth < states.len());

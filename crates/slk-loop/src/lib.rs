@@ -4,6 +4,7 @@
 //! physical check of a model's latent pair against the plant's linearisation.
 
 mod control;
+mod episode;
 mod nrmse;
 mod physics;
 mod tracking;
@@ -14,6 +15,7 @@ pub use control::{
     latent_mpc, loop_prediction_errors, mpc_config, run_control, run_control_goal, run_control_recorded,
     state_mpc,
 };
+pub use episode::{LoopRecord, LoopSetup, PlantLoop};
 pub use nrmse::{
     Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, latent_rollout_at, nrmse, state_range,
 };

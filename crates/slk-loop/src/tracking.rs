@@ -88,6 +88,23 @@ impl<'a> Tracker<'a> {
         Ok(planned - correction)
     }
 
+    /// The correction's size `|K (m − m_ref)|` the law would apply now to `measured`, the
+    /// reference rolled one period on under the last planned input; `None` before any plan.
+    pub fn deviation(&self, measured: &[f64]) -> Result<Option<f64>> {
+        let Some(r) = &self.reference else { return Ok(None) };
+        let r = self.advance(r, self.last_planned)?;
+        let c = match &self.law {
+            TrackLaw::Latent { gain, .. } | TrackLaw::State { gain, .. } => {
+                gain.iter().zip(measured.iter().zip(&r)).map(|(k, (m, r))| k * (m - r)).sum::<f64>()
+            }
+            TrackLaw::Decoded { model, gain } => {
+                let (xm, xr) = (decode(model, measured)?, decode(model, &r)?);
+                (0..4).map(|i| gain[i] * (xm[i] - xr[i])).sum()
+            }
+        };
+        Ok(Some(c.abs()))
+    }
+
     /// The reference one period on under the planned input.
     fn advance(&self, r: &[f64], u: f64) -> Result<Vec<f64>> {
         Ok(match &self.law {
