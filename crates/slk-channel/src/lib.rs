@@ -1,6 +1,6 @@
 //! The wireless link of slk (docs/link.md): path loss, Rayleigh block fading (i.i.d. or Gauss–Markov
 //! correlated), SNR and capacity, outage, packet erasures in TDD slots, payload quantisation
-//! and communication accounting.
+//! and communication accounting; and one cell shared by many plants with its schedulers.
 //!
 //! ```
 //! use slk_channel::{Direction, Link, LinkParams, Outage};
@@ -15,6 +15,7 @@
 //! ```
 
 pub mod bessel;
+pub mod cell;
 pub mod error;
 pub mod fading;
 pub mod ledger;
@@ -22,8 +23,10 @@ pub mod link;
 pub mod outage;
 pub mod params;
 pub mod quantize;
+pub mod schedule;
 pub mod stats;
 
+pub use cell::{Cell, CellParams, Grant};
 pub use error::{Error, Result};
 pub use fading::FadingProcess;
 pub use ledger::{Counts, Direction, Ledger};
@@ -31,4 +34,5 @@ pub use link::{Link, SlotOutcome};
 pub use outage::Outage;
 pub use params::{Fading, LinkParams};
 pub use quantize::Quantization;
+pub use schedule::{Policy, Request, Scheduler};
 pub use stats::LossStats;
