@@ -7,7 +7,9 @@
 //! SNR from the path-loss model, `γ̄_i = γ̄ (D / D_i)^η` (one noise power for the cell; γ̄ is the
 //! mean SNR at the cell's reference distance D). A packet of b bits granted k slots arrives when
 //! the k slots together carry at least b bits. The scheduler grants slots without knowing the
-//! fading: it plans each packet at its plant's mean SNR less a fade margin.
+//! fading: it gives each packet the fewest slots whose outage probability at its plant's mean
+//! SNR is at most the cell's target (estimated once per plant and packet size on a fixed set of
+//! draws).
 
 use serde::{Deserialize, Serialize};
 
@@ -31,8 +33,8 @@ pub struct CellParams {
     pub reference_distance_m: f64,
     /// Path-loss exponent η (default 3, the paper's).
     pub path_loss_exponent: f64,
-    /// Fade margin the scheduler plans a packet's slots with, dB (default 3).
-    pub margin_db: f64,
+    /// Outage probability the scheduler plans each packet's slots for (default 0.05).
+    pub target_outage: f64,
     /// Header bits of every packet (default 0: the paper counts values only).
     pub header_bits: u32,
 }
@@ -46,7 +48,7 @@ impl Default for CellParams {
             mean_snr_db: 15.0,
             reference_distance_m: 50.0,
             path_loss_exponent: 3.0,
-            margin_db: 3.0,
+            target_outage: 0.05,
             header_bits: 0,
         }
     }
@@ -84,10 +86,10 @@ impl CellParams {
             "must be in [0, 10]",
         )?;
         check(
-            "cell.margin_db",
-            self.margin_db,
-            (0.0..=60.0).contains(&self.margin_db),
-            "must be in [0, 60] dB",
+            "cell.target_outage",
+            self.target_outage,
+            (0.001..=0.5).contains(&self.target_outage),
+            "must be in [0.001, 0.5]",
         )?;
         if self.header_bits > 1 << 20 {
             return Err(Error::InvalidParam {
@@ -127,8 +129,8 @@ pub struct Grant {
 pub struct Cell {
     params: CellParams,
     mean_snr: Vec<f64>,
-    /// Bits a slot carries at each plant's mean SNR less the margin.
-    planned_bits: Vec<f64>,
+    /// Slots planned per (plant, packet bits), computed on first use.
+    planned: std::collections::HashMap<(usize, u64), usize>,
     seed: u64,
     frame: u64,
 }
@@ -142,9 +144,7 @@ impl Cell {
             positive("distance_m", d)?;
         }
         let mean_snr: Vec<f64> = distances_m.iter().map(|&d| params.mean_snr_at(d)).collect();
-        let margin = 10f64.powf(-params.margin_db / 10.0);
-        let planned_bits = mean_snr.iter().map(|&g| params.channel_uses() * (g * margin).log2_1p()).collect();
-        Ok(Cell { params, mean_snr, planned_bits, seed, frame: 0 })
+        Ok(Cell { params, mean_snr, planned: std::collections::HashMap::new(), seed, frame: 0 })
     }
 
     /// The cell's parameters.
@@ -162,14 +162,16 @@ impl Cell {
         10.0 * self.mean_snr[plant].log10()
     }
 
-    /// Slots the scheduler plans for a packet of `bits` to `plant`: enough at its mean SNR less
-    /// the margin, at least 1 (more than the frame holds when the plant is too far for it).
-    pub fn slots_for(&self, plant: usize, bits: u64) -> usize {
-        let per_slot = self.planned_bits[plant];
-        if per_slot <= 0.0 {
-            return usize::MAX;
+    /// Slots the scheduler plans for a packet of `bits` to `plant`: the fewest whose outage
+    /// probability at its mean SNR is at most the target; more than the frame holds when even
+    /// the whole frame is not enough.
+    pub fn slots_for(&mut self, plant: usize, bits: u64) -> usize {
+        if let Some(&k) = self.planned.get(&(plant, bits)) {
+            return k;
         }
-        ((bits as f64 / per_slot).ceil() as usize).max(1)
+        let k = plan_slots(&self.params, self.mean_snr[plant], bits);
+        self.planned.insert((plant, bits), k);
+        k
     }
 
     /// Runs the next frame of `direction` (frames alternate uplink, downlink, one pair per
@@ -201,13 +203,56 @@ impl Cell {
         self.frame += 1;
     }
 
-    /// |H|² ~ Exp(1) of `plant` in `slot` of the current frame: a counter-based draw, so every
-    /// (plant, frame, slot) has its own value whatever the schedule.
+    /// |H|² ~ Exp(1) of the `slot`-th slot granted to `plant` in the current frame: a
+    /// counter-based draw, so a plant's fading does not depend on where in the frame the
+    /// scheduler put it or whom else it served (slots are exchangeable under i.i.d. fading, and
+    /// schedulers are compared on common draws).
     fn gain(&self, plant: usize, slot: usize) -> f64 {
         let key = mix(mix(mix(self.seed ^ 0x9e37_79b9_7f4a_7c15) ^ plant as u64) ^ self.frame) ^ slot as u64;
         let u = (mix(key) >> 11) as f64 * (1.0 / (1u64 << 53) as f64); // [0, 1)
         -(-u).ln_1p()
     }
+}
+
+/// Draws of the outage estimate: enough that a 5 % target is estimated within about ±0.5 %.
+const OUTAGE_DRAWS: usize = 2000;
+
+/// Key of the outage estimate's draws (apart from every cell's own).
+const OUTAGE_KEY: u64 = 0x6f75_7461_6765;
+
+/// The fewest slots (up to the frame's) for `bits` at mean SNR `snr` whose outage, estimated on
+/// a fixed set of exponential draws, is at most the target; the frame's slots plus one when
+/// none is.
+fn plan_slots(p: &CellParams, snr: f64, bits: u64) -> usize {
+    let cu = p.channel_uses();
+    let need = bits as f64;
+    // Fewer slots than the mean capacity needs cannot do: start there.
+    let mean_bits = cu * snr.log2_1p();
+    let start = if mean_bits > 0.0 { ((need / mean_bits).floor() as usize).max(1) } else { p.slots + 1 };
+    let allowed = (p.target_outage * OUTAGE_DRAWS as f64).floor() as usize;
+    let mut carried = vec![0.0f64; OUTAGE_DRAWS];
+    let draw = |t: usize, j: usize| {
+        let u = (mix(mix(OUTAGE_KEY ^ t as u64) ^ j as u64) >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+        -(-u).ln_1p()
+    };
+    let mut k = 0usize;
+    while k < start.min(p.slots + 1) {
+        for (t, c) in carried.iter_mut().enumerate() {
+            *c += cu * (snr * draw(t, k)).log2_1p();
+        }
+        k += 1;
+    }
+    while k <= p.slots {
+        let lost = carried.iter().filter(|&&c| c < need).count();
+        if k > 0 && lost <= allowed {
+            return k;
+        }
+        for (t, c) in carried.iter_mut().enumerate() {
+            *c += cu * (snr * draw(t, k)).log2_1p();
+        }
+        k += 1;
+    }
+    p.slots + 1
 }
 
 /// `log2(1 + x)`.
@@ -245,11 +290,22 @@ mod tests {
 
     #[test]
     fn slots_scale_with_bits_and_the_frame_serves_in_order() {
-        let cell = Cell::new(CellParams::default(), &[50.0, 50.0, 200.0], 1).unwrap();
-        // At 12 dB a slot of 4 channel uses carries 4 log2(1 + 15.85) = 16.3 bits.
-        assert_eq!(cell.slots_for(0, 64), 4);
-        assert_eq!(cell.slots_for(0, 128), 8);
-        assert!(cell.slots_for(2, 64) > 4);
+        let mut cell = Cell::new(CellParams::default(), &[50.0, 50.0, 200.0], 1).unwrap();
+        // At 15 dB a slot of 4 channel uses carries 4 log2(1 + 31.6) = 20.1 bits on average;
+        // Rayleigh fading asks for more slots than that for a 5 % outage.
+        let (k64, k128) = (cell.slots_for(0, 64), cell.slots_for(0, 128));
+        assert!((5..=8).contains(&k64), "{k64}");
+        assert!(k128 > k64 && k128 <= 2 * k64, "{k64} {k128}");
+        assert!(cell.slots_for(2, 64) > k64);
+        // The planned outage holds on the cell's own draws.
+        let mut lost = 0;
+        let mut d = Vec::new();
+        let g = [Grant { plant: 0, slots: k64, bits: 64 }];
+        for _ in 0..4000 {
+            cell.frame(Direction::Uplink, &g, &mut d);
+            lost += usize::from(!d[0]);
+        }
+        assert!((50..=280).contains(&lost), "{lost} of 4000 lost");
         let mut cell = Cell::new(CellParams { slots: 10, ..Default::default() }, &[50.0, 50.0], 1).unwrap();
         let grants = [Grant { plant: 0, slots: 8, bits: 64 }, Grant { plant: 1, slots: 4, bits: 64 }];
         let mut d = Vec::new();
@@ -289,7 +345,8 @@ mod tests {
         assert!(e.to_string().contains("cell.slots"));
         let e = Cell::new(CellParams::default(), &[-1.0], 0).unwrap_err();
         assert!(e.to_string().contains("distance_m"));
-        let e = Cell::new(CellParams { margin_db: f64::NAN, ..Default::default() }, &[1.0], 0).unwrap_err();
-        assert!(e.to_string().contains("margin_db"));
+        let e =
+            Cell::new(CellParams { target_outage: f64::NAN, ..Default::default() }, &[1.0], 0).unwrap_err();
+        assert!(e.to_string().contains("target_outage"));
     }
 }

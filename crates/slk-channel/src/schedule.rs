@@ -90,14 +90,19 @@ impl Scheduler {
         }
         out.clear();
         let mut free = slots;
+        let mut first_left = None;
         for &i in &self.order {
             if r[i].slots <= free {
                 free -= r[i].slots;
                 out.push(Grant { plant: r[i].plant, slots: r[i].slots, bits: r[i].bits });
-                if self.policy == Policy::RoundRobin {
-                    self.next = r[i].plant + 1;
-                }
+            } else if first_left.is_none() {
+                first_left = Some(r[i].plant);
             }
+        }
+        // Round-robin's turn goes on at the first plant left out (a smaller packet served past
+        // it does not skip it), or after the last one served.
+        if self.policy == Policy::RoundRobin {
+            self.next = first_left.or(out.last().map(|g| g.plant + 1)).unwrap_or(self.next);
         }
     }
 }
@@ -125,6 +130,20 @@ mod tests {
         assert_eq!(served(&g), [2, 3]);
         s.grant(&rs, 4, &mut g);
         assert_eq!(served(&g), [4, 0]);
+    }
+
+    #[test]
+    fn a_small_packet_served_out_of_turn_does_not_skip_the_plants_before_it() {
+        let rs: Vec<Request> = (0..6).map(|p| req(p, if p == 4 { 1 } else { 3 }, 0, true, 0.0)).collect();
+        let mut s = Scheduler::new(Policy::RoundRobin);
+        let mut g = Vec::new();
+        let mut count = [0; 6];
+        for _ in 0..12 {
+            s.grant(&rs, 7, &mut g);
+            g.iter().for_each(|g| count[g.plant] += 1);
+        }
+        // Every plant is served; none falls out of turn for good.
+        assert!(count.iter().all(|&c| c >= 4), "{count:?}");
     }
 
     #[test]

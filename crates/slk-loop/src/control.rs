@@ -606,23 +606,18 @@ pub fn run_control_goal(
     }
 }
 
-/// The loop of `scenario` with the controllers aiming at `xs` and the sensor reading the cart
-/// position less `shift`.
-fn run_control_in(
+/// The MPC and the LQR gain `controller` plans and tracks with on `scenario` (its rule
+/// follower `rf`), aiming at `xs`.
+pub(crate) fn controller_parts(
     scenario: &Scenario,
+    rf: &slk_sim::RuleFollower,
     controller: Controller<'_>,
-    link: &LinkParams,
     cfg: &ControlConfig,
-    record: bool,
     xs: State,
-    shift: f64,
-) -> Result<ControlSummary> {
-    cfg.validate()?;
-    let rf = scenario.rule_follower()?;
+) -> Result<(Option<Mpc>, Option<Lqr>)> {
     let mpc_cfg = mpc_config(cfg, rf.plant.u_max());
-    let asked_terminal = mpc_cfg.terminal;
-    let mut mpc = match controller {
-        Controller::LatentMpc(m) => Some(latent_mpc(m, &xs, cfg, mpc_cfg.clone())?),
+    let mpc = match controller {
+        Controller::LatentMpc(m) => Some(latent_mpc(m, &xs, cfg, mpc_cfg)?),
         Controller::DmdcMpc(m) | Controller::DecodedMpc { plant: m, .. } => {
             Some(state_mpc(m, &xs, cfg, mpc_cfg)?)
         }
@@ -636,6 +631,24 @@ fn run_control_in(
         }
         Controller::LatentMpc(_) | Controller::DmdcMpc(_) => None,
     };
+    Ok((mpc, lqr))
+}
+
+/// The loop of `scenario` with the controllers aiming at `xs` and the sensor reading the cart
+/// position less `shift`.
+fn run_control_in(
+    scenario: &Scenario,
+    controller: Controller<'_>,
+    link: &LinkParams,
+    cfg: &ControlConfig,
+    record: bool,
+    xs: State,
+    shift: f64,
+) -> Result<ControlSummary> {
+    cfg.validate()?;
+    let rf = scenario.rule_follower()?;
+    let asked_terminal = mpc_config(cfg, rf.plant.u_max()).terminal;
+    let (mut mpc, lqr) = controller_parts(scenario, &rf, controller, cfg, xs)?;
     let m_inputs = cfg.packet_inputs;
     let mut summary = ControlSummary {
         controller: controller.kind(),

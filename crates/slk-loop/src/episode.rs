@@ -3,7 +3,7 @@
 //! loop every runner drives: the private link of [`crate::run_control`] and the shared cell of
 //! [`crate::fleet`] decide only which packets arrive.
 
-use slk_channel::{Direction, Link, LinkParams};
+use slk_channel::{Direction, Link, LinkParams, Quantization};
 use slk_core::layout::MAX_D;
 use slk_core::mpc::Mpc;
 use slk_core::{Model, Predictor};
@@ -186,6 +186,8 @@ pub struct PlantLoop<'a> {
     packet: Vec<f64>,
     reference_len: usize,
     uplink_delivered: bool,
+    /// How the downlink codes each planned input, when the controller plans in that coding.
+    input_coding: Option<Quantization>,
 }
 
 /// What a finished [`PlantLoop`] leaves.
@@ -279,7 +281,14 @@ impl<'a> PlantLoop<'a> {
             packet: Vec::new(),
             reference_len: 0,
             uplink_delivered: false,
+            input_coding: None,
         })
+    }
+
+    /// Codes every planned input with `coding` before the controller records and sends it (the
+    /// downlink's input quantiser), so that its record of the actuator is what the actuator gets.
+    pub fn set_input_coding(&mut self, coding: Quantization) {
+        self.input_coding = Some(coding);
     }
 
     /// The plant's true state now.
@@ -387,6 +396,9 @@ impl<'a> PlantLoop<'a> {
             target,
             &mut self.planned,
         )?;
+        if let Some(q) = &self.input_coding {
+            q.apply_all(&mut self.planned);
+        }
         self.belief_before.clone_from(&self.belief);
         self.belief.receive(Some(&self.planned));
         // With tracking the packet leads with the estimate the plan starts from (none before the
@@ -398,6 +410,12 @@ impl<'a> PlantLoop<'a> {
         self.reference_len = self.packet.len();
         self.packet.extend_from_slice(&self.planned);
         Ok(&mut self.packet)
+    }
+
+    /// This period's downlink packet, for the link to quantise in place (empty before
+    /// [`PlantLoop::command`] or after [`PlantLoop::skip_command`]).
+    pub fn packet_mut(&mut self) -> &mut [f64] {
+        &mut self.packet
     }
 
     /// Values of this period's packet that lead it as the tracker's reference.
@@ -417,6 +435,15 @@ impl<'a> PlantLoop<'a> {
         self.belief.receive(None);
         self.packet.clear();
         self.planned.clear();
+        self.reference_len = 0;
+    }
+
+    /// Takes back this period's plan after [`PlantLoop::command`]: it was not sent (no slot),
+    /// and the controller knows it.
+    pub fn withdraw_command(&mut self) {
+        self.belief.clone_from(&self.belief_before);
+        self.belief.receive(None);
+        self.packet.clear();
         self.reference_len = 0;
     }
 

@@ -5,6 +5,7 @@
 
 mod control;
 mod episode;
+pub mod fleet;
 mod nrmse;
 mod physics;
 mod tracking;
@@ -16,6 +17,10 @@ pub use control::{
     state_mpc,
 };
 pub use episode::{LoopRecord, LoopSetup, PlantLoop};
+pub use fleet::{
+    DownlinkPolicy, Fleet, FleetMember, FleetOptions, FleetOutcome, FleetPlants, FrameUse, MemberOutcome,
+    run_fleet,
+};
 pub use nrmse::{
     Dmdc, NrmseRow, NrmseTable, latent_predict, latent_rollout, latent_rollout_at, nrmse, state_range,
 };

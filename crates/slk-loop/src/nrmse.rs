@@ -157,6 +157,12 @@ impl Dmdc {
         Ok(Dmdc { a, b })
     }
 
+    /// The spectral radius of A: how fast the model's open-loop error grows per period.
+    pub fn spectral_radius(&self) -> f64 {
+        let a = nalgebra::Matrix4::from_fn(|i, j| self.a[i][j]);
+        a.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max)
+    }
+
     /// The rollout from `x` with inputs `us`.
     pub fn predict(&self, x: &State, us: &[f64]) -> State {
         self.predict_at(x, us, [us.len()])[0]

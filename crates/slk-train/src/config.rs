@@ -237,6 +237,8 @@ pub struct Config {
     pub control: ControlConfig,
     /// The link (mean_snr_db comes from the grid).
     pub link: LinkParams,
+    /// The fleet on one shared cell (`slk-train fleet`; docs/fleet.md).
+    pub fleet: crate::experiment::FleetConfig,
 }
 
 impl Default for Config {
@@ -262,6 +264,7 @@ impl Default for Config {
             lsk: LskConfig::default(),
             control: ControlConfig::default(),
             link: LinkParams::default(),
+            fleet: crate::experiment::FleetConfig::default(),
         }
     }
 }
@@ -281,6 +284,15 @@ impl Config {
         c.dsk.max_epochs = 20;
         c.lsk.max_epochs = 20;
         c.control.episodes = 4;
+        c
+    }
+
+    /// The `slk-train fleet --quick` set-up: the quick training of [`Config::quick`], fleets of 4
+    /// and 8 plants, one seed.
+    pub fn fleet_quick() -> Config {
+        let mut c = Config::quick();
+        c.fleet.sizes = vec![4, 8];
+        c.fleet.seeds = vec![0];
         c
     }
 

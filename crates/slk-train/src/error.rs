@@ -44,6 +44,12 @@ pub enum Error {
         /// The folder.
         path: String,
     },
+    /// A folder that must be new exists already and is not empty.
+    #[error("{} exists and is not empty; choose another folder", path.display())]
+    FolderExists {
+        /// The folder.
+        path: std::path::PathBuf,
+    },
     /// `--resume` on a folder that holds a run of another config.
     #[error("{path} holds a run of another config; resume it with that config (or start a new folder)")]
     ConfigMismatch {

@@ -125,6 +125,22 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
     },
+    /// The fleet on one shared cell: the config's `[fleet]` (docs/fleet.md); writes
+    /// fleet.json, report.md, plots/capacity.png and timings.json into OUT.
+    Fleet {
+        /// TOML config (its `[fleet]` section and the training settings; default the embedded one).
+        #[arg(long, value_name = "FILE", conflicts_with = "quick")]
+        config: Option<PathBuf>,
+        /// Small run: sizes 4 and 8, one seed, quick training (about a minute).
+        #[arg(long)]
+        quick: bool,
+        /// Worker threads (0: one per core).
+        #[arg(long, value_name = "N", default_value_t = 0)]
+        threads: usize,
+        /// The folder to write (must not exist).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
     /// A model on a plant: NRMSE beside the floors and the closed loop with each controller,
     /// as a table on stdout and JSON with --json.
     Eval {
@@ -181,6 +197,28 @@ fn load_model(path: &std::path::Path) -> Result<slk_core::Model, Box<dyn std::er
     Ok(slk_core::Model::from_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()))?)
 }
 
+/// The fleet experiment into `out`.
+fn fleet(config: Option<&std::path::Path>, quick: bool, threads: usize, out: &std::path::Path) -> Outcome {
+    let cfg = match (config, quick) {
+        (Some(p), _) => Config::load(p)?,
+        (None, true) => Config::fleet_quick(),
+        (None, false) => Config::default(),
+    };
+    cfg.validate()?;
+    cfg.fleet.validate()?;
+    slk_train::output::create_run_dir(out)?;
+    let t0 = Instant::now();
+    let (result, timings) = slk_train::experiment::run_fleet_experiment(&cfg, threads)?;
+    slk_train::output::write_fleet(out, &cfg, &result, &timings)?;
+    eprintln!(
+        "slk-train: fleet of up to {} plants in {:.0} s → {}",
+        cfg.fleet.max_size(),
+        t0.elapsed().as_secs_f64(),
+        out.join("report.md").display()
+    );
+    Ok(())
+}
+
 /// Runs a step other than the experiment.
 fn step(command: &Command) -> Outcome {
     match command {
@@ -220,6 +258,7 @@ fn step(command: &Command) -> Outcome {
             write_atomic(out, &slk_model::from_safetensors(&bytes)?.to_bytes())?;
             Ok(())
         }
+        Command::Fleet { config, quick, threads, out } => fleet(config.as_deref(), *quick, *threads, out),
         Command::Eval { step, model, json } => {
             let m = load_model(model)?;
             let (cfg, s, plant) = step.resolve(m.dims().d)?;

@@ -2,11 +2,16 @@
 //! computes them on every core and resumes from their files.
 
 mod efficiency;
+mod fleet;
 mod shared;
 mod steps;
 mod unit;
 
 pub use efficiency::{EfficiencyPoint, EfficiencyResult, EfficiencySystem, efficiency_units, run_efficiency};
+pub use fleet::{
+    FLEET_SCHEMA, Family, FleetConfig, FleetLoop, FleetPlant, FleetResult, FleetRun, FleetTimings, family,
+    run_fleet_experiment,
+};
 pub use shared::RunCache;
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
 pub use unit::{

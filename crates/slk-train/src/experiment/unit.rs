@@ -524,7 +524,7 @@ impl Experiment {
 
 /// Maps `f` over `jobs` on `threads` workers (0: one per core), in order; the first error
 /// stops the workers and is returned.
-fn par_map<T: Sync, R: Send>(
+pub(super) fn par_map<T: Sync, R: Send>(
     threads: usize,
     jobs: &[T],
     f: impl Fn(&T) -> Result<R> + Sync,
@@ -823,7 +823,7 @@ fn close_loops(
 /// restart; docs/method.md#restarts): the latent MPC the one whose local gain is closest to the
 /// target's data controller, the decoded controllers the one with the smallest
 /// [`decoded_loop_error`]. The second is returned only when it differs from the first.
-fn phase2(
+pub(super) fn phase2(
     setup: &UnitSetup,
     scenario: &Scenario,
     restarts: &[DskOutcome],

@@ -19,6 +19,16 @@ pub fn create_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.display().to_string(), source: e })
 }
 
+/// Creates `dir` for a new run: refused when it exists with anything in it.
+pub fn create_run_dir(dir: &Path) -> Result<()> {
+    if let Ok(mut entries) = std::fs::read_dir(dir)
+        && entries.next().is_some()
+    {
+        return Err(Error::FolderExists { path: dir.to_path_buf() });
+    }
+    create_dir(dir)
+}
+
 /// Reads a UTF-8 text file.
 pub fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.display().to_string(), source: e })

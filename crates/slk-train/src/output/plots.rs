@@ -705,6 +705,74 @@ fn training_plot(path: &Path, u: &UnitResult) -> Result<()> {
     })
 }
 
+/// The capacity curve of a fleet run: share of plants held against the fleet's size, one
+/// colour per loop, one dash per scheduler, the hold bar dashed grey.
+pub fn capacity_plot(path: &Path, result: &crate::experiment::FleetResult) -> Result<()> {
+    let rows = crate::output::capacity(result);
+    let cfg = &result.config;
+    let max_n = cfg.max_size().max(1) as f64;
+    let loop_colour = |l: &crate::experiment::FleetLoop| {
+        let i = cfg.loops.iter().position(|x| x == l).unwrap_or(0);
+        COLOURS[[0, 1, 2, 4, 5, 6][i % 6]]
+    };
+    render(path, |root| {
+        let (plot, side) = root.split_horizontally(W - LEGEND_W);
+        let mut entries: Vec<(String, RGBColor, bool)> =
+            cfg.loops.iter().map(|l| (l.name(), loop_colour(l), true)).collect();
+        for (j, p) in cfg.policies.iter().enumerate() {
+            entries.push((format!("{}: {}", ["solid", "dashed", "dotted"][j % 3], p.name()), BLACK, true));
+        }
+        entries.push((format!("bar: {:.0} % held", 100.0 * crate::output::FLEET_HOLD_BAR), COLOURS[7], true));
+        legend(path, &side, &entries)?;
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(
+                format!("Plants held on one cell ({} slots per frame)", cfg.options.cell.slots),
+                ("sans-serif", 20),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..max_n * 1.05, 0.0..1.05)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("plants in the cell, N")
+            .y_desc("share held")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        let bar = crate::output::FLEET_HOLD_BAR;
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, bar), (max_n * 1.05, bar)],
+                6,
+                4,
+                COLOURS[7].stroke_width(1),
+            ))
+            .map_err(|e| plot_err(path, e))?;
+        for r in &rows {
+            let c = loop_colour(&r.fleet_loop);
+            let pts: Vec<(f64, f64)> =
+                cfg.sizes.iter().map(|&n| n as f64).zip(r.held.iter().copied()).collect();
+            let j = cfg.policies.iter().position(|p| *p == r.policy).unwrap_or(0);
+            match j % 3 {
+                0 => chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map(|_| ()),
+                1 => chart
+                    .draw_series(DashedLineSeries::new(pts.clone(), 10, 5, c.stroke_width(2)))
+                    .map(|_| ()),
+                _ => {
+                    chart.draw_series(DashedLineSeries::new(pts.clone(), 2, 4, c.stroke_width(2))).map(|_| ())
+                }
+            }
+            .map_err(|e| plot_err(path, e))?;
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

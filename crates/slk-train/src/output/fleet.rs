@@ -1,0 +1,231 @@
+//! The fleet experiment's report: the capacity curve (share of plants held against the fleet's
+//! size) per loop and scheduler, each loop's capacity, and the first screen's answer.
+
+use serde::{Deserialize, Serialize};
+use slk_channel::Policy;
+
+use std::path::Path;
+
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::experiment::{FleetLoop, FleetResult, FleetTimings};
+use crate::output::{create_dir, write_atomic};
+
+/// Share of plants that must hold for a fleet size to count as held (the capacity's bar).
+pub const FLEET_HOLD_BAR: f64 = 0.95;
+
+/// One loop under one scheduler across the fleet sizes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CapacityRow {
+    /// The loop.
+    pub fleet_loop: FleetLoop,
+    /// The scheduler.
+    pub policy: Policy,
+    /// Share of plants held at each size of the config (mean over seeds).
+    pub held: Vec<f64>,
+    /// Its lowest share over the seeds at each size.
+    pub held_min: Vec<f64>,
+    /// Uplink bits per plant and period granted (mean over seeds and sizes).
+    pub uplink_bits: f64,
+    /// Downlink bits per plant and period granted (mean over seeds and sizes).
+    pub downlink_bits: f64,
+    /// The largest size up to which every size holds at least [`FLEET_HOLD_BAR`] of its plants
+    /// in the seeds' mean (0 when the smallest does not).
+    pub capacity: usize,
+}
+
+/// The capacity curve of a fleet run, in the config's loop and policy order.
+pub fn capacity(result: &FleetResult) -> Vec<CapacityRow> {
+    let cfg = &result.config;
+    let mut out = Vec::new();
+    for &fleet_loop in &cfg.loops {
+        for &policy in &cfg.policies {
+            let runs: Vec<_> =
+                result.runs.iter().filter(|r| r.fleet_loop == fleet_loop && r.policy == policy).collect();
+            let mut held = Vec::new();
+            let mut held_min = Vec::new();
+            for &size in &cfg.sizes {
+                let shares: Vec<f64> =
+                    runs.iter().filter(|r| r.size == size).map(|r| r.held as f64 / size as f64).collect();
+                let n = shares.len().max(1) as f64;
+                held.push(shares.iter().sum::<f64>() / n);
+                held_min.push(shares.iter().copied().fold(f64::INFINITY, f64::min).min(1.0));
+            }
+            let mut sizes: Vec<(usize, f64)> = cfg.sizes.iter().copied().zip(held.iter().copied()).collect();
+            sizes.sort_by_key(|s| s.0);
+            let capacity =
+                sizes.iter().take_while(|(_, h)| *h >= FLEET_HOLD_BAR).last().map_or(0, |(n, _)| *n);
+            let (mut up, mut down, mut periods) = (0u64, 0u64, 0u64);
+            for r in &runs {
+                up += r.members.iter().map(|m| m.uplink_bits).sum::<u64>();
+                down += r.members.iter().map(|m| m.downlink_bits).sum::<u64>();
+                periods += r.size as u64 * (r.slots[2] / cfg.options.cell.slots as u64);
+            }
+            let per = |b: u64| if periods == 0 { 0.0 } else { b as f64 / periods as f64 };
+            out.push(CapacityRow {
+                fleet_loop,
+                policy,
+                held,
+                held_min,
+                uplink_bits: per(up),
+                downlink_bits: per(down),
+                capacity,
+            });
+        }
+    }
+    out
+}
+
+/// The fleet report in Markdown: the answer, the capacity table, the curve per size, the
+/// plants and the time it took.
+pub fn fleet_markdown(result: &FleetResult, timings: Option<&FleetTimings>) -> String {
+    let cfg = &result.config;
+    let cell = &cfg.options.cell;
+    let rows = capacity(result);
+    let mut s = String::new();
+    s.push_str("# slk fleet: plants held on one shared cell\n\n");
+    s.push_str(&answer(result, &rows));
+    s.push_str("\n\n");
+    s.push_str(&format!(
+        "Cell: {} slots per uplink frame and per downlink frame every {:.0} ms period, slot {:.0} kHz × {:.3} ms, \
+         mean SNR {:.1} dB at {:.0} m (path-loss exponent {}), slots planned for {:.0} % outage, header {} bits. Uplink values \
+         coded {}, downlink inputs {}, plans {} (M = {}). A plant holds when its score is at least {:.2} of its \
+         own reference (true-model LQR on the exact state over a perfect link); a fleet size holds when at least \
+         {:.0} % of its plants do (mean over {} seed(s)). Every controller is learned from the plant's own data \
+         that crossed the link; none knows the true plant.\n\n",
+        cell.slots,
+        100.0,
+        cell.slot_bandwidth_hz / 1e3,
+        cell.slot_duration_s * 1e3,
+        cell.mean_snr_db,
+        cell.reference_distance_m,
+        cell.path_loss_exponent,
+        100.0 * cell.target_outage,
+        cell.header_bits,
+        quant_name(&cfg.options.uplink),
+        if cfg.options.input_bits > 0 {
+            format!("{} bits each over ±u_max", cfg.options.input_bits)
+        } else {
+            "as the uplink's values".to_string()
+        },
+        match cfg.options.downlink {
+            slk_loop::DownlinkPolicy::AfterUplink => "sent only after a delivered uplink, without the start estimate",
+            slk_loop::DownlinkPolicy::EveryPeriod => "sent every period, led by the start estimate",
+        },
+        result.control.packet_inputs,
+        cfg.held_share,
+        100.0 * FLEET_HOLD_BAR,
+        cfg.seeds.len(),
+    ));
+    s.push_str("## Capacity\n\n| loop | scheduler | plants held (capacity) | uplink bit/plant/period | downlink bit/plant/period |\n|---|---|---|---|---|\n");
+    for r in &rows {
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.1} | {:.1} |\n",
+            r.fleet_loop.name(),
+            r.policy.name(),
+            r.capacity,
+            r.uplink_bits,
+            r.downlink_bits
+        ));
+    }
+    s.push_str("\n## Share of plants held by fleet size\n\nMean over seeds (lowest seed in brackets).\n\n| loop | scheduler |");
+    for n in &cfg.sizes {
+        s.push_str(&format!(" N = {n} |"));
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---|".repeat(cfg.sizes.len()));
+    s.push('\n');
+    for r in &rows {
+        s.push_str(&format!("| {} | {} |", r.fleet_loop.name(), r.policy.name()));
+        for (h, m) in r.held.iter().zip(&r.held_min) {
+            s.push_str(&format!(" {h:.2} ({m:.2}) |"));
+        }
+        s.push('\n');
+    }
+    s.push_str("\n## The plants\n\n");
+    for (seed, plants) in &result.plants {
+        let n = plants.len().max(1) as f64;
+        let snr: Vec<f64> = plants.iter().map(|p| p.mean_snr_db).collect();
+        let lo = snr.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = snr.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let bits = plants.iter().map(|p| p.adapt_bits).sum::<u64>() as f64 / n;
+        s.push_str(&format!(
+            "- seed {seed}: {} plants, mean SNR {lo:.1} to {hi:.1} dB; each sent {:.1} kbit of phase-2 data\n",
+            plants.len(),
+            bits / 1e3
+        ));
+    }
+    if let Some(t) = timings {
+        s.push_str(&format!(
+            "\nAdaptation (phase 2 of {} plants) took {:.1} s of worker time; phase 1 {:.1} s; the fleet runs {:.1} s.\n",
+            t.adapted, t.adapt_s, t.phase1_s, t.runs_s
+        ));
+    }
+    s
+}
+
+/// The first screen's paragraph: each loop's best capacity and the ratio to the floor's.
+fn answer(result: &FleetResult, rows: &[CapacityRow]) -> String {
+    let best = |l: &FleetLoop| {
+        rows.iter().filter(|r| &r.fleet_loop == l).max_by_key(|r| r.capacity).map(|r| (r.capacity, r.policy))
+    };
+    let floor =
+        result.config.loops.iter().find(|l| l.latent_dim.is_none()).and_then(|l| best(l).map(|b| (l, b)));
+    let mut s = String::from("**In short.** ");
+    match floor {
+        Some((fl, (nf, pf))) => {
+            s.push_str(&format!(
+                "The full-state floor ({}) holds {nf} plants with {}.",
+                fl.name(),
+                pf.name()
+            ));
+            for l in result.config.loops.iter().filter(|l| l.latent_dim.is_some()) {
+                if let Some((n, p)) = best(l) {
+                    let ratio = if nf > 0 { format!("{:.2}×", n as f64 / nf as f64) } else { "—".into() };
+                    s.push_str(&format!(" {} holds {n} with {} ({ratio} the floor's).", l.name(), p.name()));
+                }
+            }
+        }
+        None => s.push_str("No full-state floor was run; capacities are in the table."),
+    }
+    if let Some(top) = result.config.sizes.iter().max()
+        && rows.iter().any(|r| r.capacity == *top)
+    {
+        s.push_str(&format!(
+            " A capacity equal to the largest size ({top}) means the curve was not run far enough to find the limit."
+        ));
+    }
+    s
+}
+
+fn quant_name(q: &slk_channel::Quantization) -> String {
+    match q {
+        slk_channel::Quantization::F32 => "as 32-bit floats".into(),
+        slk_channel::Quantization::F16 => "as 16-bit floats".into(),
+        slk_channel::Quantization::Uniform { bits, lo, hi } => {
+            format!("uniformly, {bits} bits over [{lo}, {hi}]")
+        }
+    }
+}
+
+/// Writes a fleet run into `dir`: config.toml, fleet.json (the results), capacity.json (the
+/// curve), report.md, timings.json and, with the `plots` feature, plots/capacity.png.
+pub fn write_fleet(dir: &Path, cfg: &Config, result: &FleetResult, timings: &FleetTimings) -> Result<()> {
+    write_atomic(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
+    write_atomic(&dir.join("fleet.json"), json(result)?.as_bytes())?;
+    write_atomic(&dir.join("capacity.json"), json(&capacity(result))?.as_bytes())?;
+    write_atomic(&dir.join("timings.json"), json(timings)?.as_bytes())?;
+    write_atomic(&dir.join("report.md"), fleet_markdown(result, Some(timings)).as_bytes())?;
+    #[cfg(feature = "plots")]
+    {
+        create_dir(&dir.join("plots"))?;
+        crate::output::capacity_plot(&dir.join("plots").join("capacity.png"), result)?;
+    }
+    #[cfg(not(feature = "plots"))]
+    let _ = create_dir;
+    Ok(())
+}
+
+fn json<T: Serialize>(v: &T) -> Result<String> {
+    serde_json::to_string_pretty(v).map_err(|e| Error::Data(format!("fleet results as JSON: {e}")))
+}
