@@ -5,4 +5,5 @@ mod channel;
 mod core;
 mod experiment;
 mod firmware;
+mod fleet;
 mod sim;

@@ -118,7 +118,8 @@ impl Error {
         match self {
             Error::Model(slk_core::ModelError::Io { .. })
             | Error::Sim(slk_sim::Error::Io { .. })
-            | Error::Train(slk_train::error::Error::Io { .. }) => true,
+            | Error::Train(slk_train::error::Error::Io { .. })
+            | Error::Train(slk_train::error::Error::FolderExists { .. }) => true,
             Error::In { source, .. } => source.is_file(),
             _ => false,
         }

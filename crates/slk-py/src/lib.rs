@@ -9,6 +9,7 @@ mod arrays;
 mod env;
 mod errors;
 mod experiment;
+mod fleet;
 mod link;
 mod model;
 mod sim;
@@ -38,6 +39,13 @@ fn _slk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(experiment::experiment_prepare, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::experiment_save_unit, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::experiment_assemble, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet::fleet, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet::fleet_quick_config, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet::fleet_jobs, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet::fleet_seeds, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet::fleet_adapt, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet::fleet_run_job, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet::fleet_assemble, m)?)?;
     m.add_class::<env::LinkedPlants>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -209,7 +209,7 @@ fn fleet(config: Option<&std::path::Path>, quick: bool, threads: usize, out: &st
     slk_train::output::create_run_dir(out)?;
     let t0 = Instant::now();
     let (result, timings) = slk_train::experiment::run_fleet_experiment(&cfg, threads)?;
-    slk_train::output::write_fleet(out, &cfg, &result, &timings)?;
+    slk_train::output::write_fleet(out, &cfg, &result, Some(&timings))?;
     eprintln!(
         "slk-train: fleet of up to {} plants in {:.0} s → {}",
         cfg.fleet.max_size(),

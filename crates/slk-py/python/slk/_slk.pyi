@@ -1,7 +1,7 @@
 """Type stubs of the Rust extension module ``slk._slk``."""
 
 from os import PathLike
-from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union, final
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -33,6 +33,13 @@ __all__ = [
     "experiment_prepare",
     "experiment_save_unit",
     "experiment_assemble",
+    "fleet",
+    "fleet_quick_config",
+    "fleet_jobs",
+    "fleet_seeds",
+    "fleet_adapt",
+    "fleet_run_job",
+    "fleet_assemble",
     "LinkedPlants",
     "__version__",
     "SlkError",
@@ -215,6 +222,25 @@ def experiment_save_unit(out: _Path, result: Union[str, Mapping[str, Any]]) -> N
 def experiment_assemble(
     config: Union[Mapping[str, Any], str], results: list[Union[str, Mapping[str, Any]]], out: _Path
 ) -> Dict[str, Any]: ...
+def fleet(
+    config: Union[None, Mapping[str, Any], str] = None,
+    out: Optional[_Path] = None,
+    quick: bool = False,
+    threads: int = 0,
+) -> List[Dict[str, Any]]: ...
+def fleet_quick_config() -> str: ...
+def fleet_seeds(config: Union[Mapping[str, Any], str]) -> str: ...
+def fleet_jobs(config: Union[None, Mapping[str, Any], str] = None) -> List[Dict[str, Any]]: ...
+def fleet_adapt(config: Union[Mapping[str, Any], str], seed: int, threads: int = 0) -> str: ...
+def fleet_run_job(
+    config: Union[Mapping[str, Any], str], adapted: Union[str, Mapping[str, Any]], job: Mapping[str, Any]
+) -> str: ...
+def fleet_assemble(
+    config: Union[Mapping[str, Any], str],
+    adapted: Sequence[Union[str, Mapping[str, Any]]],
+    runs: Sequence[Union[str, Mapping[str, Any]]],
+    out: _Path,
+) -> List[Dict[str, Any]]: ...
 @final
 class LinkedPlants:
     """Many cart-poles, each with its own wireless link in the loop, stepped in one call."""

@@ -189,6 +189,9 @@ impl FleetConfig {
 pub struct FleetPlant {
     /// The paper system it was drawn around (0 for a `[[plants]]` entry of the config).
     pub around: u8,
+    /// The `[[plants]]` entry of the config it is, if one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config_plant: Option<usize>,
     /// Pole mass, cart mass, pole length (kg, kg, m).
     pub masses_length: [f64; 3],
     /// Cart and pivot friction.
@@ -245,7 +248,7 @@ pub const FLEET_SCHEMA: u32 = 1;
 pub struct FleetTimings {
     /// Phase 1 on the reference, per seed and loop depth, s.
     pub phase1_s: f64,
-    /// Phase 2 of every plant, s (CPU of the worker threads summed).
+    /// Phase 2 of every plant (its data, the fits), wall clock, s.
     pub adapt_s: f64,
     /// Plants adapted.
     pub adapted: usize,
@@ -270,7 +273,9 @@ pub fn family(cfg: &Config, fleet: &FleetConfig, seed: u64, n: usize) -> Result<
         let s = p.scenario(i, crate::config::PLANT_ID_BASE + i as u8)?;
         let mut s = s;
         s.system.id = 0;
-        out.push((s, plant_of(&s, 0, cell.reference_distance_m, cell)));
+        let mut info = plant_of(&s, 0, cell.reference_distance_m, cell);
+        info.config_plant = Some(i);
+        out.push((s, info));
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(plant_seed(seed, usize::MAX >> 1));
     let f = &fleet.family;
@@ -303,6 +308,7 @@ fn plant_of(s: &Scenario, around: u8, distance_m: f64, cell: &slk_channel::CellP
     let p = &s.system.params;
     FleetPlant {
         around,
+        config_plant: None,
         masses_length: [p.pole_mass(), p.cart_mass(), p.length()],
         friction: [p.cart_friction(), p.pivot_friction()],
         beta: s.system.beta,
@@ -312,30 +318,233 @@ fn plant_of(s: &Scenario, around: u8, distance_m: f64, cell: &slk_channel::CellP
     }
 }
 
-/// What one plant learned from its own data, for every loop depth.
-struct Adapted {
+/// What one plant learned from its own data, for every latent depth of the loops.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdaptedPlant {
     /// Phase 2's fits, one per latent depth.
-    fits: Vec<LatentFit>,
+    pub fits: Vec<LatentFit>,
     /// The full-state model fitted on its data (the decoded controllers' and the floor's).
-    plant: Dmdc,
-    /// One-step prediction error of `plant` on its data, per period (the model-driven
-    /// scheduler's uncertainty growth).
-    error_rate: f64,
-    adapt_bits: u64,
+    pub plant: Dmdc,
+    /// One-step prediction error of `plant` on its data (the model-driven scheduler's
+    /// uncertainty).
+    pub error_rate: f64,
 }
 
-/// Phase 2's fit of one plant at one latent depth.
-struct LatentFit {
-    d: usize,
+/// Phase 2's fit of one plant at one latent depth, as `.slk` bytes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LatentFit {
+    /// Latent dimension d.
+    pub d: usize,
     /// The fit the latent MPC keeps.
-    latent: slk_core::Model,
+    pub latent: Vec<u8>,
     /// The fit the decoded controllers keep, when it is another restart's.
-    decoded: Option<slk_core::Model>,
+    pub decoded: Option<Vec<u8>>,
 }
 
-impl LatentFit {
-    fn decoded(&self) -> &slk_core::Model {
-        self.decoded.as_ref().unwrap_or(&self.latent)
+/// One seed's fleet, adapted: the plants as drawn and what each learned. A fleet run of any
+/// size, scheduler and loop of that seed needs only this ([`run_fleet_job`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdaptedFleet {
+    /// The seed.
+    pub seed: u64,
+    /// The plants, in fleet order.
+    pub plants: Vec<FleetPlant>,
+    /// What each learned, in the same order.
+    pub adapted: Vec<AdaptedPlant>,
+}
+
+/// One fleet run to do: a size, a scheduler, a loop (of one seed).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FleetJob {
+    /// Fleet size N.
+    pub size: usize,
+    /// Scheduler.
+    pub policy: Policy,
+    /// The loop.
+    pub fleet_loop: FleetLoop,
+}
+
+/// Every run of one seed, in report order (size, scheduler, loop).
+pub fn fleet_jobs(fleet: &FleetConfig) -> Vec<FleetJob> {
+    let mut jobs = Vec::new();
+    for &size in &fleet.sizes {
+        for &policy in &fleet.policies {
+            for &fleet_loop in &fleet.loops {
+                jobs.push(FleetJob { size, policy, fleet_loop });
+            }
+        }
+    }
+    jobs
+}
+
+/// The latent depths the loops need.
+fn depths(fleet: &FleetConfig) -> Vec<usize> {
+    let mut d: Vec<usize> = fleet.loops.iter().filter_map(|l| l.latent_dim).collect();
+    d.sort_unstable();
+    d.dedup();
+    d
+}
+
+/// Draws seed `seed`'s family and adapts every plant: phase 1 on the reference (every latent
+/// depth, its data over a link at the cell's mean SNR), then phase 2 on each plant's own data
+/// over a link at its mean SNR, on `threads` workers (0: one per core). Returns the fleet and
+/// the seconds phase 1 and phase 2 took.
+pub fn adapt_fleet(cfg: &Config, seed: u64, threads: usize) -> Result<(AdaptedFleet, [f64; 2])> {
+    cfg.validate()?;
+    let fleet = &cfg.fleet;
+    fleet.validate()?;
+    let snr_db = fleet.options.cell.mean_snr_db;
+    let t0 = Instant::now();
+    let reference = cfg.scenario(cfg.reference)?;
+    let full_cfg = DatasetConfig { trajectories: cfg.trajectories_of(cfg.reference), ..Default::default() };
+    let ref_data = Dataset::generate(&reference, &full_cfg, seed)?;
+    let ref_data = collect_over_link(&ref_data, &LinkParams::with_snr_db(snr_db), 0)?;
+    let mut phase1 = Vec::new();
+    for d in depths(fleet) {
+        let unit = Unit { latent_dim: d, snr_db, seed, goal: fleet.goal };
+        let setup = UnitSetup::new(cfg, &unit);
+        let restarts = phase1_ranked(&setup, &reference, &ref_data.dataset)?;
+        phase1.push((d, setup, restarts));
+    }
+    let phase1_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let drawn = family(cfg, fleet, seed, fleet.max_size())?;
+    let small_cfg = DatasetConfig { trajectories: fleet.adapt_trajectories, ..Default::default() };
+    let jobs: Vec<usize> = (0..drawn.len()).collect();
+    let adapted: Vec<(AdaptedPlant, u64)> = par_map(threads, &jobs, |&i| {
+        let (scenario, info) = &drawn[i];
+        let data = Dataset::generate(scenario, &small_cfg, plant_seed(seed, i))?;
+        let data = collect_over_link(&data, &LinkParams::with_snr_db(info.mean_snr_db), 1)?;
+        let plant = Dmdc::fit(&data.dataset.train)?;
+        let mut fits = Vec::new();
+        for (d, setup, restarts) in &phase1 {
+            let (o, decoded) = phase2(setup, scenario, restarts, &data, &setup.lsk)?;
+            fits.push(LatentFit {
+                d: *d,
+                latent: o.model.to_bytes(),
+                decoded: decoded.map(|o| o.model.to_bytes()),
+            });
+        }
+        let error_rate = one_step_error(&plant, &data);
+        Ok((AdaptedPlant { fits, plant, error_rate }, data.ledger.uplink.bits_attempted))
+    })?;
+    let mut plants: Vec<FleetPlant> = drawn.into_iter().map(|(_, p)| p).collect();
+    for (p, (_, bits)) in plants.iter_mut().zip(&adapted) {
+        p.adapt_bits = *bits;
+    }
+    let adapted = adapted.into_iter().map(|(a, _)| a).collect();
+    Ok((AdaptedFleet { seed, plants, adapted }, [phase1_s, t0.elapsed().as_secs_f64()]))
+}
+
+/// The scenario of a drawn plant (what [`family`] built it from).
+fn scenario_of(cfg: &Config, p: &FleetPlant) -> Result<Scenario> {
+    if let Some(i) = p.config_plant {
+        let spec = cfg.plants.get(i).ok_or(Error::InvalidConfig {
+            field: "plants",
+            reason: format!("the fleet's plant {i} is not in this config"),
+        })?;
+        let mut s = spec.scenario(i, crate::config::PLANT_ID_BASE + i as u8)?;
+        s.system.id = 0;
+        return Ok(s);
+    }
+    let [m, mc, l] = p.masses_length;
+    let params = CartPoleParams::new(m, mc, l)?.with_friction(p.friction[0], p.friction[1])?;
+    let s = Scenario::new(System { id: 0, params, beta: p.beta });
+    s.validate()?;
+    Ok(s)
+}
+
+/// One fleet run of `job` on `adapted`'s first `job.size` plants.
+pub fn run_fleet_job(cfg: &Config, adapted: &AdaptedFleet, job: &FleetJob) -> Result<FleetRun> {
+    let fleet = &cfg.fleet;
+    let n = job.size;
+    if n > adapted.plants.len() || adapted.adapted.len() != adapted.plants.len() {
+        return Err(Error::InvalidConfig {
+            field: "fleet.sizes",
+            reason: format!("a fleet of {n} from {} adapted plants", adapted.plants.len()),
+        });
+    }
+    let scenarios: Vec<Scenario> =
+        adapted.plants[..n].iter().map(|p| scenario_of(cfg, p)).collect::<Result<_>>()?;
+    let d = job.fleet_loop.latent_dim;
+    let models: Vec<Option<(slk_core::Model, slk_core::Model)>> = adapted.adapted[..n]
+        .iter()
+        .map(|a| {
+            let Some(d) = d else { return Ok(None) };
+            let fit = a.fits.iter().find(|f| f.d == d).ok_or(Error::InvalidConfig {
+                field: "fleet.loops",
+                reason: format!("no phase-2 fit at d = {d}"),
+            })?;
+            let latent = slk_core::Model::from_bytes(&fit.latent)?;
+            let decoded = match &fit.decoded {
+                Some(b) => slk_core::Model::from_bytes(b)?,
+                None => latent.clone(),
+            };
+            Ok(Some((latent, decoded)))
+        })
+        .collect::<Result<_>>()?;
+    let members: Vec<FleetMember<'_>> = (0..n)
+        .map(|i| {
+            let a = &adapted.adapted[i];
+            let controller = match (&models[i], job.fleet_loop.controller) {
+                (Some((latent, _)), ControllerKind::LatentMpc) => Controller::LatentMpc(latent),
+                (Some((_, decoded)), ControllerKind::DecodedLqr) => {
+                    Controller::DecodedLqr { model: decoded, plant: &a.plant }
+                }
+                (Some((_, decoded)), _) => Controller::DecodedMpc { model: decoded, plant: &a.plant },
+                (None, _) => Controller::DmdcMpc(&a.plant),
+            };
+            FleetMember {
+                scenario: &scenarios[i],
+                controller,
+                distance_m: adapted.plants[i].distance_m,
+                seed: plant_seed(adapted.seed, i),
+                error_rate: a.error_rate,
+                growth: a.plant.spectral_radius(),
+            }
+        })
+        .collect();
+    let options = FleetOptions { policy: job.policy, ..fleet.options };
+    let control = fleet_control(cfg, adapted.seed);
+    let out = run_fleet(&members, &options, &control, adapted.seed)?;
+    Ok(FleetRun {
+        size: n,
+        policy: job.policy,
+        fleet_loop: job.fleet_loop,
+        seed: adapted.seed,
+        held: out.members.iter().filter(|m| m.held(fleet.held_share)).count(),
+        slots: [out.frames.uplink_slots, out.frames.downlink_slots, out.frames.offered],
+        members: out.members,
+    })
+}
+
+/// The loops' settings of a fleet run: the config's, with the fleet's plan length and `seed`.
+fn fleet_control(cfg: &Config, seed: u64) -> slk_loop::ControlConfig {
+    slk_loop::ControlConfig { seed, packet_inputs: cfg.fleet.packet_inputs, ..cfg.control }
+}
+
+/// The results of every seed's fleet and runs, in config order whatever order they came in.
+pub fn assemble_fleet(
+    cfg: &Config,
+    mut seeds: Vec<(u64, Vec<FleetPlant>)>,
+    mut runs: Vec<FleetRun>,
+) -> FleetResult {
+    let fleet = &cfg.fleet;
+    let seed_pos = |s: u64| fleet.seeds.iter().position(|&x| x == s).unwrap_or(usize::MAX);
+    seeds.sort_by_key(|(s, _)| seed_pos(*s));
+    let jobs = fleet_jobs(fleet);
+    let job_pos = |r: &FleetRun| {
+        jobs.iter()
+            .position(|j| j.size == r.size && j.policy == r.policy && j.fleet_loop == r.fleet_loop)
+            .unwrap_or(usize::MAX)
+    };
+    runs.sort_by_key(|r| (seed_pos(r.seed), job_pos(r)));
+    FleetResult {
+        schema: FLEET_SCHEMA,
+        config: fleet.clone(),
+        control: fleet_control(cfg, 0),
+        plants: seeds,
+        runs,
     }
 }
 
@@ -373,125 +582,19 @@ fn one_step_error(plant: &Dmdc, data: &LinkedData) -> f64 {
 /// Runs the fleet experiment of `cfg.fleet` (the models trained with `cfg`'s settings) on
 /// `threads` workers (0: one per core); returns the results and where the time went.
 pub fn run_fleet_experiment(cfg: &Config, threads: usize) -> Result<(FleetResult, FleetTimings)> {
-    cfg.validate()?;
-    let fleet = &cfg.fleet;
-    fleet.validate()?;
     let mut timings = FleetTimings::default();
-    let mut plants_out = Vec::new();
-    let mut runs = Vec::new();
-    let snr_db = fleet.options.cell.mean_snr_db;
-    let depths: Vec<usize> = {
-        let mut d: Vec<usize> = fleet.loops.iter().filter_map(|l| l.latent_dim).collect();
-        d.sort_unstable();
-        d.dedup();
-        d
-    };
-    for &seed in &fleet.seeds {
-        // Phase 1 on the reference, for every latent depth, on data over a link at the cell's
-        // mean SNR.
+    let (mut plants, mut runs) = (Vec::new(), Vec::new());
+    for &seed in &cfg.fleet.seeds {
+        let (adapted, [p1, p2]) = adapt_fleet(cfg, seed, threads)?;
+        timings.phase1_s += p1;
+        timings.adapt_s += p2;
+        timings.adapted += adapted.plants.len();
         let t0 = Instant::now();
-        let reference = cfg.scenario(cfg.reference)?;
-        let full_cfg =
-            DatasetConfig { trajectories: cfg.trajectories_of(cfg.reference), ..Default::default() };
-        let ref_data = Dataset::generate(&reference, &full_cfg, seed)?;
-        let ref_data = collect_over_link(&ref_data, &LinkParams::with_snr_db(snr_db), 0)?;
-        let mut phase1 = Vec::new();
-        for &d in &depths {
-            let unit = Unit { latent_dim: d, snr_db, seed, goal: fleet.goal };
-            let setup = UnitSetup::new(cfg, &unit);
-            let restarts = phase1_ranked(&setup, &reference, &ref_data.dataset)?;
-            phase1.push((d, setup, restarts));
-        }
-        timings.phase1_s += t0.elapsed().as_secs_f64();
-        // Phase 2 of every plant on its own data.
-        let t0 = Instant::now();
-        let drawn = family(cfg, fleet, seed, fleet.max_size())?;
-        let small_cfg = DatasetConfig { trajectories: fleet.adapt_trajectories, ..Default::default() };
-        let jobs: Vec<usize> = (0..drawn.len()).collect();
-        let adapted: Vec<Adapted> = par_map(threads, &jobs, |&i| {
-            let (scenario, info) = &drawn[i];
-            let data = Dataset::generate(scenario, &small_cfg, plant_seed(seed, i))?;
-            let data = collect_over_link(&data, &LinkParams::with_snr_db(info.mean_snr_db), 1)?;
-            let plant = Dmdc::fit(&data.dataset.train)?;
-            let mut fits = Vec::new();
-            for (d, setup, restarts) in &phase1 {
-                let (o, decoded) = phase2(setup, scenario, restarts, &data, &setup.lsk)?;
-                fits.push(LatentFit { d: *d, latent: o.model, decoded: decoded.map(|o| o.model) });
-            }
-            Ok(Adapted {
-                fits,
-                error_rate: one_step_error(&plant, &data),
-                plant,
-                adapt_bits: data.ledger.uplink.bits_attempted,
-            })
-        })?;
-        timings.adapt_s += t0.elapsed().as_secs_f64();
-        timings.adapted += adapted.len();
-        let mut plants: Vec<FleetPlant> = drawn.iter().map(|(_, p)| p.clone()).collect();
-        for (p, a) in plants.iter_mut().zip(&adapted) {
-            p.adapt_bits = a.adapt_bits;
-        }
-        plants_out.push((seed, plants));
-        // Every (size, policy, loop) run.
-        let t0 = Instant::now();
-        let mut jobs = Vec::new();
-        for &size in &fleet.sizes {
-            for &policy in &fleet.policies {
-                for &fleet_loop in &fleet.loops {
-                    jobs.push((size, policy, fleet_loop));
-                }
-            }
-        }
-        let mut done = par_map(threads, &jobs, |&(size, policy, fleet_loop)| {
-            let members: Vec<FleetMember<'_>> = (0..size)
-                .map(|i| {
-                    let a = &adapted[i];
-                    let fit =
-                        |d: usize| a.fits.iter().find(|f| f.d == d).expect("every latent depth was adapted");
-                    let controller = match (fleet_loop.latent_dim, fleet_loop.controller) {
-                        (Some(d), ControllerKind::LatentMpc) => Controller::LatentMpc(&fit(d).latent),
-                        (Some(d), ControllerKind::DecodedLqr) => {
-                            Controller::DecodedLqr { model: fit(d).decoded(), plant: &a.plant }
-                        }
-                        (Some(d), _) => Controller::DecodedMpc { model: fit(d).decoded(), plant: &a.plant },
-                        (None, _) => Controller::DmdcMpc(&a.plant),
-                    };
-                    FleetMember {
-                        scenario: &drawn[i].0,
-                        controller,
-                        distance_m: drawn[i].1.distance_m,
-                        seed: plant_seed(seed, i),
-                        error_rate: a.error_rate,
-                        growth: a.plant.spectral_radius(),
-                    }
-                })
-                .collect();
-            let options = FleetOptions { policy, ..fleet.options };
-            let control = slk_loop::ControlConfig { seed, packet_inputs: fleet.packet_inputs, ..cfg.control };
-            let out = run_fleet(&members, &options, &control, seed)?;
-            Ok(FleetRun {
-                size,
-                policy,
-                fleet_loop,
-                seed,
-                held: out.members.iter().filter(|m| m.held(fleet.held_share)).count(),
-                slots: [out.frames.uplink_slots, out.frames.downlink_slots, out.frames.offered],
-                members: out.members,
-            })
-        })?;
+        runs.append(&mut par_map(threads, &fleet_jobs(&cfg.fleet), |job| run_fleet_job(cfg, &adapted, job))?);
         timings.runs_s += t0.elapsed().as_secs_f64();
-        runs.append(&mut done);
+        plants.push((seed, adapted.plants));
     }
-    Ok((
-        FleetResult {
-            schema: FLEET_SCHEMA,
-            config: fleet.clone(),
-            control: slk_loop::ControlConfig { packet_inputs: fleet.packet_inputs, ..cfg.control },
-            plants: plants_out,
-            runs,
-        },
-        timings,
-    ))
+    Ok((assemble_fleet(cfg, plants, runs), timings))
 }
 
 #[cfg(test)]

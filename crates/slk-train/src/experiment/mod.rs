@@ -9,8 +9,9 @@ mod unit;
 
 pub use efficiency::{EfficiencyPoint, EfficiencyResult, EfficiencySystem, efficiency_units, run_efficiency};
 pub use fleet::{
-    FLEET_SCHEMA, Family, FleetConfig, FleetLoop, FleetPlant, FleetResult, FleetRun, FleetTimings, family,
-    run_fleet_experiment,
+    AdaptedFleet, AdaptedPlant, FLEET_SCHEMA, Family, FleetConfig, FleetJob, FleetLoop, FleetPlant,
+    FleetResult, FleetRun, FleetTimings, LatentFit, adapt_fleet, assemble_fleet, family, fleet_jobs,
+    run_fleet_experiment, run_fleet_job,
 };
 pub use shared::RunCache;
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};

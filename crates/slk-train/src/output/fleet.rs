@@ -76,9 +76,9 @@ pub fn capacity(result: &FleetResult) -> Vec<CapacityRow> {
     out
 }
 
-/// The fleet report in Markdown: the answer, the capacity table, the curve per size, the
-/// plants and the time it took.
-pub fn fleet_markdown(result: &FleetResult, timings: Option<&FleetTimings>) -> String {
+/// The fleet report in Markdown: the answer, the capacity table, the curve per size and the
+/// plants (the same bytes for the same results: no timings).
+pub fn fleet_markdown(result: &FleetResult) -> String {
     let cfg = &result.config;
     let cell = &cfg.options.cell;
     let rows = capacity(result);
@@ -155,12 +155,7 @@ pub fn fleet_markdown(result: &FleetResult, timings: Option<&FleetTimings>) -> S
             bits / 1e3
         ));
     }
-    if let Some(t) = timings {
-        s.push_str(&format!(
-            "\nAdaptation (phase 2 of {} plants) took {:.1} s of worker time; phase 1 {:.1} s; the fleet runs {:.1} s.\n",
-            t.adapted, t.adapt_s, t.phase1_s, t.runs_s
-        ));
-    }
+    s.push_str("\nWhere the time went (phase 1, each plant's phase 2, the fleet runs) is in timings.json.\n");
     s
 }
 
@@ -209,13 +204,21 @@ fn quant_name(q: &slk_channel::Quantization) -> String {
 }
 
 /// Writes a fleet run into `dir`: config.toml, fleet.json (the results), capacity.json (the
-/// curve), report.md, timings.json and, with the `plots` feature, plots/capacity.png.
-pub fn write_fleet(dir: &Path, cfg: &Config, result: &FleetResult, timings: &FleetTimings) -> Result<()> {
+/// curve), report.md, timings.json (when given) and, with the `plots` feature,
+/// plots/capacity.png. Everything but timings.json is the same bytes for the same results.
+pub fn write_fleet(
+    dir: &Path,
+    cfg: &Config,
+    result: &FleetResult,
+    timings: Option<&FleetTimings>,
+) -> Result<()> {
     write_atomic(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
     write_atomic(&dir.join("fleet.json"), json(result)?.as_bytes())?;
     write_atomic(&dir.join("capacity.json"), json(&capacity(result))?.as_bytes())?;
-    write_atomic(&dir.join("timings.json"), json(timings)?.as_bytes())?;
-    write_atomic(&dir.join("report.md"), fleet_markdown(result, Some(timings)).as_bytes())?;
+    if let Some(t) = timings {
+        write_atomic(&dir.join("timings.json"), json(t)?.as_bytes())?;
+    }
+    write_atomic(&dir.join("report.md"), fleet_markdown(result).as_bytes())?;
     #[cfg(feature = "plots")]
     {
         create_dir(&dir.join("plots"))?;
