@@ -43,6 +43,13 @@ fn the_quick_fleet_is_deterministic_and_its_pieces_give_the_same_result() {
     }
     let rows = capacity(&a);
     assert_eq!(rows.len(), cfg.fleet.loops.len() * cfg.fleet.policies.len());
+    // Each loop's ceiling was run, in a cell with room for everyone.
+    assert!(rows.iter().all(|r| r.ceiling.is_some()));
+    for r in a.runs.iter().filter(|r| r.roomy) {
+        assert_eq!(r.size, cfg.fleet.max_size());
+        let granted: u64 = r.members.iter().map(|m| m.uplink_granted).sum();
+        assert_eq!(granted, (r.size * 251) as u64, "every packet of every plant gets its slots");
+    }
     let md = fleet_markdown(&a);
     assert!(md.contains("**In short.**") && md.contains("full-state dmdc-mpc"), "{md}");
 }
@@ -54,12 +61,12 @@ fn a_cell_too_small_for_any_packet_holds_no_plant_and_a_roomy_one_holds_more() {
     cfg.fleet.policies = vec![slk_channel::Policy::RoundRobin];
     cfg.fleet.options.cell.slots = 1;
     let (tiny, _) = run_fleet_experiment(&cfg, 0).unwrap();
-    for r in &tiny.runs {
+    for r in tiny.runs.iter().filter(|r| !r.roomy) {
         assert!(r.members.iter().all(|m| m.uplink_granted == 0), "{:?}", r.fleet_loop);
         assert_eq!(r.held, 0);
     }
     cfg.fleet.options.cell.slots = 1000;
     let (roomy, _) = run_fleet_experiment(&cfg, 0).unwrap();
-    let floor = roomy.runs.iter().find(|r| r.fleet_loop.latent_dim.is_none()).unwrap();
+    let floor = roomy.runs.iter().find(|r| r.fleet_loop.latent_dim.is_none() && !r.roomy).unwrap();
     assert_eq!(floor.held, 4, "the floor on its own data holds every plant with room to spare");
 }

@@ -74,7 +74,7 @@ impl Default for Family {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FleetConfig {
-    /// Fleet sizes N of the capacity curve (default 8 to 96); the plants of a smaller fleet are
+    /// Fleet sizes N of the capacity curve (default 8 to 96, every 4 up to 32); the plants of a smaller fleet are
     /// the first of the larger one.
     pub sizes: Vec<usize>,
     /// Seeds (default 0 and 1): each draws its own family, data, models and fading.
@@ -102,7 +102,7 @@ pub struct FleetConfig {
 impl Default for FleetConfig {
     fn default() -> Self {
         FleetConfig {
-            sizes: vec![8, 16, 24, 32, 40, 48, 64, 80, 96],
+            sizes: vec![8, 12, 16, 20, 24, 28, 32, 40, 48, 64, 80, 96],
             seeds: vec![0, 1],
             policies: Policy::ALL.to_vec(),
             loops: vec![
@@ -215,6 +215,9 @@ pub struct FleetRun {
     pub policy: Policy,
     /// The loop.
     pub fleet_loop: FleetLoop,
+    /// Whether the cell had room for every packet (the loop's ceiling).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub roomy: bool,
     /// Seed.
     pub seed: u64,
     /// Plants that held their rule.
@@ -362,19 +365,33 @@ pub struct FleetJob {
     pub policy: Policy,
     /// The loop.
     pub fleet_loop: FleetLoop,
+    /// A cell with room for every packet of every plant (the loop's ceiling: what its models
+    /// hold without congestion).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub roomy: bool,
 }
 
-/// Every run of one seed, in report order (size, scheduler, loop).
+/// Every run of one seed, in report order: each loop's ceiling (the largest fleet in a cell
+/// with room for everyone, the first scheduler), then size, scheduler, loop.
 pub fn fleet_jobs(fleet: &FleetConfig) -> Vec<FleetJob> {
     let mut jobs = Vec::new();
+    for &fleet_loop in &fleet.loops {
+        let policy = fleet.policies[0];
+        jobs.push(FleetJob { size: fleet.max_size(), policy, fleet_loop, roomy: true });
+    }
     for &size in &fleet.sizes {
         for &policy in &fleet.policies {
             for &fleet_loop in &fleet.loops {
-                jobs.push(FleetJob { size, policy, fleet_loop });
+                jobs.push(FleetJob { size, policy, fleet_loop, roomy: false });
             }
         }
     }
     jobs
+}
+
+/// Slots per frame of the roomy cell: a frame's worth for every plant.
+fn roomy_slots(fleet: &FleetConfig, size: usize) -> usize {
+    fleet.options.cell.slots.saturating_mul(size).min(1_000_000)
 }
 
 /// The latent depths the loops need.
@@ -504,13 +521,17 @@ pub fn run_fleet_job(cfg: &Config, adapted: &AdaptedFleet, job: &FleetJob) -> Re
             }
         })
         .collect();
-    let options = FleetOptions { policy: job.policy, ..fleet.options };
+    let mut options = FleetOptions { policy: job.policy, ..fleet.options };
+    if job.roomy {
+        options.cell.slots = roomy_slots(fleet, n);
+    }
     let control = fleet_control(cfg, adapted.seed);
     let out = run_fleet(&members, &options, &control, adapted.seed)?;
     Ok(FleetRun {
         size: n,
         policy: job.policy,
         fleet_loop: job.fleet_loop,
+        roomy: job.roomy,
         seed: adapted.seed,
         held: out.members.iter().filter(|m| m.held(fleet.held_share)).count(),
         slots: [out.frames.uplink_slots, out.frames.downlink_slots, out.frames.offered],
@@ -535,7 +556,7 @@ pub fn assemble_fleet(
     let jobs = fleet_jobs(fleet);
     let job_pos = |r: &FleetRun| {
         jobs.iter()
-            .position(|j| j.size == r.size && j.policy == r.policy && j.fleet_loop == r.fleet_loop)
+            .position(|j| j.size == r.size && j.policy == r.policy && j.fleet_loop == r.fleet_loop && j.roomy == r.roomy)
             .unwrap_or(usize::MAX)
     };
     runs.sort_by_key(|r| (seed_pos(r.seed), job_pos(r)));

@@ -14,6 +14,9 @@ use crate::output::{create_dir, write_atomic};
 /// Share of plants that must hold for a fleet size to count as held (the capacity's bar).
 pub const FLEET_HOLD_BAR: f64 = 0.95;
 
+/// A lower bar, shown beside: the capacity at 90 % of the plants held.
+pub const FLEET_LOOSE_BAR: f64 = 0.90;
+
 /// One loop under one scheduler across the fleet sizes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CapacityRow {
@@ -32,6 +35,11 @@ pub struct CapacityRow {
     /// The largest size up to which every size holds at least [`FLEET_HOLD_BAR`] of its plants
     /// in the seeds' mean (0 when the smallest does not).
     pub capacity: usize,
+    /// The same at [`FLEET_LOOSE_BAR`].
+    pub capacity_loose: usize,
+    /// Share of the largest fleet held in a cell with room for everyone (the loop's ceiling;
+    /// mean over seeds), when it was run.
+    pub ceiling: Option<f64>,
 }
 
 /// The capacity curve of a fleet run, in the config's loop and policy order.
@@ -40,8 +48,18 @@ pub fn capacity(result: &FleetResult) -> Vec<CapacityRow> {
     let mut out = Vec::new();
     for &fleet_loop in &cfg.loops {
         for &policy in &cfg.policies {
-            let runs: Vec<_> =
-                result.runs.iter().filter(|r| r.fleet_loop == fleet_loop && r.policy == policy).collect();
+            let runs: Vec<_> = result
+                .runs
+                .iter()
+                .filter(|r| r.fleet_loop == fleet_loop && r.policy == policy && !r.roomy)
+                .collect();
+            let roomy: Vec<f64> = result
+                .runs
+                .iter()
+                .filter(|r| r.fleet_loop == fleet_loop && r.roomy)
+                .map(|r| r.held as f64 / r.size.max(1) as f64)
+                .collect();
+            let ceiling = (!roomy.is_empty()).then(|| roomy.iter().sum::<f64>() / roomy.len() as f64);
             let mut held = Vec::new();
             let mut held_min = Vec::new();
             for &size in &cfg.sizes {
@@ -53,8 +71,9 @@ pub fn capacity(result: &FleetResult) -> Vec<CapacityRow> {
             }
             let mut sizes: Vec<(usize, f64)> = cfg.sizes.iter().copied().zip(held.iter().copied()).collect();
             sizes.sort_by_key(|s| s.0);
-            let capacity =
-                sizes.iter().take_while(|(_, h)| *h >= FLEET_HOLD_BAR).last().map_or(0, |(n, _)| *n);
+            let capacity_at =
+                |bar: f64| sizes.iter().take_while(|(_, h)| *h >= bar).last().map_or(0, |(n, _)| *n);
+            let (capacity, capacity_loose) = (capacity_at(FLEET_HOLD_BAR), capacity_at(FLEET_LOOSE_BAR));
             let (mut up, mut down, mut periods) = (0u64, 0u64, 0u64);
             for r in &runs {
                 up += r.members.iter().map(|m| m.uplink_bits).sum::<u64>();
@@ -70,6 +89,8 @@ pub fn capacity(result: &FleetResult) -> Vec<CapacityRow> {
                 uplink_bits: per(up),
                 downlink_bits: per(down),
                 capacity,
+                capacity_loose,
+                ceiling,
             });
         }
     }
@@ -117,13 +138,23 @@ pub fn fleet_markdown(result: &FleetResult) -> String {
         100.0 * FLEET_HOLD_BAR,
         cfg.seeds.len(),
     ));
-    s.push_str("## Capacity\n\n| loop | scheduler | plants held (capacity) | uplink bit/plant/period | downlink bit/plant/period |\n|---|---|---|---|---|\n");
+    s.push_str(&format!(
+        "## Capacity\n\nPlants held: the largest fleet up to which every size holds {:.0} % (and {:.0} %) of its plants. \
+         Ceiling: the share of the largest fleet the loop holds in a cell with room for every packet (its models' \
+         accuracy, no congestion).\n\n| loop | scheduler | plants held at {:.0} % | at {:.0} % | ceiling | uplink bit/plant/period | downlink bit/plant/period |\n|---|---|---|---|---|---|---|\n",
+        100.0 * FLEET_HOLD_BAR,
+        100.0 * FLEET_LOOSE_BAR,
+        100.0 * FLEET_HOLD_BAR,
+        100.0 * FLEET_LOOSE_BAR
+    ));
     for r in &rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.1} | {:.1} |\n",
+            "| {} | {} | {} | {} | {} | {:.1} | {:.1} |\n",
             r.fleet_loop.name(),
             r.policy.name(),
             r.capacity,
+            r.capacity_loose,
+            r.ceiling.map_or("—".to_string(), |c| format!("{c:.2}")),
             r.uplink_bits,
             r.downlink_bits
         ));
@@ -159,32 +190,66 @@ pub fn fleet_markdown(result: &FleetResult) -> String {
     s
 }
 
-/// The first screen's paragraph: each loop's best capacity and the ratio to the floor's.
+/// The first screen's paragraph: each loop's best capacity at both bars beside the floor's,
+/// its ceiling, and where the method holds more plants than the floor at one size.
 fn answer(result: &FleetResult, rows: &[CapacityRow]) -> String {
-    let best = |l: &FleetLoop| {
-        rows.iter().filter(|r| &r.fleet_loop == l).max_by_key(|r| r.capacity).map(|r| (r.capacity, r.policy))
+    let cfg = &result.config;
+    let best = |l: &FleetLoop, loose: bool| {
+        rows.iter()
+            .filter(|r| &r.fleet_loop == l)
+            .max_by_key(|r| if loose { r.capacity_loose } else { r.capacity })
+            .map(|r| (if loose { r.capacity_loose } else { r.capacity }, r.policy, r.ceiling))
     };
-    let floor =
-        result.config.loops.iter().find(|l| l.latent_dim.is_none()).and_then(|l| best(l).map(|b| (l, b)));
     let mut s = String::from("**In short.** ");
-    match floor {
-        Some((fl, (nf, pf))) => {
-            s.push_str(&format!(
-                "The full-state floor ({}) holds {nf} plants with {}.",
-                fl.name(),
-                pf.name()
-            ));
-            for l in result.config.loops.iter().filter(|l| l.latent_dim.is_some()) {
-                if let Some((n, p)) = best(l) {
-                    let ratio = if nf > 0 { format!("{:.2}×", n as f64 / nf as f64) } else { "—".into() };
-                    s.push_str(&format!(" {} holds {n} with {} ({ratio} the floor's).", l.name(), p.name()));
-                }
-            }
-        }
-        None => s.push_str("No full-state floor was run; capacities are in the table."),
+    let Some(floor) = cfg.loops.iter().find(|l| l.latent_dim.is_none()) else {
+        s.push_str("No full-state floor was run; the capacities are in the table.");
+        return s;
+    };
+    let (Some((nf, pf, cf)), Some((nf9, _, _))) = (best(floor, false), best(floor, true)) else { return s };
+    s.push_str(&format!(
+        "On this cell the full-state floor ({}) holds {nf} plants at {:.0} % held ({} at {:.0} %) with {}",
+        floor.name(),
+        100.0 * FLEET_HOLD_BAR,
+        nf9,
+        100.0 * FLEET_LOOSE_BAR,
+        pf.name()
+    ));
+    if let Some(c) = cf {
+        s.push_str(&format!(", and {:.0} % of the family with room to spare", 100.0 * c));
     }
-    if let Some(top) = result.config.sizes.iter().max()
-        && rows.iter().any(|r| r.capacity == *top)
+    s.push('.');
+    let ratio = |n: usize, of: usize| if of > 0 { format!("{:.2}×", n as f64 / of as f64) } else { "—".into() };
+    for l in cfg.loops.iter().filter(|l| l.latent_dim.is_some()) {
+        let (Some((n, p, c)), Some((n9, p9, _))) = (best(l, false), best(l, true)) else { continue };
+        s.push_str(&format!(
+            " {} holds {n} ({} the floor's) with {}, {n9} at {:.0} % ({}) with {}",
+            l.name(),
+            ratio(n, nf),
+            p.name(),
+            100.0 * FLEET_LOOSE_BAR,
+            ratio(n9, nf9),
+            p9.name()
+        ));
+        if let Some(c) = c {
+            s.push_str(&format!("; with room to spare it holds {:.0} % of the family", 100.0 * c));
+        }
+        // The size where it holds the largest share more than the floor, the best scheduler of each.
+        let share = |l: &FleetLoop, i: usize| {
+            rows.iter().filter(|r| &r.fleet_loop == l).map(|r| r.held[i]).fold(0.0, f64::max)
+        };
+        let gap = |i: usize| share(l, i) - share(floor, i);
+        if let Some(i) = (0..cfg.sizes.len()).filter(|&i| gap(i) > 1e-9).max_by(|&a, &b| gap(a).total_cmp(&gap(b))) {
+            s.push_str(&format!(
+                "; at N = {} it holds {:.0} % of the plants against the floor's {:.0} %",
+                cfg.sizes[i],
+                100.0 * share(l, i),
+                100.0 * share(floor, i)
+            ));
+        }
+        s.push('.');
+    }
+    if let Some(top) = cfg.sizes.iter().max()
+        && rows.iter().any(|r| r.capacity_loose == *top)
     {
         s.push_str(&format!(
             " A capacity equal to the largest size ({top}) means the curve was not run far enough to find the limit."

@@ -15,7 +15,7 @@ mod run;
 
 pub use claims::{Claim, Verdict, WORTH_MARGIN, WorthRow, claims, worth_using};
 pub use efficiency::{EfficiencyCurve, EfficiencyRow, EfficiencySummary};
-pub use fleet::{CapacityRow, FLEET_HOLD_BAR, capacity, fleet_markdown, write_fleet};
+pub use fleet::{CapacityRow, FLEET_HOLD_BAR, FLEET_LOOSE_BAR, capacity, fleet_markdown, write_fleet};
 pub use goals::{GoalRow, goal_rows, render_goals};
 pub use io::{create_dir, create_run_dir, read_text, write_atomic};
 #[cfg(feature = "mcap")]
