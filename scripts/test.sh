@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The whole test suite: formatting, lints, docs, unit and end-to-end tests.
+# The whole test suite: formatting, lints, docs, unit and end-to-end tests, the default run's
+# and the default fleet's quoted figures.
 # Run from anywhere; installs nothing beyond the Rust components it checks for.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -51,6 +52,11 @@ if [ -x "$built/slk-train" ]; then
   "$built/slk-train" --out target/default-run >target/default-run.log 2>&1 \
     || { tail -20 target/default-run.log; exit 1; }
   python3 scripts/control_bar.py target/default-run
+  step "the default fleet and the fleet figures the docs quote (docs/fleet-bar.json)"
+  rm -rf target/fleet-default
+  "$built/slk-train" fleet --out target/fleet-default >target/fleet-default.log 2>&1 \
+    || { tail -20 target/fleet-default.log; exit 1; }
+  python3 scripts/fleet_bar.py target/fleet-default
 else
   echo "error: $built/slk-train was not built by cargo test" >&2
   exit 1
