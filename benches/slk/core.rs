@@ -41,9 +41,9 @@ pub fn bench(c: &mut Criterion) {
         for n in [10usize, 20, 50] {
             let MpcProblem { a, b, q_z, u_max, states } = mpc_problem(d);
             let cfg = MpcConfig { horizon: n, r: 1e-3, u_max, ..Default::default() };
-            // Each form's interior-point solve on every step; the fast path of sessions 4–5
-            // (the unconstrained optimum only) before the sparse QP; the default (with the
-            // dual active-set method).
+            // Each form's interior-point solve on every step; the earlier fast path (the
+            // unconstrained optimum only) before the sparse QP; the default (with the dual
+            // active-set method).
             let with = |fast_path, active_set_budget, form| {
                 Mpc::new(&a, &b, &q_z, d, 1, MpcConfig { fast_path, active_set_budget, form, ..cfg.clone() })
             };
@@ -125,7 +125,7 @@ fn mpc_problem(d: usize) -> MpcProblem {
     let q_z: Vec<f64> =
         idx.iter().flat_map(|&i| idx.iter().map(move |&j| if i == j { q_x[i] } else { 0.0 })).collect();
     let u_max = 10.0;
-    // The state set of sessions 4–5: the unconstrained fast path before the sparse QP.
+    // The earlier benchmark state set: the unconstrained fast path before the sparse QP.
     let cfg =
         MpcConfig { horizon: 20, u_max, active_set_budget: 0, form: QpForm::Sparse, ..Default::default() };
     let mut mpc = Mpc::new(&a, &b, &q_z, d, 1, cfg).unwrap();

@@ -126,7 +126,7 @@ impl Budget {
     /// Phase 2's default: [`Budget::CONVERGED`] over 100 epochs (phase 2 trains on a tenth of
     /// the data, so each of its epochs is a tenth of the batches).
     pub const CONVERGED_PHASE2: Budget = Budget { max_epochs: 100, ..Budget::CONVERGED };
-    /// The `plateau` preset (the default of sessions 13 to 19): mini-batches of 256, Adam at
+    /// The `plateau` preset (the default before the cosine): mini-batches of 256, Adam at
     /// 2e-3, halved after 5 flat epochs down to 1e-5, until 20 epochs without a better
     /// validation loss or 400 epochs; then the refit and polish as [`Budget::CONVERGED`].
     pub const PLATEAU: Budget = Budget {

@@ -556,7 +556,9 @@ pub fn assemble_fleet(
     let jobs = fleet_jobs(fleet);
     let job_pos = |r: &FleetRun| {
         jobs.iter()
-            .position(|j| j.size == r.size && j.policy == r.policy && j.fleet_loop == r.fleet_loop && j.roomy == r.roomy)
+            .position(|j| {
+                j.size == r.size && j.policy == r.policy && j.fleet_loop == r.fleet_loop && j.roomy == r.roomy
+            })
             .unwrap_or(usize::MAX)
     };
     runs.sort_by_key(|r| (seed_pos(r.seed), job_pos(r)));

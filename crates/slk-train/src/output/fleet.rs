@@ -218,7 +218,8 @@ fn answer(result: &FleetResult, rows: &[CapacityRow]) -> String {
         s.push_str(&format!(", and {:.0} % of the family with room to spare", 100.0 * c));
     }
     s.push('.');
-    let ratio = |n: usize, of: usize| if of > 0 { format!("{:.2}×", n as f64 / of as f64) } else { "—".into() };
+    let ratio =
+        |n: usize, of: usize| if of > 0 { format!("{:.2}×", n as f64 / of as f64) } else { "—".into() };
     for l in cfg.loops.iter().filter(|l| l.latent_dim.is_some()) {
         let (Some((n, p, c)), Some((n9, p9, _))) = (best(l, false), best(l, true)) else { continue };
         s.push_str(&format!(
@@ -238,7 +239,9 @@ fn answer(result: &FleetResult, rows: &[CapacityRow]) -> String {
             rows.iter().filter(|r| &r.fleet_loop == l).map(|r| r.held[i]).fold(0.0, f64::max)
         };
         let gap = |i: usize| share(l, i) - share(floor, i);
-        if let Some(i) = (0..cfg.sizes.len()).filter(|&i| gap(i) > 1e-9).max_by(|&a, &b| gap(a).total_cmp(&gap(b))) {
+        if let Some(i) =
+            (0..cfg.sizes.len()).filter(|&i| gap(i) > 1e-9).max_by(|&a, &b| gap(a).total_cmp(&gap(b)))
+        {
             s.push_str(&format!(
                 "; at N = {} it holds {:.0} % of the plants against the floor's {:.0} %",
                 cfg.sizes[i],
