@@ -22,7 +22,7 @@ GROUPS = [
     ("sim", "slk-sim: the cart-pole"),
     ("channel", "slk-channel: the link"),
     ("core", "slk-core: the deployable model"),
-    ("mpc", "slk-core: the MPC (one step, `mpc_{form}_d{d}/{N}`)"),
+    ("mpc", "slk-core: the MPC (one step; `step…_d{d}/{N}`: latent dimension d, horizon N)"),
     ("stl", "slk-stl: temporal logic"),
     ("train", "slk-model: training"),
     ("fleet", "slk-loop: a fleet of 1,000 plants on one shared cell"),
@@ -122,7 +122,16 @@ def main():
         if not mine:
             continue
         lines += [f"## {title}", "", "| benchmark | what | median | rate | reproduce |", "|---|---|---|---|---|"]
-        for r in sorted(mine, key=lambda r: (r["function"], len(r["param"]), r["param"])):
+        order = [k for k in WHAT if k[0] == group]
+
+        def rank(r):
+            fn = r["function"]
+            base = (group, fn) if (group, fn) in WHAT else (group, fn.rsplit("_d", 1)[0])
+            d = fn.rsplit("_d", 1)[1] if base[1] != fn else ""
+            pos = order.index(base) if base in order else len(order)
+            return (d, pos, len(r["param"]), r["param"]) if group == "mpc" else (pos, d, len(r["param"]), r["param"])
+
+        for r in sorted(mine, key=rank):
             fn = r["function"]
             what = WHAT.get((group, fn))
             if what is None and "_d" in fn:
