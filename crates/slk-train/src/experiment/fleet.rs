@@ -14,7 +14,7 @@ use slk_sim::{CartPoleParams, Dataset, DatasetConfig, Scenario, System};
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::experiment::unit::{Unit, UnitSetup, decoded_loop_error, par_map, phase1_ranked, phase2};
+use crate::experiment::unit::{Unit, UnitSetup, par_map, phase1_ranked, phase2};
 
 /// One loop the capacity curve compares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -436,15 +436,7 @@ pub fn adapt_fleet(cfg: &Config, seed: u64, threads: usize) -> Result<(AdaptedFl
         let mut fits = Vec::new();
         for (d, setup, restarts) in &phase1 {
             let (o, decoded) = phase2(setup, scenario, restarts, &data, &setup.lsk)?;
-            let mut decoded = decoded.map(|o| o.model);
-            if std::env::var_os("SLK_FLEET_REF_CANDIDATE").is_some() {
-                let current = decoded.as_ref().unwrap_or(&o.model);
-                let here = decoded_loop_error(current, &data)?;
-                let reference = decoded_loop_error(&restarts[0].model, &data)?;
-                if reference < here {
-                    decoded = Some(restarts[0].model.clone());
-                }
-            }
+            let decoded = decoded.map(|o| o.model);
             fits.push(LatentFit { d: *d, latent: o.model.to_bytes(), decoded: decoded.map(|m| m.to_bytes()) });
         }
         let error_rate = one_step_error(&plant, &data);
