@@ -66,3 +66,10 @@ def test_bad_configs() -> None:
         slk.train("[control]\nepisodes = 0\n", out="/tmp/never-written")
     with pytest.raises(slk.InvalidValue, match="link parameters"):
         slk.Link(snr_db=15.0, distanse_m=3.0)
+
+
+def test_a_run_folder_that_exists_says_how_to_resume_in_python(quick_run) -> None:  # type: ignore[no-untyped-def]
+    _report, out = quick_run
+    with pytest.raises(slk.FileError, match=r"resume=True") as e:
+        slk.train(quick=True, out=str(out))
+    assert "--resume" not in str(e.value)

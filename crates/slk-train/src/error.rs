@@ -38,8 +38,8 @@ pub enum Error {
         /// The cause.
         source: std::io::Error,
     },
-    /// A new run's folder exists already.
-    #[error("{path} exists; pass --resume to finish that run, or choose another folder")]
+    /// A new run's folder exists already (finish it by resuming, or choose another folder).
+    #[error("{path} exists; resume it to finish that run, or choose another folder")]
     RunExists {
         /// The folder.
         path: String,

@@ -357,7 +357,12 @@ fn resolve_config(cli: &Cli, out: &std::path::Path) -> Result<Config, Box<dyn st
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(utc_timestamp()));
     let config = resolve_config(&cli, &out)?;
-    let exp = Experiment::create(config, &out, cli.resume)?;
+    let exp = Experiment::create(config, &out, cli.resume).map_err(|e| match e {
+        slk_train::error::Error::RunExists { path } => {
+            format!("{path} exists; pass --resume to finish that run, or choose another folder").into()
+        }
+        e => Box::<dyn std::error::Error>::from(e),
+    })?;
     eprintln!("slk-train: run folder {}", out.display());
     let start = Instant::now();
     // On a terminal an indicatif bar (rate, ETA); otherwise one log line a unit, for CI logs.

@@ -437,7 +437,11 @@ pub fn adapt_fleet(cfg: &Config, seed: u64, threads: usize) -> Result<(AdaptedFl
         for (d, setup, restarts) in &phase1 {
             let (o, decoded) = phase2(setup, scenario, restarts, &data, &setup.lsk)?;
             let decoded = decoded.map(|o| o.model);
-            fits.push(LatentFit { d: *d, latent: o.model.to_bytes(), decoded: decoded.map(|m| m.to_bytes()) });
+            fits.push(LatentFit {
+                d: *d,
+                latent: o.model.to_bytes(),
+                decoded: decoded.map(|m| m.to_bytes()),
+            });
         }
         let error_rate = one_step_error(&plant, &data);
         Ok((AdaptedPlant { fits, plant, error_rate }, data.ledger.uplink.bits_attempted))
