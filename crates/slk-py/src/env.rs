@@ -175,6 +175,18 @@ impl LinkedPlants {
         self.scenario.steps
     }
 
+    /// The rule's target β (m) and the score's position tolerance around it (m).
+    #[getter]
+    fn target(&self) -> (f64, f64) {
+        (self.scenario.system.beta, self.scenario.score.position_tol)
+    }
+
+    /// The pole's length l (m).
+    #[getter]
+    fn pole_length(&self) -> f64 {
+        self.scenario.system.params.length()
+    }
+
     /// reset(seeds, indices=None) -> ndarray (len(seeds), obs_dim): starts a new episode on
     /// each plant of `indices` (default all, in order) with its seed: the initial state is
     /// `slk.simulate(system, 1, seed)`'s, the link is `slk.Link(snr_db, seed, **link)`, and the

@@ -132,3 +132,26 @@ def test_import_slk_alone_registers_the_environment() -> None:
     code = "import gymnasium, slk; e = gymnasium.make('slk/CartPoleLink-v0'); e.reset(seed=0); print('ok')"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_rgb_array_frames_draw_the_cart_pole_and_the_link() -> None:
+    env = gymnasium.make("slk/CartPoleLink-v0", system=2, snr_db=5.0, render_mode="rgb_array")
+    env.reset(seed=3)
+    first = env.render()
+    assert first.shape == (400, 600, 3) and first.dtype == np.uint8
+    frames = [first]
+    arrived = []
+    for _ in range(30):
+        obs, *_ = env.step(np.array([5.0]))
+        frames.append(env.render())
+        arrived.append(obs[-1] == 1.0)
+    # The cart moves under a constant push, so frames differ.
+    assert any((f != first).any() for f in frames[1:])
+    # The link square: green after a delivered packet, red after a lost one (5 dB loses some).
+    for f, ok in zip(frames[1:], arrived):
+        r, g, _b = (int(v) for v in f[20, 580])
+        assert (g > r) == ok
+    assert not all(arrived) and any(arrived)
+    with pytest.raises(ValueError, match="rgb_array"):
+        slk.gym.CartPoleLinkEnv(render_mode="human")
+    assert slk.gym.CartPoleLinkEnv().render() is None

@@ -48,6 +48,43 @@ def _core(n: int, system: _System, snr_db: float, model: _ModelArg, downlink: bo
     return LinkedPlants(n, system, snr_db, m, downlink, dict(link) if link is not None else None)
 
 
+_H, _W = 400, 600
+
+
+def _frame(core: LinkedPlants, arrived: bool) -> npt.NDArray[np.uint8]:
+    """A drawing of plant 0 of ``core``: the track around the target (band shaded), the cart,
+    the pole, and a square top right, green when this period's uplink packet arrived, red when
+    it was lost."""
+    x, _u = core.states()
+    p, theta = float(x[0][0]), float(x[0][2])
+    beta, tol = core.target
+    img = np.full((_H, _W, 3), 255, dtype=np.uint8)
+    half_span = 3.0  # metres of track either side of the target
+    scale = _W / (2 * half_span)
+    ground = int(_H * 0.75)
+
+    def px(metres: float) -> int:
+        return int(round((metres - beta + half_span) * scale))
+
+    lo, hi = max(px(beta - tol), 0), min(px(beta + tol), _W)
+    img[: ground, lo:hi] = (214, 234, 214)  # the target band
+    img[ground: ground + 2, :] = (80, 80, 80)  # the track
+    c = px(p)
+    cw, ch = 50, 30
+    x0, x1 = max(c - cw // 2, 0), min(c + cw // 2, _W)
+    if x0 < x1:
+        img[ground - ch: ground, x0:x1] = (60, 90, 160)  # the cart
+    length = 60 + 120 * min(core.pole_length, 1.5) / 1.5
+    steps = np.linspace(0.0, 1.0, 200)
+    xs = (c + steps * length * np.sin(theta)).astype(int)
+    ys = (ground - ch - steps * length * np.cos(theta)).astype(int)
+    for dx in (-2, -1, 0, 1, 2):
+        ok = (xs + dx >= 0) & (xs + dx < _W) & (ys >= 0) & (ys < _H)
+        img[ys[ok], xs[ok] + dx] = (200, 120, 40)  # the pole
+    img[10:30, _W - 30: _W - 10] = (40, 170, 60) if arrived else (210, 50, 40)
+    return img
+
+
 def _spaces(core: LinkedPlants) -> Tuple[spaces.Box, spaces.Box]:
     u = core.u_max
     action = spaces.Box(-u, u, shape=(1,), dtype=np.float64)
@@ -64,28 +101,38 @@ class CartPoleLinkEnv(gymnasium.Env[_Obs, _Obs]):
     too; ``link``: other link parameters (docs/link.md).
     """
 
-    metadata: Dict[str, Any] = {"render_modes": []}
+    metadata: Dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, system: _System = 1, snr_db: float = 15.0, model: _ModelArg = None,
                  downlink: bool = True, link: Optional[Mapping[str, Any]] = None,
                  render_mode: Optional[str] = None) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self._core = _core(1, system, snr_db, model, downlink, link)
         self.observation_space, self.action_space = _spaces(self._core)
         self.render_mode = render_mode
+        self._arrived = True
 
     def reset(self, *, seed: Optional[int] = None,
               options: Optional[Dict[str, Any]] = None) -> Tuple[_Obs, Dict[str, Any]]:
         super().reset(seed=seed)
         episode = seed if seed is not None else int(self.np_random.integers(0, 2**63))
         obs = self._core.reset([episode])[0]
+        self._arrived = bool(obs[-1] == 1.0)
         return obs, self._info()
 
     def step(self, action: _Obs) -> Tuple[_Obs, float, bool, bool, Dict[str, Any]]:
         u = np.asarray(action, dtype=np.float64).reshape(1)
         obs, reward, terminated, truncated = self._core.step(u)
+        self._arrived = bool(obs[0][-1] == 1.0)
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info()
+
+    def render(self) -> Optional[npt.NDArray[np.uint8]]:  # type: ignore[override]
+        """The current frame as an ``(400, 600, 3)`` uint8 array with ``render_mode="rgb_array"``,
+        else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        return _frame(self._core, self._arrived)
 
     def _info(self) -> Dict[str, Any]:
         x, u = self._core.states()
