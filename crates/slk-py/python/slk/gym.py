@@ -127,7 +127,7 @@ class CartPoleLinkEnv(gymnasium.Env[_Obs, _Obs]):
         self._arrived = bool(obs[0][-1] == 1.0)
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info()
 
-    def render(self) -> Optional[npt.NDArray[np.uint8]]:  # type: ignore[override]
+    def render(self) -> Optional[npt.NDArray[np.uint8]]:
         """The current frame as an ``(400, 600, 3)`` uint8 array with ``render_mode="rgb_array"``,
         else None."""
         if self.render_mode != "rgb_array":
