@@ -52,6 +52,20 @@ impl ControllerKind {
     }
 }
 
+/// What the plant-side tracker does once the actuator has played every input of its plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum AfterPlan {
+    /// The reference keeps rolling through the model under the held input (default; the
+    /// private link's loop, where a plan arrives nearly every period).
+    #[default]
+    Roll,
+    /// The reference stays at the plan's predicted end state, so the tracker's law regulates
+    /// the plant about where the plan left it until the next plan arrives (an unstable model
+    /// rolled open loop would drag the reference, and the plant, away).
+    Settle,
+}
+
 /// What the actuator does when a command is lost.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -149,6 +163,9 @@ pub struct ControlConfig {
     /// Measured (d = 4, L5 = 10, 5 dB, system 1, seeds 0–4, proposed models): latent MPC 0.54 of
     /// the reference without it, 0.96 with it.
     pub tracking: bool,
+    /// What the tracker does once the plan's inputs are spent (default: rolls on).
+    #[serde(default)]
+    pub after_plan: AfterPlan,
     /// Seed of initial states, noise and the link (default 0).
     pub seed: u64,
 }
@@ -169,6 +186,7 @@ impl Default for ControlConfig {
             packet_inputs: 10,
             ack: true,
             tracking: true,
+            after_plan: AfterPlan::Roll,
             seed: 0,
         }
     }

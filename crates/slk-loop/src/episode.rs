@@ -11,8 +11,8 @@ use slk_sim::{CartPole, Lqr, RuleFollower, Scenario, SimRng, State, Stream};
 
 use crate::Dmdc;
 use crate::control::{
-    Actuator, ControlConfig, Controller, EpisodeLog, LatentTarget, controller_label, episode_start,
-    gauss_newton_target,
+    Actuator, AfterPlan, ControlConfig, Controller, EpisodeLog, LatentTarget, controller_label,
+    episode_start, gauss_newton_target,
 };
 use crate::error::{Error, Result};
 use crate::tracking::{TrackLaw, Tracker};
@@ -188,6 +188,8 @@ pub struct PlantLoop<'a> {
     uplink_delivered: bool,
     /// How the downlink codes each planned input, when the controller plans in that coding.
     input_coding: Option<Quantization>,
+    /// Whether the actuator held its input last period because its plan was spent.
+    spent: bool,
 }
 
 /// What a finished [`PlantLoop`] leaves.
@@ -282,6 +284,7 @@ impl<'a> PlantLoop<'a> {
             reference_len: 0,
             uplink_delivered: false,
             input_coding: None,
+            spent: false,
         })
     }
 
@@ -456,10 +459,13 @@ impl<'a> PlantLoop<'a> {
         let buffered_before = self.actuator.buffered();
         let (sent_reference, sent_plan) = self.packet.split_at(self.reference_len);
         let mut applied = self.actuator.receive(down.then_some(sent_plan));
+        // Settling: from the second period the plan is spent, the reference stays at its end.
+        let hold = self.setup.cfg.after_plan == AfterPlan::Settle && self.spent && !down;
         if let Some(t) = &mut self.tracker {
             let r = (down && !sent_reference.is_empty()).then_some(sent_reference);
-            applied = plant.saturate(t.apply(r, applied, &self.measured)?);
+            applied = plant.saturate(t.apply_held(r, applied, &self.measured, hold)?);
         }
+        self.spent = !down && !buffered_before;
         if !down && buffered_before {
             self.buffered_steps += 1;
         }

@@ -11,10 +11,10 @@ mod physics;
 mod tracking;
 
 pub use control::{
-    Actuator, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, GoalFrame, LOOP_DEPTHS,
-    LatentTarget, LatentWeight, OnLoss, TerminalCost, episode_start, fitted_lqr, gauss_newton_target,
-    latent_mpc, loop_prediction_errors, mpc_config, run_control, run_control_goal, run_control_recorded,
-    state_mpc,
+    Actuator, AfterPlan, ControlConfig, ControlSummary, Controller, ControllerKind, EpisodeLog, GoalFrame,
+    LOOP_DEPTHS, LatentTarget, LatentWeight, OnLoss, TerminalCost, episode_start, fitted_lqr,
+    gauss_newton_target, latent_mpc, loop_prediction_errors, mpc_config, run_control, run_control_goal,
+    run_control_recorded, state_mpc,
 };
 pub use episode::{LoopRecord, LoopSetup, PlantLoop};
 pub use fleet::{

@@ -66,8 +66,21 @@ impl<'a> Tracker<'a> {
     /// This period's input: `planned` (what the buffer plays) corrected by the law, given the
     /// packet's reference when a packet arrived and the sensor's `measured` latent or state.
     pub fn apply(&mut self, reference: Option<&[f64]>, planned: f64, measured: &[f64]) -> Result<f64> {
+        self.apply_held(reference, planned, measured, false)
+    }
+
+    /// [`Tracker::apply`]; with `hold` and no packet, the reference stays where it is instead
+    /// of rolling on (the plan is spent and the tracker settles on its end).
+    pub fn apply_held(
+        &mut self,
+        reference: Option<&[f64]>,
+        planned: f64,
+        measured: &[f64],
+        hold: bool,
+    ) -> Result<f64> {
         match reference {
             Some(r) => self.reference = Some(r.to_vec()),
+            None if hold => {}
             None => {
                 if let Some(r) = self.reference.take() {
                     self.reference = Some(self.advance(&r, self.last_planned)?);
@@ -132,6 +145,25 @@ mod tests {
 
     fn dmdc(a: [[f64; 4]; 4], b: [f64; 4]) -> Dmdc {
         Dmdc { a, b }
+    }
+
+    #[test]
+    fn a_held_reference_stays_where_the_plan_left_it() {
+        let mut a = [[0.0; 4]; 4];
+        for (i, row) in a.iter_mut().enumerate() {
+            row[i] = 1.1;
+        }
+        let m = dmdc(a, [1.0, 0.0, 0.0, 0.0]);
+        let mut t = Tracker::new(TrackLaw::State { dmdc: &m, gain: vec![0.5, 0.0, 0.0, 0.0] });
+        t.apply(Some(&[1.0, 0.0, 0.0, 0.0]), 0.0, &[1.0, 0.0, 0.0, 0.0]).unwrap();
+        // Rolled on: 1.1 · 1 = 1.1; held: it stays at 1.0 and the law pulls towards it.
+        let mut rolled = t.clone();
+        let u = rolled.apply(None, 0.0, &[1.0, 0.0, 0.0, 0.0]).unwrap();
+        assert!((u - 0.05).abs() < 1e-12, "{u}");
+        let u = t.apply_held(None, 0.0, &[1.2, 0.0, 0.0, 0.0], true).unwrap();
+        assert!((u + 0.1).abs() < 1e-12, "{u}");
+        let u = t.apply_held(None, 0.0, &[1.2, 0.0, 0.0, 0.0], true).unwrap();
+        assert!((u + 0.1).abs() < 1e-12, "the reference has not moved: {u}");
     }
 
     #[test]

@@ -95,6 +95,10 @@ pub struct FleetConfig {
     /// Planned inputs per downlink packet, M, in the fleet's loops (default 5; the main
     /// experiment's `control.packet_inputs` is for a private link).
     pub packet_inputs: usize,
+    /// What the plant-side tracker does once a plan is spent, in the fleet's loops (default
+    /// settle on its end: measured in docs/decisions/fleet-defaults.md; the main experiment's
+    /// `control.after_plan` is for a private link).
+    pub after_plan: slk_loop::AfterPlan,
     /// The cell and how the loops use it (the scheduler comes from `policies`).
     pub options: FleetOptions,
 }
@@ -115,6 +119,7 @@ impl Default for FleetConfig {
             family: Family::default(),
             adapt_trajectories: 20,
             packet_inputs: 5,
+            after_plan: slk_loop::AfterPlan::Settle,
             options: FleetOptions::default(),
         }
     }
@@ -540,9 +545,15 @@ pub fn run_fleet_job(cfg: &Config, adapted: &AdaptedFleet, job: &FleetJob) -> Re
     })
 }
 
-/// The loops' settings of a fleet run: the config's, with the fleet's plan length and `seed`.
+/// The loops' settings of a fleet run: the config's, with the fleet's plan length, what the
+/// tracker does after a plan, and `seed`.
 fn fleet_control(cfg: &Config, seed: u64) -> slk_loop::ControlConfig {
-    slk_loop::ControlConfig { seed, packet_inputs: cfg.fleet.packet_inputs, ..cfg.control }
+    slk_loop::ControlConfig {
+        seed,
+        packet_inputs: cfg.fleet.packet_inputs,
+        after_plan: cfg.fleet.after_plan,
+        ..cfg.control
+    }
 }
 
 /// The results of every seed's fleet and runs, in config order whatever order they came in.
