@@ -343,14 +343,7 @@ impl<'a> Fleet<'a> {
                 || self.age[i] + 1 >= o.max_age
                 || lp.deviation()?.is_none_or(|d| d > o.trigger_n);
             self.out[i].triggered += u64::from(triggered);
-            self.requests.push(Request {
-                plant: i,
-                slots: self.cell.slots_for(i, bits),
-                bits,
-                age: self.age[i],
-                triggered,
-                uncertainty: self.members[i].uncertainty(self.age[i]),
-            });
+            self.requests.push(request(&mut self.cell, &self.members[i], i, self.age[i], bits, triggered));
         }
         self.up.grant(&self.requests, o.cell.slots, &mut self.grants);
         self.cell.frame(Direction::Uplink, &self.grants, &mut self.delivered);
@@ -400,14 +393,7 @@ impl<'a> Fleet<'a> {
                     header + plan * in_bits + reference as u64 * up_bits
                 }
             };
-            self.requests.push(Request {
-                plant: i,
-                slots: self.cell.slots_for(i, bits),
-                bits,
-                age: self.age[i],
-                triggered: true,
-                uncertainty: self.members[i].uncertainty(self.age[i]),
-            });
+            self.requests.push(request(&mut self.cell, &self.members[i], i, self.age[i], bits, true));
         }
         self.down.grant(&self.requests, o.cell.slots, &mut self.grants);
         self.cell.frame(Direction::Downlink, &self.grants, &mut self.delivered);
@@ -438,6 +424,26 @@ impl<'a> Fleet<'a> {
             o.score = m.scenario.score.score(&states, m.scenario.system.beta);
         }
         FleetOutcome { members: out, frames: self.frames }
+    }
+}
+
+/// Plant `i`'s request for a packet of `bits`, `age` periods after the controller last heard
+/// from it.
+fn request(
+    cell: &mut Cell,
+    member: &FleetMember<'_>,
+    i: usize,
+    age: u64,
+    bits: u64,
+    triggered: bool,
+) -> Request {
+    Request {
+        plant: i,
+        slots: cell.slots_for(i, bits),
+        bits,
+        age,
+        triggered,
+        uncertainty: member.uncertainty(age),
     }
 }
 

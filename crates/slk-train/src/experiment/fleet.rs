@@ -14,7 +14,7 @@ use slk_sim::{CartPoleParams, Dataset, DatasetConfig, Scenario, System};
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::experiment::unit::{Unit, UnitSetup, par_map, phase1_ranked, phase2};
+use crate::experiment::unit::{Unit, UnitSetup, par_map, phase1_ranked, phase2, state_spread};
 
 /// One loop the capacity curve compares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -586,15 +586,7 @@ pub fn assemble_fleet(
 /// The median one-step error of `plant` on `data`'s training split, each state scaled by its
 /// spread there.
 fn one_step_error(plant: &Dmdc, data: &LinkedData) -> f64 {
-    let states: Vec<&slk_sim::State> = data.dataset.train.iter().flat_map(|t| &t.states).collect();
-    let n = states.len().max(1) as f64;
-    let scale: Vec<f64> = (0..4)
-        .map(|i| {
-            let m = states.iter().map(|x| x[i]).sum::<f64>() / n;
-            (states.iter().map(|x| (x[i] - m).powi(2)).sum::<f64>() / n).sqrt().max(1e-9)
-        })
-        .collect();
-    let scale = &scale;
+    let scale = &state_spread(&data.dataset.train);
     let mut e: Vec<f64> = data
         .dataset
         .train

@@ -895,14 +895,7 @@ fn move_goals(
 pub(super) fn decoded_loop_error(model: &slk_core::Model, data: &LinkedData) -> Result<f64> {
     const DEPTH: usize = 10;
     let plant = Dmdc::fit(&data.dataset.train)?;
-    let states: Vec<&slk_sim::State> = data.dataset.train.iter().flat_map(|t| &t.states).collect();
-    let n = states.len().max(1) as f64;
-    let scale: Vec<f64> = (0..4)
-        .map(|i| {
-            let m = states.iter().map(|x| x[i]).sum::<f64>() / n;
-            (states.iter().map(|x| (x[i] - m).powi(2)).sum::<f64>() / n).sqrt().max(1e-9)
-        })
-        .collect();
+    let scale = state_spread(&data.dataset.train);
     let d = model.dims().d;
     let mut errors = Vec::new();
     for t in &data.dataset.validation {
@@ -924,6 +917,16 @@ pub(super) fn decoded_loop_error(model: &slk_core::Model, data: &LinkedData) -> 
     }
     errors.sort_by(f64::total_cmp);
     Ok(errors[errors.len() / 2])
+}
+
+/// Each state's standard deviation over every state of `trajs` (at least 1e-9).
+pub(super) fn state_spread(trajs: &[Trajectory]) -> [f64; 4] {
+    let states: Vec<&slk_sim::State> = trajs.iter().flat_map(|t| &t.states).collect();
+    let n = states.len().max(1) as f64;
+    std::array::from_fn(|i| {
+        let m = states.iter().map(|x| x[i]).sum::<f64>() / n;
+        (states.iter().map(|x| (x[i] - m).powi(2)).sum::<f64>() / n).sqrt().max(1e-9)
+    })
 }
 
 /// The model file a deployment of the decoded controllers needs: `model` with the plant block
