@@ -411,7 +411,7 @@ impl Report {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "\n## Findings: where each method beats the floors\n\nPrediction cells: systems where the method's NRMSE is below the floor's (✓: all), and the margin `floor − method` in NRMSE points (median over systems; positive: the method is better; beyond ±1000 points a rollout diverged). Control cells: systems where the controller's score is at least the DMDc-MPC floor's, and the margin in score (fraction of the reference). The config's packetised loop.\n"
+            "\n## Findings: where each method beats the floors\n\nPrediction cells: systems where the method's NRMSE is below the floor's (✓: all), and the margin `floor − method` in NRMSE points (median over systems; positive: the method is better); beyond ±1000 points a rollout diverged and the cell says whose (\"dmdc diverged\": the method wins only because the floor's rollout blew up). Control cells: systems where the controller's score is at least the DMDc-MPC floor's, and the margin in score (fraction of the reference). The config's packetised loop.\n"
         );
         let mut snrs: Vec<f64> = self.cells.iter().map(|c| c.snr_db).collect();
         snrs.sort_by(f64::total_cmp);
@@ -441,16 +441,18 @@ impl Report {
                         continue;
                     }
                     let _ = write!(s, "| {} | {} | {} |", cell.latent_dim, cell.goal, m.name());
-                    let mark = |wins: usize, mut margins: Vec<f64>| {
+                    // Beyond ±1000 points a rollout diverged: the cell says whose, not ✓.
+                    let mark = |wins: usize, mut margins: Vec<f64>, floor: &str| {
                         let head = if wins == n { "✓".to_string() } else { format!("{wins}/{n}") };
                         margins.sort_by(f64::total_cmp);
                         let m = margins.get(margins.len() / 2).copied().unwrap_or(f64::NAN);
-                        let margin = if m.abs() < 1e3 {
-                            format!("{m:+.2}")
+                        if m >= 1e3 {
+                            format!(" {floor} diverged ({wins}/{n} below it) |")
+                        } else if m <= -1e3 {
+                            " diverged |".to_string()
                         } else {
-                            format!("{}1e3", if m > 0.0 { ">+" } else { "<−" })
-                        };
-                        format!(" {head} ({margin}) |")
+                            format!(" {head} ({m:+.2}) |")
+                        }
                     };
                     for floor in [Method::Persistence, Method::Dmdc] {
                         for di in 0..self.depths.len() {
@@ -465,7 +467,7 @@ impl Report {
                                 })
                                 .collect();
                             let wins = pairs.iter().filter(|(a, b)| a < b).count();
-                            s += &mark(wins, pairs.iter().map(|(a, b)| b - a).collect());
+                            s += &mark(wins, pairs.iter().map(|(a, b)| b - a).collect(), floor.name());
                         }
                     }
                     for kind in ControllerKind::LEARNED {
@@ -490,7 +492,7 @@ impl Report {
                             })
                             .collect();
                         let wins = pairs.iter().filter(|(a, f)| a >= f).count();
-                        s += &mark(wins, pairs.iter().map(|(a, f)| a - f).collect());
+                        s += &mark(wins, pairs.iter().map(|(a, f)| a - f).collect(), "dmdc-mpc");
                     }
                     let _ = writeln!(s);
                 }
