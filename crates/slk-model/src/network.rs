@@ -61,7 +61,8 @@ pub struct NetVars {
     pub b: Var,
     /// LSK adapters Q_A = L_Aᵀ and Q_B = L_Bᵀ (d × d), when present.
     pub lsk: Option<(Var, Var)>,
-    /// The goal-oriented loss's gain K_n (p × 1, normalised units), when L5 is on.
+    /// The goal-oriented loss's gain K_n in normalised units, when L5 is on: p × 1 (one gain
+    /// for every sample) or B × p (row r the gain of sample r's own system).
     pub goal: Option<Var>,
 }
 
@@ -287,7 +288,15 @@ pub fn phase1_loss<T: Real>(
     // L5: the controller's view of the reconstruction error (one input, so the norm is |·|).
     let l5 = match v.goal {
         Some(k) if w.goal > 0.0 => {
-            let ke = t.matmul(err, k);
+            let ke = if t.shape(k) == t.shape(err) {
+                // Each sample's own gain: the row sums of err ∘ K.
+                let prod = t.mul(err, k);
+                let cols = t.shape(err).1;
+                let ones = t.input_with(cols, 1, |d| d.fill(T::from_f64(1.0)));
+                t.matmul(prod, ones)
+            } else {
+                t.matmul(err, k)
+            };
             let ke = t.square(ke);
             Some(t.mean(ke))
         }
@@ -478,5 +487,45 @@ mod tests {
                 .total
         });
         assert!(err.rel < 1e-6, "loss with L5 gradient: {err:?}");
+        // And with each sample's own gain (the pooled shared baseline): a B × p gain.
+        let mut per_sample = inputs.clone();
+        per_sample.push(data(5, 4, 10));
+        let err = grad_check_worst(&per_sample, 1e-5, |t, v| {
+            let nv = leaves(v, None, Some(v[15]));
+            phase1_loss(t, &nv, &v[10..13], &v[13..15], &LossWeights { goal: 10.0, ..Default::default() })
+                .total
+        });
+        assert!(err.rel < 1e-6, "loss with per-sample L5 gradient: {err:?}");
+    }
+
+    #[test]
+    fn l5_with_every_sample_given_one_gain_equals_l5_with_that_gain() {
+        let mut t = Tape::<f64>::new();
+        let vals = |n: usize, c: usize, s: u64| -> Vec<f64> {
+            (0..n * c).map(|i| (((i as u64 * 7919 + s * 104729) % 997) as f64 / 997.0 - 0.5) * 2.0).collect()
+        };
+        let leaves_of = |t: &mut Tape<f64>| -> Vec<Var> {
+            let shapes = [(4, 8), (1, 8), (8, 2), (1, 2), (2, 8), (1, 8), (8, 4), (1, 4), (2, 2), (1, 2)];
+            let mut v: Vec<Var> =
+                shapes.iter().enumerate().map(|(i, &(r, c))| t.leaf(r, c, &vals(r, c, i as u64))).collect();
+            for s in 0..2 {
+                v.push(t.leaf(5, 4, &vals(5, 4, 20 + s)));
+            }
+            v.push(t.leaf(5, 1, &vals(5, 1, 30)));
+            v
+        };
+        let k = vals(4, 1, 40);
+        let w = LossWeights { goal: 10.0, ..Default::default() };
+        t.reset();
+        let v = leaves_of(&mut t);
+        let one = t.leaf(4, 1, &k);
+        let a = phase1_loss(&mut t, &leaves(&v, None, Some(one)), &v[10..12], &v[12..13], &w).total;
+        let a = t.value(a)[0];
+        t.reset();
+        let v = leaves_of(&mut t);
+        let rows: Vec<f64> = (0..5).flat_map(|_| k.iter().copied()).collect();
+        let each = t.leaf(5, 4, &rows);
+        let b = phase1_loss(&mut t, &leaves(&v, None, Some(each)), &v[10..12], &v[12..13], &w).total;
+        assert!((a - t.value(b)[0]).abs() < 1e-12 * a.abs().max(1.0), "{a} vs {}", t.value(b)[0]);
     }
 }

@@ -127,7 +127,7 @@ fn the_goal_oriented_loss_cuts_the_controllers_reconstruction_error() {
 }
 
 #[test]
-fn the_shared_baseline_pools_systems_and_refuses_l5() {
+fn the_shared_baseline_pools_systems() {
     let a = small_data();
     let b = Dataset::generate(
         &Scenario::paper(3).unwrap(),
@@ -138,10 +138,37 @@ fn the_shared_baseline_pools_systems_and_refuses_l5() {
     let out = slk_model::train::train_shared(&quick(2, 0), &[a.clone(), b.clone()]).unwrap();
     // The pooled normalisation sees both systems: the position spread covers β = 3.
     assert!(out.norm.x_mean[0] > 0.5, "pooled mean position {}", out.norm.x_mean[0]);
-    let goal =
-        DskConfig { weights: slk_model::LossWeights { goal: 1.0, ..Default::default() }, ..quick(2, 0) };
-    assert!(slk_model::train::train_shared(&goal, &[a, b]).is_err());
     assert!(slk_model::train::train_shared(&quick(2, 0), &[]).is_err());
+}
+
+#[test]
+fn the_shared_baseline_with_l5_weighs_each_sample_with_its_own_systems_gain() {
+    // Systems 2 and 4: different poles, so different LQR gains.
+    let data = |id: u8| {
+        Dataset::generate(
+            &Scenario::paper(id).unwrap(),
+            &DatasetConfig { trajectories: 20, ..Default::default() },
+            3,
+        )
+        .unwrap()
+    };
+    let (a, b) = (data(2), data(4));
+    let k = |d: &Dataset| d.scenario.rule_follower().unwrap().lqr.gain();
+    assert!((0..4).any(|i| (k(&a)[i] - k(&b)[i]).abs() > 0.1 * k(&a)[i].abs()), "the gains differ");
+    let base = DskConfig { latent_dim: 2, max_epochs: 15, patience: 15, ..Default::default() };
+    let goal = DskConfig { weights: slk_model::LossWeights { goal: 10.0, ..Default::default() }, ..base };
+    let pooled = [a.clone(), b.clone()];
+    let plain = slk_model::train::train_shared(&base, &pooled).unwrap();
+    let with_goal = slk_model::train::train_shared(&goal, &pooled).unwrap();
+    // Each system's own control error falls: its samples were weighed with its gain.
+    for d in [&a, &b] {
+        let (e0, e10) = (control_error(&plain.model, d), control_error(&with_goal.model, d));
+        eprintln!("system {}: mean |K (x - x_hat)| {e0:.4} -> {e10:.4} N", d.scenario.system.id);
+        assert!(e10 < 0.8 * e0, "system {}: {e0} -> {e10}", d.scenario.system.id);
+    }
+    // Deterministic.
+    let again = slk_model::train::train_shared(&goal, &pooled).unwrap();
+    assert_eq!(again.model.to_bytes(), with_goal.model.to_bytes());
 }
 
 #[test]

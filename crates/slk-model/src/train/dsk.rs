@@ -50,8 +50,7 @@ pub struct DskConfig {
     /// Seed of initialisation and shuffling (default 0).
     pub seed: u64,
     /// Phase-1 fits from different initialisations; the experiment keeps the one whose latent
-    /// MPC's local gain is closest to the data controller's (default 3, measured: the latent
-    /// MPC then holds every plant on every seed at d = 4; the paper's preset 1;
+    /// MPC's local gain is closest to the data controller's (default 3; the paper's preset 1;
     /// docs/method.md#restarts).
     pub restarts: usize,
 }
@@ -196,13 +195,13 @@ impl DskOutcome {
 
 /// Trains the DSK model on `data` (train split; validation split for early stopping).
 pub fn train_dsk(cfg: &DskConfig, data: &Dataset) -> Result<DskOutcome> {
-    Ok(train(cfg, data, None, 0)?.0)
+    Ok(train(cfg, data, None, 0, None)?.0)
 }
 
 /// [`train_dsk`] from restart `restart`'s initialisation and shuffling streams (0 is
 /// [`train_dsk`]'s; restart r ≥ 1 draws from the phase streams 16 + r).
 pub fn train_dsk_restart(cfg: &DskConfig, data: &Dataset, restart: u8) -> Result<DskOutcome> {
-    Ok(train(cfg, data, None, restart)?.0)
+    Ok(train(cfg, data, None, restart, None)?.0)
 }
 
 /// Baseline 1 of docs/method.md (individual): the phase-1 procedure on one system's data plus the
@@ -215,7 +214,7 @@ pub fn train_individual(
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     logic.validate()?;
     let (train_r, val_r) = (complete(&data.train), complete(&data.validation));
-    train(cfg, data, Some((logic, LogicData { train: &train_r, validation: &val_r })), 0)
+    train(cfg, data, Some((logic, LogicData { train: &train_r, validation: &val_r })), 0, None)
 }
 
 /// Baseline 1 on data received over the link (the logic loss on the original time axis, lost
@@ -227,7 +226,18 @@ pub fn train_individual_linked(
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     logic.validate()?;
     let logic_data = LogicData { train: &data.received_train, validation: &data.received_validation };
-    train(cfg, &data.dataset, Some((logic, logic_data)), 0)
+    train(cfg, &data.dataset, Some((logic, logic_data)), 0, None)
+}
+
+/// Which system each trajectory of a pooled data set came from, so that L5 weighs each
+/// sample's reconstruction error with its own system's gain.
+struct Pool {
+    /// The pooled systems.
+    scenarios: Vec<slk_sim::Scenario>,
+    /// Index into `scenarios` of each training trajectory.
+    train: Vec<usize>,
+    /// Index into `scenarios` of each validation trajectory.
+    validation: Vec<usize>,
 }
 
 fn train(
@@ -235,11 +245,32 @@ fn train(
     data: &Dataset,
     logic: Option<(&LskConfig, LogicData<'_>)>,
     restart: u8,
+    pool: Option<&Pool>,
 ) -> Result<(DskOutcome, Option<LatentRule>)> {
     cfg.validate()?;
     let norm = Normaliser::fit(&data.train, cfg.state_scale.resolve(cfg.weights.goal, cfg.latent_dim, 4))?;
-    let train = Windows::new(&data.train, &norm, cfg.horizon);
-    let val = Windows::new(&data.validation, &norm, cfg.horizon);
+    let l5 = cfg.weights.goal > 0.0;
+    let (train, val, goal) = match pool {
+        Some(p) if l5 => {
+            let gains = p
+                .scenarios
+                .iter()
+                .map(|s| crate::goal_gain(s, &norm))
+                .collect::<std::result::Result<Vec<_>, _>>()?;
+            let of = |owners: &[usize]| owners.iter().map(|&i| gains[i]).collect::<Vec<_>>();
+            let train = Windows::with_gains(&data.train, &norm, cfg.horizon, &of(&p.train))?;
+            let val = Windows::with_gains(&data.validation, &norm, cfg.horizon, &of(&p.validation))?;
+            (train, val, None)
+        }
+        _ => {
+            let goal = if l5 { Some(crate::goal_gain(&data.scenario, &norm)?) } else { None };
+            (
+                Windows::new(&data.train, &norm, cfg.horizon),
+                Windows::new(&data.validation, &norm, cfg.horizon),
+                goal,
+            )
+        }
+    };
     if train.is_empty() {
         return Err(Error::Data(format!("no training window of horizon {}", cfg.horizon)));
     }
@@ -251,7 +282,6 @@ fn train(
     let mut init_rng = Stream::Init { phase: init }.rng(cfg.seed);
     let mut shuffle_rng = Stream::Shuffle { phase: shuffle }.rng(cfg.seed);
     let (mut store, ids) = NetIds::init(dims, &mut init_rng);
-    let goal = if cfg.weights.goal > 0.0 { Some(crate::goal_gain(&data.scenario, &norm)?) } else { None };
     let net = Net { ids: &ids, lsk: None, dims, norm: &norm, goal };
     let mut logic = logic.and_then(|(l, d)| LogicLoss::new(l, d, &norm));
     let settings = cfg.fit_settings();
@@ -308,19 +338,17 @@ pub fn train_epoch(
     epoch(scratch, &net, store, adam, windows, order, &settings, &mut None, 0)
 }
 
-/// Baseline 2 of docs/method.md: one model on the pooled data of several systems (train, validation
-/// and test splits concatenated; the normalisation is fitted on the pooled training split).
-/// L5 needs one system's LQR gain, so it must be off here.
+/// Baseline 2 of docs/method.md: one model on the pooled data of several systems (train,
+/// validation and test splits concatenated; the normalisation is fitted on the pooled training
+/// split). With L5 on, each sample's reconstruction error is weighed with its own system's
+/// LQR gain (in the pooled normalisation).
 pub fn train_shared(cfg: &DskConfig, datasets: &[Dataset]) -> Result<DskOutcome> {
     let first = datasets.first().ok_or_else(|| Error::Data("no data set to pool".into()))?;
-    if cfg.weights.goal > 0.0 {
-        return Err(Error::InvalidConfig {
-            field: "weights.goal",
-            reason: "the shared baseline pools systems with different LQR gains; L5 must be 0".into(),
-        });
-    }
     let pool = |f: fn(&Dataset) -> &Vec<slk_sim::Trajectory>| {
         datasets.iter().flat_map(f).cloned().collect::<Vec<_>>()
+    };
+    let owners = |f: fn(&Dataset) -> &Vec<slk_sim::Trajectory>| {
+        datasets.iter().enumerate().flat_map(|(i, d)| core::iter::repeat_n(i, f(d).len())).collect::<Vec<_>>()
     };
     let pooled = Dataset {
         scenario: first.scenario,
@@ -329,7 +357,12 @@ pub fn train_shared(cfg: &DskConfig, datasets: &[Dataset]) -> Result<DskOutcome>
         validation: pool(|d| &d.validation),
         test: pool(|d| &d.test),
     };
-    train_dsk(cfg, &pooled)
+    let systems = Pool {
+        scenarios: datasets.iter().map(|d| d.scenario).collect(),
+        train: owners(|d| &d.train),
+        validation: owners(|d| &d.validation),
+    };
+    Ok(train(cfg, &pooled, None, 0, Some(&systems))?.0)
 }
 
 #[cfg(test)]

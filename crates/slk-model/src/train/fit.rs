@@ -249,8 +249,10 @@ pub(crate) fn epoch(
     let mut sum = 0.0;
     let mut chunks = order.chunks(cfg.batch_size).peekable();
     while let Some(chunk) = chunks.next() {
-        let nv = net.load(&mut s.tape, store);
-        windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
+        let mut nv = net.load(&mut s.tape, store);
+        if let Some(g) = windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us) {
+            nv.goal = Some(g);
+        }
         let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
         let mut total = lv.total;
         let mut loss = f64::from(s.tape.value(total)[0]);
@@ -290,8 +292,10 @@ fn validation(
     let idx = s.take_in_order(windows.len());
     let mut total = 0.0;
     for chunk in idx.chunks(VALIDATION_CHUNK) {
-        let nv = net.load(&mut s.tape, store);
-        windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us);
+        let mut nv = net.load(&mut s.tape, store);
+        if let Some(g) = windows.batch(&mut s.tape, chunk, &mut s.xs, &mut s.us) {
+            nv.goal = Some(g);
+        }
         let lv = phase1_loss(&mut s.tape, &nv, &s.xs, &s.us, &cfg.weights);
         total += f64::from(s.tape.value(lv.total)[0]) * chunk.len() as f64;
     }

@@ -43,9 +43,7 @@ pub enum Normalisation {
     /// The reference system's, as phase 1 fitted them.
     Reference,
     /// Refitted on the target system's training data and stored in its model (default;
-    /// measured on the default grid, 15 dB, L5 = 0, systems 2–5, one-step NRMSE: d = 4
-    /// 0.49–0.54 % against 0.98–2.44 % with the reference's, d = 2 1.05–1.84 % against
-    /// 1.82–2.89 %).
+    /// docs/decisions/control-defaults.md).
     #[default]
     PerSystem,
 }

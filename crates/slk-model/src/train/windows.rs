@@ -53,6 +53,9 @@ pub struct Windows {
     /// Floats per record: (H + 1)·p states, then H·q inputs.
     width: usize,
     records: Vec<f32>,
+    /// L5's gain of each window's own system (p floats a window, normalised units), when the
+    /// windows pool systems with different gains; empty otherwise.
+    gains: Vec<f32>,
 }
 
 const P: usize = 4;
@@ -61,8 +64,32 @@ const Q: usize = 1;
 impl Windows {
     /// The windows of horizon `horizon` over `trajs`, normalised by `norm`.
     pub fn new(trajs: &[Trajectory], norm: &Normaliser, horizon: usize) -> Windows {
+        Windows::build(trajs, norm, horizon, None)
+    }
+
+    /// [`Windows::new`] with L5's gain of each trajectory's own system (`gains[j]` for
+    /// `trajs[j]`, normalised units): each window carries its trajectory's gain, and
+    /// [`Windows::batch`] puts them on the tape. Errors when the counts differ.
+    pub fn with_gains(
+        trajs: &[Trajectory],
+        norm: &Normaliser,
+        horizon: usize,
+        gains: &[[f64; 4]],
+    ) -> Result<Windows> {
+        if gains.len() != trajs.len() {
+            return Err(Error::Data(format!(
+                "{} gains for {} trajectories: one gain per trajectory",
+                gains.len(),
+                trajs.len()
+            )));
+        }
+        Ok(Windows::build(trajs, norm, horizon, Some(gains)))
+    }
+
+    fn build(trajs: &[Trajectory], norm: &Normaliser, horizon: usize, gains: Option<&[[f64; 4]]>) -> Windows {
         let width = (horizon + 1) * P + horizon * Q;
         let mut records = Vec::new();
+        let mut window_gains = Vec::new();
         let (mut states, mut inputs) = (Vec::new(), Vec::new());
         for t in trajs {
             states.clear();
@@ -76,7 +103,20 @@ impl Windows {
                 records.extend_from_slice(&inputs[k * Q..(k + horizon) * Q]);
             }
         }
-        Windows { horizon, width, records }
+        if let Some(gains) = gains {
+            for (t, g) in trajs.iter().zip(gains) {
+                let n = t.inputs.len().saturating_sub(horizon - 1);
+                for _ in 0..n {
+                    window_gains.extend(g.iter().map(|&k| k as f32));
+                }
+            }
+        }
+        Windows { horizon, width, records, gains: window_gains }
+    }
+
+    /// Whether each window carries its own system's L5 gain ([`Windows::with_gains`]).
+    pub fn has_gains(&self) -> bool {
+        !self.gains.is_empty()
     }
 
     /// Number of windows.
@@ -116,8 +156,16 @@ impl Windows {
     }
 
     /// Puts the batch `idx` on the tape: `xs[t]` (B × p) for t = 0..=H, `us[t]` (B × q) for
-    /// t < H. The Vecs are cleared and refilled (their capacity reused).
-    pub fn batch<T: Real>(&self, tape: &mut Tape<T>, idx: &[usize], xs: &mut Vec<Var>, us: &mut Vec<Var>) {
+    /// t < H; the Vecs are cleared and refilled (their capacity reused). With per-window gains
+    /// ([`Windows::with_gains`]), returns them as one B × p leaf, row r the gain of window
+    /// `idx[r]`.
+    pub fn batch<T: Real>(
+        &self,
+        tape: &mut Tape<T>,
+        idx: &[usize],
+        xs: &mut Vec<Var>,
+        us: &mut Vec<Var>,
+    ) -> Option<Var> {
         xs.clear();
         us.clear();
         let b = idx.len();
@@ -136,6 +184,13 @@ impl Windows {
                 }
             }));
         }
+        self.has_gains().then(|| {
+            tape.input_with(b, P, |dst| {
+                for (row, &w) in dst.chunks_exact_mut(P).zip(idx) {
+                    put(row, &self.gains[w * P..][..P]);
+                }
+            })
+        })
     }
 }
 
@@ -166,6 +221,30 @@ mod tests {
     }
 
     #[test]
+    fn each_window_carries_its_trajectorys_gain() {
+        let trajs = trajectories();
+        let norm = Normaliser::fit(&trajs, StateScale::PerState).unwrap();
+        let gains: Vec<[f64; 4]> =
+            (0..3).map(|i| core::array::from_fn(|j| (10 * i + j) as f64 + 0.5)).collect();
+        assert!(Windows::with_gains(&trajs, &norm, 2, &gains[..2]).is_err(), "one gain per trajectory");
+        let w = Windows::with_gains(&trajs, &norm, 2, &gains).unwrap();
+        assert!(w.has_gains() && !Windows::new(&trajs, &norm, 2).has_gains());
+        // Windows in trajectory order: 6, 9 and 12 of horizon 2.
+        let owner: Vec<usize> = (0..3).flat_map(|i| core::iter::repeat_n(i, 6 + 3 * i)).collect();
+        assert_eq!(w.len(), owner.len());
+        let idx = [0, 7, owner.len() - 1, 6, 5];
+        let mut tape = Tape::<f32>::new();
+        let (mut xs, mut us) = (Vec::new(), Vec::new());
+        let g = w.batch(&mut tape, &idx, &mut xs, &mut us).expect("gains");
+        assert_eq!(tape.shape(g), (idx.len(), P));
+        assert!(!tape.needs_grad(g));
+        for (r, &i) in idx.iter().enumerate() {
+            let want: Vec<f32> = gains[owner[i]].iter().map(|&k| k as f32).collect();
+            assert_eq!(&tape.value(g)[r * P..(r + 1) * P], &want[..], "row {r}");
+        }
+    }
+
+    #[test]
     fn batch_rows_are_the_windows_normalised_samples() {
         let trajs = trajectories();
         let norm = Normaliser::fit(&trajs, StateScale::PerState).unwrap();
@@ -181,7 +260,7 @@ mod tests {
             let idx = [5, 0, all.len() - 1, 9, 5, 2];
             let mut tape = Tape::<f32>::new();
             let (mut xs, mut us) = (Vec::new(), Vec::new());
-            w.batch(&mut tape, &idx[..2], &mut xs, &mut us);
+            assert!(w.batch(&mut tape, &idx[..2], &mut xs, &mut us).is_none(), "no gains asked for");
             // A hint only: the batch after it reads what it would have read.
             w.prefetch(&idx);
             w.batch(&mut tape, &idx, &mut xs, &mut us);
