@@ -20,11 +20,13 @@ fn have(cmd: &str, arg: &str) -> bool {
 }
 
 #[test]
+#[cfg_attr(slk_no_qemu, ignore = "skipped: qemu-system-arm is not installed here (.ci/run installs it)")]
+#[cfg_attr(
+    slk_no_thumb_target,
+    ignore = "skipped: the thumbv7em-none-eabihf target is not installed (rustup target add thumbv7em-none-eabihf)"
+)]
 fn the_firmware_under_qemu_frames_the_same_bytes_as_the_host() {
-    if !have("qemu-system-arm", "--version") {
-        eprintln!("skip: qemu-system-arm is not installed here (.ci/run installs it)");
-        return;
-    }
+    assert!(have("qemu-system-arm", "--version"), "qemu-system-arm went missing after the build");
     let fw = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../crates/slk-core/firmware");
     let build = Command::new(env!("CARGO"))
         .current_dir(&fw)
@@ -34,15 +36,6 @@ fn the_firmware_under_qemu_frames_the_same_bytes_as_the_host() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&build.stderr);
-    if !build.status.success()
-        && stderr.contains("thumbv7em-none-eabihf")
-        && stderr.contains("target may not be installed")
-    {
-        eprintln!(
-            "skip: the thumbv7em-none-eabihf target is not installed (rustup target add thumbv7em-none-eabihf)"
-        );
-        return;
-    }
     assert!(build.status.success(), "firmware build failed:\n{stderr}");
     let elf = fw.join("target/thumbv7em-none-eabihf/release/slk-firmware");
     let run = Command::new("timeout")

@@ -316,9 +316,17 @@ fn input_bound(u_max: f64) -> PyResult<f64> {
     if u_max > 0.0 { Ok(u_max) } else { Err(invalid(format!("`u_max` must be > 0, got {u_max}"))) }
 }
 
-/// The experiment's `latent-mpc` (docs/control.md): Clarabel MPC over the model's latent
-/// dynamics towards the encoded target, with the loop's defaults (Q_x, r, horizon and the
-/// Riccati terminal weight, or the stage weight where the model's pair cannot be stabilised).
+/// The experiment's latent MPC on Clarabel: MPC over the model's latent dynamics towards the
+/// encoded target.
+///
+/// `target` is the state (4,) to hold (cart position m, velocity m/s, angle rad, angular
+/// velocity rad/s); unset `q_x` (4,), `horizon` and `r` take the experiment's defaults
+/// (`slk.default_config()`'s `[control]`); `u_max` bounds |u| (N; None, the default:
+/// unbounded); `terminal` is "riccati" (default; "stage" where the model's pair cannot be
+/// stabilised) or "stage".
+/// `step(z, u_prev)` takes the latent z (d,) and the previous input (q,) and returns the
+/// plan's first input (q,, N) and a status: "solved", "almost-solved", "max-iterations",
+/// "infeasible" or "numerical-error" (the last three apply the previous input).
 #[pyclass(module = "slk._slk")]
 pub struct Mpc {
     inner: slk_core::mpc::Mpc,
@@ -328,16 +336,16 @@ pub struct Mpc {
 
 #[pymethods]
 impl Mpc {
-    /// Mpc(model, target, q_x=None, horizon=None, r=None, u_max=inf, terminal="riccati").
+    /// Mpc(model, target, q_x=None, horizon=None, r=None, u_max=None, terminal="riccati").
     #[new]
-    #[pyo3(signature = (model, target, q_x = None, horizon = None, r = None, u_max = f64::INFINITY, terminal = "riccati"))]
+    #[pyo3(signature = (model, target, q_x = None, horizon = None, r = None, u_max = None, terminal = "riccati"))]
     fn new(
         model: &Model,
         target: &Bound<'_, PyAny>,
         q_x: Option<&Bound<'_, PyAny>>,
         horizon: Option<usize>,
         r: Option<f64>,
-        u_max: f64,
+        u_max: Option<f64>,
         terminal: &str,
     ) -> PyResult<Self> {
         let dims = model.inner.dims();
@@ -346,7 +354,7 @@ impl Mpc {
         }
         let t = vector(target, "target", 4)?;
         let cfg = control_config(q_x, horizon, r, terminal)?;
-        let mpc_cfg = mpc_config(&cfg, input_bound(u_max)?);
+        let mpc_cfg = mpc_config(&cfg, input_bound(u_max.unwrap_or(f64::INFINITY))?);
         let inner =
             latent_mpc(&model.inner, &[t[0], t[1], t[2], t[3]], &cfg, mpc_cfg).map_err(value("MPC"))?;
         Ok(Mpc { inner, d: dims.d, q: dims.q })
@@ -381,9 +389,14 @@ impl Mpc {
     }
 }
 
-/// The experiment's `decoded-mpc` (docs/control.md): Clarabel MPC in state space on a
-/// full-state linear model `x' = A x + B u` (fit it with `slk.fit_state_model` on the data
-/// that crossed the link), from the decoded latent `Ψ⁻¹(z)`, with the loop's defaults.
+/// The experiment's decoded-state MPC: Clarabel MPC in state space on `x' = A x + B u` from
+/// the decoded latent Ψ⁻¹(z).
+///
+/// `a` (4, 4) and `b` (4,) come from `slk.fit_state_model` on data that crossed the link;
+/// `target` (4,: m, m/s, rad, rad/s), `q_x`, `horizon`, `r`, `u_max` (N), `terminal` and the
+/// statuses are `Mpc`'s. `step(z, u_prev)` decodes the latent z (d,) and returns the first
+/// input (q,, N) and the status ("solved", "almost-solved", "max-iterations", "infeasible" or
+/// "numerical-error"; the last three apply the previous input).
 #[pyclass(module = "slk._slk")]
 pub struct DecodedMpc {
     inner: slk_core::mpc::Mpc,
@@ -392,9 +405,9 @@ pub struct DecodedMpc {
 
 #[pymethods]
 impl DecodedMpc {
-    /// DecodedMpc(model, a, b, target, q_x=None, horizon=None, r=None, u_max=inf, terminal="riccati").
+    /// DecodedMpc(model, a, b, target, q_x=None, horizon=None, r=None, u_max=None, terminal="riccati").
     #[new]
-    #[pyo3(signature = (model, a, b, target, q_x = None, horizon = None, r = None, u_max = f64::INFINITY, terminal = "riccati"))]
+    #[pyo3(signature = (model, a, b, target, q_x = None, horizon = None, r = None, u_max = None, terminal = "riccati"))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn new(
         model: &Model,
@@ -404,7 +417,7 @@ impl DecodedMpc {
         q_x: Option<&Bound<'_, PyAny>>,
         horizon: Option<usize>,
         r: Option<f64>,
-        u_max: f64,
+        u_max: Option<f64>,
         terminal: &str,
     ) -> PyResult<Self> {
         if model.inner.dims().p != 4 {
@@ -416,7 +429,7 @@ impl DecodedMpc {
         let plant = state_model(a, b)?;
         let t = vector(target, "target", 4)?;
         let cfg = control_config(q_x, horizon, r, terminal)?;
-        let mpc_cfg = mpc_config(&cfg, input_bound(u_max)?);
+        let mpc_cfg = mpc_config(&cfg, input_bound(u_max.unwrap_or(f64::INFINITY))?);
         let inner = state_mpc(&plant, &[t[0], t[1], t[2], t[3]], &cfg, mpc_cfg).map_err(value("MPC"))?;
         Ok(DecodedMpc { inner, model: model.inner.clone() })
     }

@@ -92,6 +92,19 @@ def test_model_equals_the_same_network_written_in_numpy() -> None:
     assert np.allclose(model.predict_state(x, u), x1, atol=1e-4)
 
 
+def test_mpc_help_says_what_the_arguments_are() -> None:
+    # help(slk.Mpc) shows the signature with real defaults and what target, u_max and the
+    # statuses are.
+    import inspect
+
+    for cls in (slk.Mpc, slk.DecodedMpc):
+        sig = inspect.signature(cls)
+        assert sig.parameters["u_max"].default is None, sig
+        assert sig.parameters["terminal"].default == "riccati", sig
+        doc = cls.__doc__ or ""
+        assert "target" in doc and "rad" in doc and "solved" in doc, doc
+
+
 def test_mpc_takes_the_experiments_defaults_and_its_validator() -> None:
     model = slk.Model.load(MODEL)
     mpc = slk.Mpc(model, [0.0, 0.0, 0.0, 0.0], u_max=30.0)

@@ -147,7 +147,7 @@ class Mpc:
 
     ``target`` is the state (4,) to hold (cart position m, velocity m/s, angle rad, angular
     velocity rad/s); unset ``q_x``, ``horizon`` and ``r`` take the experiment's defaults
-    (``slk.default_config()``'s ``[control]``); ``u_max`` bounds |u| (N, default none);
+    (``slk.default_config()``'s ``[control]``); ``u_max`` bounds |u| (N; ``None``, the default: unbounded);
     ``terminal`` is ``"riccati"`` (default; ``"stage"`` where the model's pair cannot be
     stabilised) or ``"stage"``. ``step`` returns the plan's first input (q,) and a status:
     ``"solved"``, ``"almost-solved"``, ``"max-iterations"``, ``"infeasible"`` or
@@ -161,7 +161,7 @@ class Mpc:
         q_x: Optional[_ArrayLike] = None,
         horizon: Optional[int] = None,
         r: Optional[float] = None,
-        u_max: float = float("inf"),
+        u_max: Optional[float] = None,
         terminal: str = "riccati",
     ) -> Mpc: ...
     def step(self, z: _ArrayLike, u_prev: _ArrayLike) -> Tuple[_Array, str]: ...
@@ -188,7 +188,7 @@ class DecodedMpc:
         q_x: Optional[_ArrayLike] = None,
         horizon: Optional[int] = None,
         r: Optional[float] = None,
-        u_max: float = float("inf"),
+        u_max: Optional[float] = None,
         terminal: str = "riccati",
     ) -> DecodedMpc: ...
     def step(self, z: _ArrayLike, u_prev: _ArrayLike) -> Tuple[_Array, str]: ...
