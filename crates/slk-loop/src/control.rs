@@ -97,8 +97,7 @@ pub enum LatentWeight {
     #[default]
     Decoder,
     /// `Q_z = J⁺ᵀ Q_x J⁺` with J the encoder's Jacobian at x*: the state cost as the latent the
-    /// sensor sends sees it. Measured (d = 4, 15 dB, seed 0): the latent MPC's local gain moves
-    /// by under 5 %; the failing loops stay unstable, so this is not the cause.
+    /// sensor sends sees it (docs/decisions/control-defaults.md).
     Encoder,
 }
 
@@ -112,8 +111,7 @@ pub enum LatentTarget {
     /// The Gauss–Newton latent target of the decoded error at the estimate,
     /// `ẑ − (JᵀQ_xJ)⁻¹JᵀQ_x (Ψ⁻¹(ẑ) − x*)` with J the decoder's Jacobian at ẑ (default): the
     /// latent the decoded-state cost linearised at the estimate asks for, so that a far target,
-    /// where the encoder's sigmoid flattens, still pulls. Measured (15 dB, seed 0): it does not
-    /// help (d = 4, L5 = 0: 0.00 on systems 2–5 either way; L5 = 10: a little worse).
+    /// where the encoder's sigmoid flattens, still pulls (docs/decisions/control-defaults.md).
     GaussNewton,
 }
 
@@ -126,12 +124,7 @@ pub struct ControlConfig {
     /// MPC horizon N (default 20).
     pub horizon: usize,
     /// State weight Q_x in physical units (default diag(1, 1, 10, 1), the data controller's
-    /// LQR weight; the paper's reading was diag(1, 0.1, 10, 0.1) with r = 1e-3). Measured
-    /// (d = 4, L5 = 10, 15 dB, seeds 0–4, 10 episodes, `examples/latent_mpc`): latent MPC
-    /// scores ≥ 0.90 of the reference on 18 of 25 (seed, system) pairs with the data
-    /// controller's weights, on 8 of 25 with the paper's reading: a model learned on that
-    /// controller's closed loop is accurate where a controller no more aggressive than it takes
-    /// the plant.
+    /// LQR weight; docs/decisions/control-defaults.md).
     pub q_x: [f64; 4],
     /// Input weight r (default 0.01, the data controller's).
     pub r: f64,
@@ -139,29 +132,26 @@ pub struct ControlConfig {
     pub r_delta: f64,
     /// Actuator behaviour on a lost command (default hold).
     pub on_loss: OnLoss,
-    /// Duality-gap tolerance of the MPC solves, absolute and relative (default 1e-6; Clarabel's
-    /// own 1e-8 costs about a third more time and changes u by less than 1e-5 N here).
+    /// Duality-gap tolerance of the MPC solves, absolute and relative (default 1e-6;
+    /// docs/decisions/control-defaults.md).
     pub mpc_tol_gap: f64,
     /// Weight on the last predicted state of both MPCs (default the Riccati cost-to-go;
-    /// measured, d = 4, 15 dB, seeds 0–1: latent MPC on system 1 scores 1.0 with it at N = 5
-    /// and 20, against 0.0 and 0.5 with the stage weight of docs/control.md, which needs N ≥ 30).
+    /// docs/decisions/control-defaults.md).
     pub terminal: TerminalCost,
     /// How the latent MPC weighs the latent error (default through the decoder's Jacobian).
     pub latent_weight: LatentWeight,
     /// Where the latent MPC steers (default z*, fixed).
     pub latent_target: LatentTarget,
-    /// Planned inputs per downlink packet, M (default 10; 1 is the loop without a buffer).
-    /// Measured at 5 dB (seed 0, d = 2 and 4): the DMDc floor's score on system 1 goes from
-    /// 0.00 to 0.83 of the reference with M = 10 and the ack bit.
+    /// Planned inputs per downlink packet, M (default 10; 1 is the loop without a buffer;
+    /// docs/decisions/control-defaults.md).
     pub packet_inputs: usize,
     /// Whether each uplink packet carries one acknowledgement bit of the last downlink packet
     /// (default true).
     pub ack: bool,
-    /// Plant-side tracking (default true; `eval/tracking.rs`, docs/control.md#tracking): each
-    /// downlink packet also carries the estimate the plan starts from, and the actuator corrects
-    /// the planned input by its controller's local law on the measured deviation from the plan.
-    /// Measured (d = 4, L5 = 10, 5 dB, system 1, seeds 0–4, proposed models): latent MPC 0.54 of
-    /// the reference without it, 0.96 with it.
+    /// Plant-side tracking (default true; docs/control.md#tracking): each downlink packet also
+    /// carries the estimate the plan starts from, and the actuator corrects the planned input
+    /// by its controller's local law on the measured deviation from the plan
+    /// (docs/decisions/control-defaults.md).
     pub tracking: bool,
     /// What the tracker does once the plan's inputs are spent (default: rolls on).
     #[serde(default)]
