@@ -26,6 +26,37 @@ fn states_sent(trajectories: usize) -> u64 {
     ((train + val) * 252) as u64
 }
 
+/// The (table header, column) of every Markdown table column of `md` that is empty ("—" or
+/// blank) in every row, or has no header.
+fn empty_columns(md: &str) -> Vec<(String, String)> {
+    let lines: Vec<&str> = md.lines().collect();
+    let cells =
+        |l: &str| l.trim().trim_matches('|').split('|').map(|c| c.trim().to_string()).collect::<Vec<_>>();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + 1 < lines.len() {
+        let rule = lines[i + 1].trim();
+        if !(lines[i].starts_with('|')
+            && rule.starts_with("|-")
+            && rule.chars().all(|c| c == '|' || c == '-'))
+        {
+            i += 1;
+            continue;
+        }
+        let head = cells(lines[i]);
+        let rows: Vec<Vec<String>> =
+            lines[i + 2..].iter().take_while(|l| l.starts_with('|')).map(|l| cells(l)).collect();
+        for (k, h) in head.iter().enumerate() {
+            let blank = |v: &str| v.is_empty() || v.chars().all(|c| c == '—' || c == '/' || c == ' ');
+            if h.is_empty() || (!rows.is_empty() && rows.iter().all(|r| r.get(k).is_none_or(|v| blank(v)))) {
+                out.push((lines[i].to_string(), h.clone()));
+            }
+        }
+        i += 2 + rows.len();
+    }
+    out
+}
+
 #[test]
 fn quick_run_report_is_complete_sane_and_resumable() {
     let out = temp_dir("quick");
@@ -61,7 +92,8 @@ fn quick_run_report_is_complete_sane_and_resumable() {
     for cell in &json.cells {
         assert_eq!(cell.systems.len(), 5);
         for s in &cell.systems {
-            // Prediction: every method (shared only without L5) at every depth, finite, floors there.
+            // Prediction: every method (the shared baseline with L5 too) at every depth, finite,
+            // floors there.
             // The config's normalisation reading is `proposed`; the other one runs beside it.
             let other = match cfg.lsk.normalisation {
                 Normalisation::PerSystem => Method::ProposedReference,
@@ -70,7 +102,6 @@ fn quick_run_report_is_complete_sane_and_resumable() {
             let want: Vec<Method> = Method::ALL
                 .iter()
                 .copied()
-                .filter(|m| *m != Method::Shared || cell.goal == 0.0)
                 .filter(|m| {
                     !matches!(m, Method::ProposedPerSystem | Method::ProposedReference) || *m == other
                 })
@@ -124,7 +155,7 @@ fn quick_run_report_is_complete_sane_and_resumable() {
             // Control: every learned method with its four controllers (three learned, the
             // oracle reference), plus the floor, with the config's loop (buffer, ack,
             // tracking), without tracking, and without either.
-            let learned = if cell.goal == 0.0 { 4 } else { 3 };
+            let learned = 4; // proposed, the other reading, individual, shared
             assert_eq!(s.control.len(), 3 * (3 * learned + 1) + learned);
             let m = cfg.control.packet_inputs;
             assert!(s.control.iter().any(|c| c.packet_inputs == m && c.ack && c.tracking));
@@ -155,6 +186,9 @@ fn quick_run_report_is_complete_sane_and_resumable() {
     // per-cell tables in report-details.md, the score per bit in report.md.
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let details = std::fs::read_to_string(out.join("report-details.md")).unwrap();
+    // No table has a column without a header or without a value in any row.
+    assert_eq!(empty_columns(&md), [], "report.md");
+    assert_eq!(empty_columns(&details), [], "report-details.md");
     assert!(!md.contains("### Prediction NRMSE") && details.contains("### Prediction NRMSE (%), depth 1"));
     assert!(details.contains("## d = 2, 15 dB, L5 weight 0") && md.contains("(report-details.md)"));
     assert!(details.contains("### Training epochs of each learned model's last phase"));
@@ -334,54 +368,68 @@ fn toml_lenient(text: &str) -> Result<Config, toml::de::Error> {
 }
 
 #[test]
-fn the_data_efficiency_curve_is_computed_reported_and_resumed() {
+fn the_data_efficiency_curves_are_computed_reported_and_resumed() {
     let out = temp_dir("efficiency");
-    let cfg = Config { efficiency: vec![0.05, 0.1, 0.5], ..Config::quick() };
+    // One trajectory, then 10 % (4 of 40) and 2.5 % (rounds to the 1 already listed:
+    // computed once).
+    let cfg = Config { efficiency_trajectories: vec![1], efficiency: vec![0.1, 0.025], ..Config::quick() };
     let exp = Experiment::create(cfg, &out, false).unwrap();
     let results = exp.run(&|_| {}).unwrap();
     exp.run_efficiency().unwrap();
     let report = finish_run(&exp, &results).unwrap();
-    let e = report.efficiency.as_ref().expect("asked for");
-    assert_eq!((e.cell.0, e.cell.1, e.cell.2), (2, 15.0, 0.0));
-    assert_eq!(e.curves.len(), 4, "every target system");
+    // The headline cell and the goal-oriented cell (the quick grid's largest L5 weight).
+    let cells: Vec<(usize, f64, f64)> = report.efficiency.iter().map(|e| e.cell).collect();
+    assert_eq!(cells, [(2, 15.0, 0.0), (2, 15.0, 10.0)]);
     let n = exp.config.trajectories as f64;
-    for c in &e.curves {
-        // 5 % of 40 rounds to 2 trajectories, raised to 4 = 10 %: computed once; then 50 %;
-        // then the individual on all data.
-        let shares: Vec<(f64, Method)> = c.rows.iter().map(|r| (r.fraction, r.method)).collect();
-        assert_eq!(
-            shares,
-            [
-                (4.0 / n, Method::Proposed),
-                (4.0 / n, Method::Individual),
-                (0.5, Method::Proposed),
-                (0.5, Method::Individual),
-                (1.0, Method::Individual)
-            ]
-        );
-        assert!(
-            c.rows.iter().all(|r| r.nrmse.is_finite() && r.nrmse > 0.0 && (0.0..=1.0).contains(&r.lqr_score))
-        );
-        assert!(c.rows.windows(2).all(|w| w[0].packets <= w[1].packets), "more data, more packets");
-        assert_eq!(c.rows[4].packets, states_sent(40) as f64);
-        let all = c.rows[4].nrmse;
-        let first =
-            c.rows.iter().find(|r| r.method == Method::Proposed && r.nrmse <= all).map(|r| r.fraction);
-        assert_eq!(c.matching_fraction, first);
+    for e in &report.efficiency {
+        assert_eq!(e.curves.len(), 4, "every target system");
+        for c in &e.curves {
+            let sizes: Vec<(usize, Method)> = c.rows.iter().map(|r| (r.trajectories, r.method)).collect();
+            assert_eq!(
+                sizes,
+                [
+                    (1, Method::Proposed),
+                    (1, Method::Individual),
+                    (4, Method::Proposed),
+                    (4, Method::Individual),
+                    (40, Method::Individual)
+                ]
+            );
+            assert!(c.rows.iter().all(|r| (r.fraction - r.trajectories as f64 / n).abs() < 1e-12));
+            assert!(c.rows.iter().all(|r| r.nrmse.is_finite()
+                && r.nrmse > 0.0
+                && r.scores.len() == 3
+                && r.scores.iter().all(|s| (0.0..=1.5).contains(&s.1))));
+            assert!(c.rows.windows(2).all(|w| w[0].packets <= w[1].packets), "more data, more packets");
+            // One trajectory is sent once (it trains and validates), 40 as the 70/15 split.
+            assert_eq!(c.rows[0].packets, 252.0);
+            assert_eq!(c.rows[4].packets, states_sent(40) as f64);
+            let all = &c.rows[4];
+            let first = c.rows.iter().find(|r| r.method == Method::Proposed && r.nrmse <= all.nrmse);
+            assert_eq!(c.matching_nrmse, first.map(|r| r.trajectories));
+            let first = c.rows.iter().find(|r| {
+                r.method == Method::Proposed
+                    && r.best_score() >= all.best_score() - slk_train::output::WORTH_MARGIN
+            });
+            assert_eq!(c.matching_score, first.map(|r| r.trajectories));
+        }
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
-        md.contains("## Data efficiency (the sample claim)")
-            && md.contains("proposed matches the individual")
+        md.contains("## Data efficiency (the sample claim), d = 2, 15 dB, L5 = 10")
+            && md.contains(" | 1 (")
+            && md.contains("matches in NRMSE at")
     );
-    assert!(out.join("plots/efficiency.png").exists());
-    // On disk, one file per seed; a second call computes nothing and the report is the same.
-    let file = out.join("efficiency").join("d2_snr15_seed0_goal0.json");
+    assert!(out.join("plots/efficiency_d2_snr15_goal0.png").exists());
+    assert!(out.join("plots/efficiency_d2_snr15_goal10.png").exists());
+    // On disk, one file per cell and seed; a second call computes nothing and the report is
+    // the same.
+    let file = out.join("efficiency").join("d2_snr15_seed0_goal10.json");
     let before = std::fs::metadata(&file).unwrap().modified().unwrap();
     exp.run_efficiency().unwrap();
     assert_eq!(std::fs::metadata(&file).unwrap().modified().unwrap(), before);
     assert_eq!(finish_run(&exp, &results).unwrap(), report);
-    // Without the list nothing is computed and the report has no such section.
-    assert!(Report::build(&Config::quick(), &results).efficiency.is_none());
+    // Without the lists nothing is computed and the report has no such section.
+    assert!(Report::build(&Config::quick(), &results).efficiency.is_empty());
     std::fs::remove_dir_all(&out).unwrap();
 }

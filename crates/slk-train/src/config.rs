@@ -219,10 +219,13 @@ pub struct Config {
     pub threads: usize,
     /// Which units' episodes are recorded and written as MCAP (default the first unit's).
     pub mcap: McapEpisodes,
-    /// Shares of the target's data for the data-efficiency curve of the headline cell, e.g.
-    /// [0.05, 0.1, 0.2, 0.5] (`--efficiency`), each rounded to whole trajectories (at least
-    /// 4); empty (default) computes none.
+    /// Shares of the target's data for the data-efficiency curves, e.g. [0.05, 0.1, 0.2, 0.5]
+    /// (`--efficiency`), each rounded to whole trajectories (at least 1); empty (default):
+    /// none beyond `efficiency_trajectories` (docs/protocol.md#data-efficiency).
     pub efficiency: Vec<f64>,
+    /// Whole trajectories of the target's data for the same curves, before the shares, e.g.
+    /// [1, 2, 4] (`--efficiency`); empty (default): none.
+    pub efficiency_trajectories: Vec<usize>,
     /// Moves Δ (m) of the rule's target at run time, without retraining, for the moving-goal
     /// evaluation of the proposed models in the L5 > 0 cells (default −1, −0.5, +0.5, +1;
     /// empty: none; docs/control.md#goals-that-move).
@@ -258,6 +261,7 @@ impl Default for Config {
             threads: 0,
             mcap: McapEpisodes::First,
             efficiency: Vec::new(),
+            efficiency_trajectories: Vec::new(),
             goal_moves: vec![-1.0, -0.5, 0.5, 1.0],
             goal_moves_snr_db: vec![15.0],
             dsk: DskConfig::default(),
@@ -365,6 +369,11 @@ impl Config {
         self.plant(id).and_then(|p| p.rule.clone()).unwrap_or_else(|| scenario.rule_text())
     }
 
+    /// Whether the run computes the data-efficiency curves (any share or trajectory count).
+    pub fn efficiency_on(&self) -> bool {
+        !self.efficiency.is_empty() || !self.efficiency_trajectories.is_empty()
+    }
+
     /// Trajectories of system `id` (a plant may set its own).
     pub fn trajectories_of(&self, id: u8) -> usize {
         self.plant(id).and_then(|p| p.trajectories).unwrap_or(self.trajectories)
@@ -457,6 +466,11 @@ impl Config {
         if self.efficiency.len() > 20 || self.efficiency.iter().any(|f| !(*f > 0.0 && *f <= 1.0)) {
             return bad("efficiency", "must be at most 20 shares, each in (0, 1]");
         }
+        if self.efficiency_trajectories.len() > 20
+            || self.efficiency_trajectories.iter().any(|&k| k == 0 || k > self.trajectories)
+        {
+            return bad("efficiency_trajectories", "must be at most 20 counts, each in 1..=`trajectories`");
+        }
         if self.threads > 256 {
             return bad("threads", "must be <= 256");
         }
@@ -501,6 +515,24 @@ fn overlay(base: &mut toml::Table, top: toml::Table) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_commented_plants_example_is_a_valid_plant() {
+        let example: String = DEFAULT_TOML
+            .lines()
+            .skip_while(|l| *l != "# [[plants]]")
+            .take_while(|l| l.starts_with("# "))
+            .map(|l| format!("{}\n", &l[2..]))
+            .collect();
+        assert!(example.starts_with("[[plants]]\nname"), "{example}");
+        let c = Config::from_toml(&example, "the example").unwrap();
+        assert_eq!(c.plants.len(), 1);
+        assert_eq!(
+            (c.plants[0].name.as_str(), c.plants[0].beta, c.plants[0].snr_db),
+            ("long-pole", 2.0, Some(10.0))
+        );
+        c.scenario(PLANT_ID_BASE).unwrap();
+    }
 
     #[test]
     fn the_documented_defaults_are_the_defaults() {

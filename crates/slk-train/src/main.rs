@@ -64,8 +64,8 @@ struct Cli {
     /// unit under mcap/) or `none` (overrides the config).
     #[arg(long, value_name = "WHICH", value_enum)]
     mcap: Option<McapEpisodes>,
-    /// Also compute the data-efficiency curve of the headline cell (shares 5, 10, 20 and 50 %
-    /// of the target's data, unless the config lists its own `efficiency` shares).
+    /// Also compute the data-efficiency curves (1, 2 and 4 trajectories, then 5, 10, 20 and
+    /// 50 % of the target's data, unless the config lists its own sizes).
     #[arg(long)]
     efficiency: bool,
     /// Print the default config with every field documented, and exit.
@@ -348,7 +348,8 @@ fn resolve_config(cli: &Cli, out: &std::path::Path) -> Result<Config, Box<dyn st
     if let Some(m) = cli.mcap {
         config.mcap = m;
     }
-    if cli.efficiency && config.efficiency.is_empty() {
+    if cli.efficiency && !config.efficiency_on() {
+        config.efficiency_trajectories = vec![1, 2, 4];
         config.efficiency = vec![0.05, 0.1, 0.2, 0.5];
     }
     Ok(config)
@@ -409,10 +410,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(b) = &bar {
         b.finish();
     }
-    if !exp.config.efficiency.is_empty() && !cli.quiet {
+    if exp.config.efficiency_on() && !cli.quiet {
         eprintln!(
-            "slk-train: data-efficiency curve ({} shares × {} seeds)",
-            exp.config.efficiency.len(),
+            "slk-train: data-efficiency curves ({} sizes × {} cells × {} seeds)",
+            exp.config.efficiency.len() + exp.config.efficiency_trajectories.len(),
+            slk_train::experiment::efficiency_cells(&exp.config).len(),
             exp.config.seeds.len()
         );
     }
@@ -459,6 +461,7 @@ mod tests {
         let q = config_of(&["--quick", "--preset", "plateau"]);
         assert_eq!((q.preset, q.dsk.max_epochs), (Preset::Plateau, Config::quick().dsk.max_epochs));
         assert_eq!(config_of(&["--efficiency"]).efficiency, vec![0.05, 0.1, 0.2, 0.5]);
+        assert_eq!(config_of(&["--efficiency"]).efficiency_trajectories, vec![1, 2, 4]);
     }
 
     #[test]

@@ -1,8 +1,10 @@
-//! The data-efficiency curve the paper's sample claim stands on (docs/protocol.md, "data
-//! efficiency"): for the headline cell, the proposed method's one-step NRMSE and closed-loop
-//! score against the share of the target's data phase 2 gets, beside the individual baseline
-//! trained on the same shares and on all of it, with the floors. Behind the config's
-//! `efficiency` list (empty by default: it costs about one unit per share and seed).
+//! The data-efficiency curves the paper's sample claim stands on (docs/protocol.md, "data
+//! efficiency"): for the headline cell and for the goal-oriented cell where the learned
+//! controllers work, the proposed method's one-step NRMSE and closed-loop scores against the
+//! amount of the target's data phase 2 gets (whole trajectories, then shares), beside the
+//! individual baseline trained on the same data and on all of it, with the floors. Behind the
+//! config's `efficiency_trajectories` and `efficiency` lists (empty by default: about one unit
+//! of work per size, cell and seed).
 
 use serde::{Deserialize, Serialize};
 use slk_sim::{Dataset, DatasetConfig};
@@ -16,16 +18,20 @@ use slk_model::train::{LinkedData, collect_over_link, train_individual_linked, t
 /// One method trained on one share of one system's data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EfficiencyPoint {
-    /// Share of the system's trajectories used (1: all of them): the config's share rounded
-    /// to whole trajectories, at least 4.
+    /// Share of the system's trajectories used (1: all of them).
     pub fraction: f64,
+    /// Trajectories used: the config's count, or its share rounded (at least 1). Below 4 the
+    /// split has no validation trajectory, so every trajectory trains and early stopping
+    /// watches the same trajectories.
+    pub trajectories: usize,
     /// Proposed (phase 2 from the reference model) or individual (from scratch).
     pub method: Method,
     /// Training state packets sent on the uplink.
     pub packets: u64,
     /// One-step NRMSE (%) on the clean test split.
     pub nrmse: f64,
-    /// Closed-loop score of the latent MPC and of the decoded-state LQR (the config's loop).
+    /// Closed-loop score of every learned controller (the config's loop), as a fraction of
+    /// the reference score.
     pub scores: Vec<(ControllerKind, f64)>,
 }
 
@@ -38,29 +44,83 @@ pub struct EfficiencySystem {
     pub points: Vec<EfficiencyPoint>,
     /// Persistence's one-step NRMSE (%).
     pub persistence: f64,
-    /// DMDc's one-step NRMSE (%) on all the data, and its MPC's score.
+    /// DMDc's one-step NRMSE (%) on all the data, and its MPC's score (a fraction of the
+    /// reference score).
     pub dmdc: (f64, f64),
 }
 
-/// The curves of one seed of the headline cell.
+/// The curves of one cell at one seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EfficiencyResult {
-    /// The unit (the headline cell at one seed).
+    /// The unit (the cell at one seed).
     pub unit: Unit,
     /// One entry per target system.
     pub systems: Vec<EfficiencySystem>,
 }
 
-/// The headline cell's units, one per seed: d = 2, 15 dB and L5 = 0 where the grid has
-/// them, else its first values.
-pub fn efficiency_units(cfg: &Config) -> Vec<Unit> {
+/// The cells the curves are computed in, as (d, SNR, L5 weight): the headline cell (d = 2,
+/// 15 dB and L5 = 0 where the grid has them, else its first values) and, when the grid has an
+/// L5 weight above 0, the same d and SNR at the largest weight (where control works).
+pub fn efficiency_cells(cfg: &Config) -> Vec<(usize, f64, f64)> {
     let pick = |v: &[f64], want: f64| if v.contains(&want) { want } else { v[0] };
     let latent_dim = if cfg.latent_dims.contains(&2) { 2 } else { cfg.latent_dims[0] };
     let (snr_db, goal) = (pick(&cfg.snr_db, 15.0), pick(&cfg.goal_weights, 0.0));
-    cfg.seeds.iter().map(|&seed| Unit { latent_dim, snr_db, seed, goal }).collect()
+    let mut out = vec![(latent_dim, snr_db, goal)];
+    let top = cfg.goal_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if top > 0.0 && top != goal {
+        out.push((latent_dim, snr_db, top));
+    }
+    out
 }
 
-/// Trains and scores every share of `cfg.efficiency` for `unit` on every target system.
+/// The units of the curves: every cell of [`efficiency_cells`] at every seed, cell by cell.
+pub fn efficiency_units(cfg: &Config) -> Vec<Unit> {
+    efficiency_cells(cfg)
+        .into_iter()
+        .flat_map(|(latent_dim, snr_db, goal)| {
+            cfg.seeds.iter().map(move |&seed| Unit { latent_dim, snr_db, seed, goal })
+        })
+        .collect()
+}
+
+/// The trajectory counts of the curves for a system with `n` trajectories: the config's
+/// counts, then its shares rounded (at least 1), each at most `n`, repeats dropped.
+fn sizes(cfg: &Config, n: usize) -> Vec<usize> {
+    let shares = cfg.efficiency.iter().map(|&share| (share * n as f64).round() as usize);
+    let mut out: Vec<usize> = Vec::new();
+    for k in cfg.efficiency_trajectories.iter().copied().chain(shares).map(|k| k.clamp(1, n)) {
+        if !out.contains(&k) {
+            out.push(k);
+        }
+    }
+    out
+}
+
+/// `k` trajectories of `scenario` over `link` (stream 1, as phase 2's data): the default split
+/// when it leaves a validation trajectory, else every trajectory trains and validates.
+fn share_over_link(
+    scenario: &slk_sim::Scenario,
+    k: usize,
+    link: &slk_channel::LinkParams,
+    seed: u64,
+) -> Result<LinkedData> {
+    let split = DatasetConfig { trajectories: k, ..Default::default() };
+    if split.split_sizes()?.1 > 0 {
+        return Ok(collect_over_link(&Dataset::generate(scenario, &split, seed)?, link, 1)?);
+    }
+    let all = DatasetConfig { train_frac: 1.0, validation_frac: 0.0, ..split };
+    let mut data = collect_over_link(&Dataset::generate(scenario, &all, seed)?, link, 1)?;
+    data.dataset.validation.clone_from(&data.dataset.train);
+    data.received_validation.clone_from(&data.received_train);
+    Ok(data)
+}
+
+/// A closed loop's score as a fraction of the reference score (0 where the reference scores 0).
+fn relative(s: &slk_loop::ControlSummary) -> f64 {
+    if s.reference_score > 0.0 { s.score / s.reference_score } else { 0.0 }
+}
+
+/// Trains and scores every size of `cfg.efficiency` for `unit` on every target system.
 pub fn run_efficiency(cfg: &Config, unit: &Unit) -> Result<EfficiencyResult> {
     cfg.validate()?;
     let setup = UnitSetup::new(cfg, unit);
@@ -93,49 +153,42 @@ pub fn run_efficiency(cfg: &Config, unit: &Unit) -> Result<EfficiencyResult> {
             let plant = Dmdc::fit(&data.dataset.train)?;
             crate::experiment::unit::controllers_of(model, None, &plant)
                 .into_iter()
+                .filter(|c| !c.kind().is_oracle())
                 .map(|c| {
-                    Ok((c.kind(), run_control_recorded(&scenario, c, &link, &setup.control, false)?.score))
+                    let s = run_control_recorded(&scenario, c, &link, &setup.control, false)?;
+                    Ok((c.kind(), relative(&s)))
                 })
                 .collect()
         };
-        let point =
-            |fraction: f64, method: Method, model: &slk_core::Model, data: &LinkedData| -> Result<_> {
-                Ok(EfficiencyPoint {
-                    fraction,
-                    method,
-                    packets: data.ledger.uplink.packets_attempted,
-                    nrmse: nrmse(&test, 1, range, |x, us| latent_predict(model, x, us)),
-                    scores: score(model, data)?,
-                })
-            };
+        let point = |k: usize, method: Method, model: &slk_core::Model, data: &LinkedData| -> Result<_> {
+            Ok(EfficiencyPoint {
+                fraction: k as f64 / n as f64,
+                trajectories: k,
+                method,
+                packets: data.ledger.uplink.packets_attempted,
+                nrmse: nrmse(&test, 1, range, |x, us| latent_predict(model, x, us)),
+                scores: score(model, data)?,
+            })
+        };
         let mut points = Vec::new();
-        let mut sizes: Vec<usize> = Vec::new();
-        for &share in &cfg.efficiency {
-            // At least 4 trajectories, so that training and validation both get one; shares
-            // that round to the same count are computed once.
-            let k = ((share * n as f64).round() as usize).clamp(4, n);
-            if sizes.contains(&k) {
-                continue;
-            }
-            sizes.push(k);
-            let fraction = k as f64 / n as f64;
-            let share = Dataset::generate(
-                &scenario,
-                &DatasetConfig { trajectories: k, ..Default::default() },
-                unit.seed,
-            )?;
-            let share = collect_over_link(&share, &link, 1)?;
+        for k in sizes(cfg, n) {
+            let share = share_over_link(&scenario, k, &link, unit.seed)?;
             let proposed = train_lsk_linked(&dsk, &share, &setup.lsk)?;
-            points.push(point(fraction, Method::Proposed, &proposed.model, &share)?);
+            points.push(point(k, Method::Proposed, &proposed.model, &share)?);
             let (individual, _) = train_individual_linked(&setup.dsk, &setup.lsk, &share)?;
-            points.push(point(fraction, Method::Individual, &individual.model, &share)?);
+            points.push(point(k, Method::Individual, &individual.model, &share)?);
         }
         let full = collect_over_link(&full, &link, 0)?;
         let (individual, _) = train_individual_linked(&setup.dsk, &setup.lsk, &full)?;
-        points.push(point(1.0, Method::Individual, &individual.model, &full)?);
+        points.push(point(n, Method::Individual, &individual.model, &full)?);
         let dmdc = Dmdc::fit(&full.dataset.train)?;
-        let dmdc_score =
-            run_control_recorded(&scenario, Controller::DmdcMpc(&dmdc), &link, &setup.control, false)?.score;
+        let dmdc_score = relative(&run_control_recorded(
+            &scenario,
+            Controller::DmdcMpc(&dmdc),
+            &link,
+            &setup.control,
+            false,
+        )?);
         systems.push(EfficiencySystem {
             system: id,
             points,

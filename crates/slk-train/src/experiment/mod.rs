@@ -7,7 +7,9 @@ mod shared;
 mod steps;
 mod unit;
 
-pub use efficiency::{EfficiencyPoint, EfficiencyResult, EfficiencySystem, efficiency_units, run_efficiency};
+pub use efficiency::{
+    EfficiencyPoint, EfficiencyResult, EfficiencySystem, efficiency_cells, efficiency_units, run_efficiency,
+};
 pub use fleet::{
     AdaptedFleet, AdaptedPlant, FLEET_SCHEMA, Family, FleetConfig, FleetJob, FleetLoop, FleetPlant,
     FleetResult, FleetRun, FleetTimings, LatentFit, adapt_fleet, assemble_fleet, family, fleet_jobs,

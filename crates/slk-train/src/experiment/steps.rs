@@ -91,6 +91,9 @@ pub struct Evaluation {
     pub prediction: Vec<PredictionRow>,
     /// Closed loop with the latent MPC and the decoded LQR on the model, and the DMDc-MPC floor.
     pub control: Vec<ControlSummary>,
+    /// Closed-loop episodes each controller ran (the bits of `control` are their sum).
+    #[serde(default)]
+    pub episodes: u64,
 }
 
 /// `model` on `scenario`: NRMSE beside the floors (DMDc fitted on the plant's training data
@@ -128,6 +131,7 @@ pub fn evaluate(
         depths: cfg.depths.clone(),
         prediction,
         control,
+        episodes: ccfg.episodes,
     })
 }
 
@@ -149,7 +153,8 @@ impl Evaluation {
             }
             let _ = writeln!(s);
         }
-        let _ = writeln!(s, "\n| controller | score | reference | uplink kbit |\n|---|---|---|---|");
+        let _ =
+            writeln!(s, "\n| controller | score | reference | uplink kbit / episode |\n|---|---|---|---|");
         for c in &self.control {
             let _ = writeln!(
                 s,
@@ -157,7 +162,7 @@ impl Evaluation {
                 crate::output::controller_name(c.controller),
                 c.score,
                 c.reference_score,
-                c.uplink_bits as f64 / 1e3
+                c.uplink_bits as f64 / 1e3 / self.episodes.max(1) as f64
             );
         }
         s

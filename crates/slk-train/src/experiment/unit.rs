@@ -301,7 +301,7 @@ impl Experiment {
             create_dir(out)?;
             write_atomic(&saved, config.to_toml().as_bytes())?;
         }
-        let subs: &[&str] = if config.efficiency.is_empty() {
+        let subs: &[&str] = if !config.efficiency_on() {
             &["units", "models", "timings"]
         } else {
             &["units", "models", "timings", "efficiency"]
@@ -357,7 +357,7 @@ impl Experiment {
     /// The data-efficiency curves on disk, one per seed (none when the config asks for none);
     /// a missing or damaged file is an error naming it.
     pub fn load_efficiency(&self) -> Result<Vec<EfficiencyResult>> {
-        if self.config.efficiency.is_empty() {
+        if !self.config.efficiency_on() {
             return Ok(Vec::new());
         }
         efficiency_units(&self.config)
@@ -374,7 +374,7 @@ impl Experiment {
     /// Computes the data-efficiency curves (the config's `efficiency` shares) not yet on disk,
     /// on the config's threads, and writes each atomically.
     pub fn run_efficiency(&self) -> Result<()> {
-        if self.config.efficiency.is_empty() {
+        if !self.config.efficiency_on() {
             return Ok(());
         }
         let todo: Vec<Unit> = efficiency_units(&self.config)
@@ -1038,12 +1038,9 @@ pub fn run_unit_with(
         .ok_or(Error::InvalidConfig { field: "reference", reason: "must be one of `systems`".into() })?;
     let restarts = phase1_ranked(&setup, &reference.scenario, &reference.full.dataset)?;
     stages.lap("phase 1");
-    let shared = if unit.goal == 0.0 {
-        let pooled: Vec<Dataset> = data.iter().map(|s| s.full.dataset.clone()).collect();
-        Some(train_shared(&setup.dsk, &pooled)?)
-    } else {
-        None // L5 needs one system's LQR gain; the pooled model has none
-    };
+    // With L5 on, each pooled sample is weighed with its own system's gain.
+    let pooled: Vec<Dataset> = data.iter().map(|s| s.full.dataset.clone()).collect();
+    let shared = Some(train_shared(&setup.dsk, &pooled)?);
     stages.lap("shared");
     let models = models.map(|dir| dir.join(unit.name()));
     if let Some(dir) = &models {

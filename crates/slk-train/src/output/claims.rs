@@ -1,4 +1,4 @@
-//! The report's first screen: the paper's three claims with our figure, its spread over seeds
+//! The report's first screen: the paper's claims as it states them, with our figure, its spread over seeds
 //! and a plain verdict, and where the method is worth using against the best floor.
 
 use serde::{Deserialize, Serialize};
@@ -47,17 +47,28 @@ impl Verdict {
 /// One of the paper's claims as measured here.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Claim {
-    /// The claim, with the cell it is read in.
+    /// The claim, with the baseline and the cell it is read in.
     pub claim: String,
-    /// The paper's figure (percent).
-    pub paper: f64,
-    /// Ours over seeds (percent; `None` where undefined on every seed).
+    /// The paper's figure (percent); `None` for a claim it makes in words ("comparable").
+    pub paper: Option<f64>,
+    /// Ours over seeds (in `unit`; `None` where undefined on every seed).
     pub ours: Option<Stat>,
+    /// What `ours` is measured in ("%" a gain over the baseline, or as the claim says).
+    pub unit: String,
     /// The verdict.
     pub verdict: Verdict,
-    /// One line of why.
+    /// One line of why, with the same figure against the other baseline.
     pub reason: String,
 }
+
+/// How many times the individual baseline's NRMSE the proposed method's may be and still be
+/// "comparable to Baseline 1": 1.5, the paper's own d = 2 figures (about 1.5 % against about
+/// 1 %, which it calls comparable; docs/protocol.md#claims).
+pub const COMPARABLE_NRMSE: f64 = 1.5;
+
+/// How far below the individual baseline's score (a fraction of the reference) the proposed
+/// method's may be and still be "comparable to Baseline 1" in control: [`WORTH_MARGIN`].
+pub const COMPARABLE_SCORE: f64 = WORTH_MARGIN;
 
 /// The best configuration of the proposed method on one system at one SNR against the best
 /// floor.
@@ -107,9 +118,41 @@ fn stat(v: &[f64]) -> Option<Stat> {
     (!v.is_empty()).then(|| Stat::of(v))
 }
 
+/// The best learned controller's mean score of method `m` (the controller with the highest
+/// mean over systems; never an oracle).
+fn best_score(sys: &[SystemResult], m: Method, packet_inputs: usize) -> Option<f64> {
+    LEARNED.iter().filter_map(|&k| mean_score(sys, m, k, packet_inputs)).reduce(f64::max)
+}
+
+/// The learned controllers the control claims are read for.
+const LEARNED: [ControllerKind; 3] =
+    [ControllerKind::DecodedMpc, ControllerKind::DecodedLqr, ControllerKind::LatentMpc];
+
+/// A gain in percent of `ours` over `base` per seed, where `lower` says a lower value is
+/// better (NRMSE) and the base is above 0.
+fn gains(pairs: &[(f64, f64)], lower: bool) -> Vec<f64> {
+    pairs
+        .iter()
+        .filter(|(_, b)| *b > 0.0)
+        .map(|&(o, b)| if lower { 100.0 * (1.0 - o / b) } else { 100.0 * (o - b) / b })
+        .collect()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
+}
+
+/// "x ± y %" of a gain, or "undefined".
+fn pct(s: Option<Stat>) -> String {
+    s.map_or("undefined".into(), |s| format!("{:+.1} ± {:.1} %", s.mean, s.std))
+}
+
 /// The claims, read in the cell d = `d`, `snr` dB, L5 = 0 of `units` (`reference` the
-/// phase-1 system, left out of the sample count as the paper does). (Over 80 lines on
-/// purpose: the three claims one after another, each with its verdict and reason.)
+/// phase-1 system, left out of the sample count as the paper does): the sample reduction
+/// against the individual models (Baseline 1), the prediction and control gains against the
+/// shared model (Baseline 2) with the individual reading beside, and "comparable to
+/// Baseline 1" in prediction and in control (docs/protocol.md#claims). (Over 80 lines on
+/// purpose: the claims one after another, each with its verdict and reason.)
 pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_inputs: usize) -> Vec<Claim> {
     let cell: Vec<&UnitResult> = units
         .iter()
@@ -132,98 +175,123 @@ pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_in
             (i > 0.0).then(|| 100.0 * (1.0 - p / i))
         })
         .collect();
-    let prediction: Vec<f64> = cell
-        .iter()
-        .filter_map(|u| {
-            let (p, i) =
-                (mean_nrmse(&u.systems, Method::Proposed)?, mean_nrmse(&u.systems, Method::Individual)?);
-            Some(100.0 * (1.0 - p / i))
-        })
-        .collect();
-    let mut out = vec![
-        {
-            let ours = stat(&samples);
-            Claim {
-                claim: format!(
-                    "fewer communication samples than the individual models (target systems, {at})"
-                ),
-                paper: 91.65,
-                verdict: Verdict::of(ours.map(|s| s.mean), 91.65),
-                reason: "phase 2 trains on a tenth of the target's data; the ratio is set by the protocol"
-                    .into(),
-                ours,
-            }
-        },
-        {
-            let ours = stat(&prediction);
-            let v = Verdict::of(ours.map(|s| s.mean), 75.78);
-            Claim {
-                claim: format!(
-                    "better one-step prediction than the individual models (mean NRMSE over systems, {at})"
-                ),
-                paper: 75.78,
-                verdict: v,
-                reason: match v {
-                    Verdict::Holds => "adapted models predict as the paper says".into(),
-                    Verdict::Partly => {
-                        "adapted models predict better, by less than the paper's margin".into()
-                    }
-                    Verdict::DoesNot | Verdict::Untestable | Verdict::Tie => {
-                        "adapted models predict no better than models trained on all of a system's data"
-                            .into()
-                    }
-                },
-                ours,
-            }
-        },
-    ];
-    for k in [ControllerKind::DecodedMpc, ControllerKind::DecodedLqr, ControllerKind::LatentMpc] {
-        let gains: Vec<f64> = cell
-            .iter()
-            .filter_map(|u| {
-                let (p, i) = (
-                    mean_score(&u.systems, Method::Proposed, k, packet_inputs)?,
-                    mean_score(&u.systems, Method::Individual, k, packet_inputs)?,
-                );
-                (i > 0.0).then(|| 100.0 * (p - i) / i)
-            })
-            .collect();
-        let ours = stat(&gains);
-        let v = Verdict::of(ours.map(|s| s.mean), 92.91);
-        let level = |m: Method| {
-            let v: Vec<f64> =
-                cell.iter().filter_map(|u| mean_score(&u.systems, m, k, packet_inputs)).collect();
-            if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
-        };
-        let (p, i) = (level(Method::Proposed), level(Method::Individual));
+    let per_seed = |f: &dyn Fn(&[SystemResult], Method) -> Option<f64>, base: Method| -> Vec<(f64, f64)> {
+        cell.iter().filter_map(|u| Some((f(&u.systems, Method::Proposed)?, f(&u.systems, base)?))).collect()
+    };
+    let nrmse_of = |sys: &[SystemResult], m: Method| mean_nrmse(sys, m);
+    let ours = stat(&samples);
+    let mut out = vec![Claim {
+        claim: format!(
+            "fewer communication samples than the individual models (Baseline 1; target systems, {at})"
+        ),
+        paper: Some(91.65),
+        verdict: Verdict::of(ours.map(|s| s.mean), 91.65),
+        reason: "phase 2 trains on a tenth of the target's data; the ratio is set by the protocol".into(),
+        ours,
+        unit: "%".into(),
+    }];
+    // Prediction: against the shared model, the individual reading beside.
+    let (shared, individual) = (per_seed(&nrmse_of, Method::Shared), per_seed(&nrmse_of, Method::Individual));
+    let ours = stat(&gains(&shared, true));
+    let v = Verdict::of(ours.map(|s| s.mean), 75.78);
+    out.push(Claim {
+        claim: format!(
+            "better one-step prediction than the shared model (Baseline 2; mean NRMSE over systems, {at})"
+        ),
+        paper: Some(75.78),
+        verdict: v,
+        reason: format!(
+            "mean NRMSE {:.2} % against the shared model's {:.2} %; against the individual models {}",
+            mean(&shared.iter().map(|p| p.0).collect::<Vec<_>>()),
+            mean(&shared.iter().map(|p| p.1).collect::<Vec<_>>()),
+            pct(stat(&gains(&individual, true)))
+        ),
+        ours,
+        unit: "%".into(),
+    });
+    // Control: against the shared model per learned controller, the individual reading beside.
+    for k in LEARNED {
+        let score_of = |sys: &[SystemResult], m: Method| mean_score(sys, m, k, packet_inputs);
+        let (shared, individual) =
+            (per_seed(&score_of, Method::Shared), per_seed(&score_of, Method::Individual));
+        let ours = stat(&gains(&shared, false));
+        let (p, b) = (
+            mean(&shared.iter().map(|x| x.0).collect::<Vec<_>>()),
+            mean(&shared.iter().map(|x| x.1).collect::<Vec<_>>()),
+        );
         // Scores are fractions of the reference: within 0.01 of 0 or of 1 on both sides, the
         // ratio measures nothing.
-        let v = if p < 0.01 && i < 0.01 {
+        let v = if p < 0.01 && b < 0.01 {
             Verdict::Untestable
-        } else if p > 0.99 && i > 0.99 {
+        } else if p > 0.99 && b > 0.99 {
             Verdict::Tie
+        } else if ours.is_none() && p >= 0.01 {
+            Verdict::Holds // the shared model scores 0 on every seed, the proposed above it
         } else {
-            v
+            Verdict::of(ours.map(|s| s.mean), 92.91)
         };
+        let beside = format!("; against the individual models {}", pct(stat(&gains(&individual, false))));
         out.push(Claim {
-            claim: format!("better control than the individual models ({}, {at})", controller_name(k)),
-            paper: 92.91,
+            claim: format!("better control than the shared model (Baseline 2; {}, {at})", controller_name(k)),
+            paper: Some(92.91),
             verdict: v,
             reason: match v {
                 Verdict::Untestable => format!(
-                    "no learned model controls the plants here: of the reference score the proposed models reach {p:.2} and the individual ones {i:.2}"
+                    "no learned model controls the plants here: of the reference score the proposed models reach {p:.2} and the shared one {b:.2}{beside}"
                 ),
                 Verdict::Tie => format!(
-                    "both hold every plant: of the reference score the proposed models reach {p:.2} and the individual ones {i:.2}"
+                    "both hold every plant: of the reference score the proposed models reach {p:.2} and the shared one {b:.2}{beside}"
                 ),
                 _ => format!(
-                    "of the reference score, the proposed models reach {p:.2} and the individual ones {i:.2}{}",
+                    "of the reference score, the proposed models reach {p:.2} and the shared one {b:.2}{}{beside}",
                     if ours.is_none() { ", so the ratio is undefined" } else { "" }
                 ),
             },
             ours,
+            unit: "%".into(),
         });
     }
+    // "Comparable to Baseline 1": NRMSE within COMPARABLE_NRMSE times the individual's, the
+    // best learned controller within COMPARABLE_SCORE of the individual's best.
+    let ratio: Vec<f64> = individual.iter().filter(|x| x.1 > 0.0).map(|x| x.0 / x.1).collect();
+    let ours = stat(&ratio);
+    out.push(Claim {
+        claim: format!(
+            "prediction comparable to the individual models (Baseline 1; mean NRMSE at most {COMPARABLE_NRMSE}× theirs, {at})"
+        ),
+        paper: None,
+        verdict: match ours {
+            Some(r) if r.mean <= COMPARABLE_NRMSE => Verdict::Holds,
+            _ => Verdict::DoesNot,
+        },
+        reason: "the paper calls its d = 2 figures (about 1.5 % against 1 %) comparable".into(),
+        ours,
+        unit: "× theirs".into(),
+    });
+    let best = |sys: &[SystemResult], m: Method| best_score(sys, m, packet_inputs);
+    let pairs = per_seed(&best, Method::Individual);
+    let diff: Vec<f64> = pairs.iter().map(|x| x.0 - x.1).collect();
+    let (p, i) = (
+        mean(&pairs.iter().map(|x| x.0).collect::<Vec<_>>()),
+        mean(&pairs.iter().map(|x| x.1).collect::<Vec<_>>()),
+    );
+    let ours = stat(&diff);
+    out.push(Claim {
+        claim: format!(
+            "control comparable to the individual models (Baseline 1; best learned controller within {COMPARABLE_SCORE} of theirs, {at})"
+        ),
+        paper: None,
+        verdict: if p < 0.01 && i < 0.01 {
+            Verdict::Untestable
+        } else if ours.is_some_and(|d| d.mean >= -COMPARABLE_SCORE) {
+            Verdict::Holds
+        } else {
+            Verdict::DoesNot
+        },
+        reason: format!("of the reference score, the proposed models reach {p:.2} and the individual ones {i:.2}"),
+        ours,
+        unit: "of the reference".into(),
+    });
     out
 }
 

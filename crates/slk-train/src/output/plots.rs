@@ -23,6 +23,7 @@ fn font() {
     });
 }
 
+/// Colours for series the palette does not name (in order of appearance).
 const COLOURS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -33,6 +34,44 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
 ];
+
+/// The one colour of a method, a method's controller or a floor in every figure (series
+/// named `method` or `method / controller`, as the figures name them): the proposed method's
+/// controllers in blues and oranges, its other readings in light blue and teal, the
+/// individual baseline green, the shared one purple, DMDc brown, persistence grey, the
+/// reference black, the oracle pink. `None` for a name it does not know.
+fn palette(name: &str) -> Option<RGBColor> {
+    let name = name.trim_end_matches(" †");
+    Some(match name {
+        "proposed" | "proposed / latent-mpc" => RGBColor(31, 119, 180),
+        "proposed / decoded-mpc" => RGBColor(255, 127, 14),
+        "proposed / decoded-lqr" => RGBColor(214, 39, 40),
+        "proposed / oracle-lqr" => RGBColor(227, 119, 194),
+        "proposed-per-system" => RGBColor(158, 202, 225),
+        "proposed-reference" => RGBColor(23, 190, 207),
+        "individual" => RGBColor(44, 160, 44),
+        "individual on all data" => RGBColor(20, 90, 20),
+        "shared" => RGBColor(148, 103, 189),
+        "dmdc" | "dmdc / dmdc-mpc" | "full-state dmdc-mpc" => RGBColor(140, 86, 75),
+        // The fleet's latent loops: the proposed decoded MPC's orange, lighter at d = 4.
+        "d2 decoded-mpc" => RGBColor(255, 127, 14),
+        "d4 decoded-mpc" => RGBColor(253, 190, 133),
+        "d2 decoded-lqr" => RGBColor(214, 39, 40),
+        "d4 decoded-lqr" => RGBColor(252, 146, 114),
+        "persistence" => RGBColor(127, 127, 127),
+        "reference" => RGBColor(0, 0, 0),
+        _ => return None,
+    })
+}
+
+/// The colours of `names` in order: the palette's, and for names it does not know the
+/// fallback colours not already taken, in order.
+fn colours_of<'a>(names: impl IntoIterator<Item = &'a str>) -> Vec<RGBColor> {
+    let names: Vec<&str> = names.into_iter().collect();
+    let taken: Vec<RGBColor> = names.iter().filter_map(|n| palette(n)).collect();
+    let mut spare = COLOURS.iter().copied().filter(|c| !taken.contains(c)).cycle();
+    names.iter().map(|n| palette(n).unwrap_or_else(|| spare.next().unwrap_or(COLOURS[7]))).collect()
+}
 
 const W: u32 = 960;
 const H: u32 = 540;
@@ -121,18 +160,13 @@ fn grouped_bars(
     scale: Scale,
     marks: &[(usize, f64)],
 ) -> Result<()> {
+    let colours = colours_of(series.iter().map(|s| s.0.as_str()));
     render(path, |root| {
         let (plot, side) = root.split_horizontally(W - LEGEND_W);
-        let mut entries: Vec<(String, RGBColor, bool)> = series
-            .iter()
-            .enumerate()
-            .map(|(i, s)| (s.0.clone(), COLOURS[i % COLOURS.len()], false))
-            .collect();
-        entries.extend(
-            marks
-                .iter()
-                .map(|&(i, v)| (format!("paper ≈ {v} ({})", series[i].0), COLOURS[i % COLOURS.len()], true)),
-        );
+        let mut entries: Vec<(String, RGBColor, bool)> =
+            series.iter().zip(&colours).map(|(s, &c)| (s.0.clone(), c, false)).collect();
+        entries
+            .extend(marks.iter().map(|&(i, v)| (format!("paper ≈ {v} ({})", series[i].0), colours[i], true)));
         legend(path, &side, &entries)?;
         let vals: Vec<f64> = series
             .iter()
@@ -157,15 +191,15 @@ fn grouped_bars(
                 .build_cartesian_2d(0.0..n, (y0..y1).log_scale())
                 .map_err(|e| plot_err(path, e))?;
             mesh(path, &mut chart, groups, y_label)?;
-            draw_bars(path, &mut chart, series, bar, y0)?;
-            draw_marks(path, &mut chart, marks, n)
+            draw_bars(path, &mut chart, series, &colours, bar, y0)?;
+            draw_marks(path, &mut chart, marks, &colours, n)
         } else {
             let top = if scale == Scale::Unit { 1.0 } else { hi * 1.1 };
             let mut chart =
                 chart_builder.build_cartesian_2d(0.0..n, 0.0..top).map_err(|e| plot_err(path, e))?;
             mesh(path, &mut chart, groups, y_label)?;
-            draw_bars(path, &mut chart, series, bar, 0.0)?;
-            draw_marks(path, &mut chart, marks, n)
+            draw_bars(path, &mut chart, series, &colours, bar, 0.0)?;
+            draw_marks(path, &mut chart, marks, &colours, n)
         }
     })
 }
@@ -175,13 +209,14 @@ fn draw_marks<'a, Y>(
     path: &Path,
     chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
     marks: &[(usize, f64)],
+    colours: &[RGBColor],
     n: f64,
 ) -> Result<()>
 where
     Y: plotters::coord::ranged1d::Ranged<ValueType = f64>,
 {
     for &(i, v) in marks {
-        let c = COLOURS[i % COLOURS.len()];
+        let c = colours[i];
         let dashes = (0..(n * 20.0) as usize).step_by(2).map(|j| {
             let x = j as f64 / 20.0;
             PathElement::new([(x, v), ((x + 0.05).min(n), v)], c.stroke_width(2))
@@ -222,14 +257,14 @@ fn draw_bars<'a, Y>(
     path: &Path,
     chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
     series: &Series,
+    colours: &[RGBColor],
     bar: f64,
     floor: f64,
 ) -> Result<()>
 where
     Y: plotters::coord::ranged1d::Ranged<ValueType = f64>,
 {
-    for (si, (_, v)) in series.iter().enumerate() {
-        let c = COLOURS[si % COLOURS.len()];
+    for (si, ((_, v), &c)) in series.iter().zip(colours).enumerate() {
         let rects = v.iter().enumerate().filter_map(|(gi, y)| {
             let y = (*y)?;
             if !y.is_finite() {
@@ -254,9 +289,10 @@ pub fn write_plots(dir: &Path, report: &Report, first: Option<&UnitResult>) -> R
         written.push(fig3(dir, cell, &tag, &groups)?);
         written.push(fig4(dir, report, cell, &tag, &groups)?);
     }
-    if let Some(e) = &report.efficiency {
-        efficiency_plot(&dir.join("efficiency.png"), e)?;
-        written.push("efficiency.png".into());
+    for e in &report.efficiency {
+        let name = format!("efficiency_{}.png", e.tag());
+        efficiency_plot(&dir.join(&name), e)?;
+        written.push(name);
     }
     if let Some(u) = first {
         let name = format!("training_{}.png", u.unit.name());
@@ -417,12 +453,13 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
                 .map(|e| (format!("{} / {}", c.method.name(), controller_label(c.summary.controller)), e))
         })
         .collect();
+    let colours = colours_of(logs.iter().map(|l| l.0.as_str()));
     render(path, |root| {
         let (plot, side) = root.split_horizontally(W - LEGEND_W);
         let entries: Vec<(String, RGBColor, bool)> = logs
             .iter()
-            .enumerate()
-            .map(|(i, l)| (l.0.clone(), COLOURS[i % COLOURS.len()], true))
+            .zip(&colours)
+            .map(|(l, &c)| (l.0.clone(), c, true))
             .chain(std::iter::once(("rule band (score window)".to_string(), GREEN, false)))
             .collect();
         legend(path, &side, &entries)?;
@@ -479,8 +516,7 @@ fn episode_plot(path: &Path, u: &UnitResult, s: &crate::experiment::SystemResult
                     Rectangle::new(corners, GREEN.stroke_width(1)),
                 ])
                 .map_err(|e| plot_err(path, e))?;
-            for (i, (_, log)) in logs.iter().enumerate() {
-                let c = COLOURS[i % COLOURS.len()];
+            for ((_, log), &c) in logs.iter().zip(&colours) {
                 chart
                     .draw_series(LineSeries::new(
                         log.states.iter().enumerate().map(|(k, x)| (k as f64, value(idx, x).clamp(lo, hi))),
@@ -549,7 +585,7 @@ impl Panel<'_> {
     }
 }
 
-/// The data-efficiency curve: one-step NRMSE and decoded-LQR score (means over the target
+/// The data-efficiency curve: one-step NRMSE and the best learned controller's score (means over the target
 /// systems) against the share of the target's data, with the individual on all data and
 /// the floors as levels. (Over 80 lines on purpose: drawing code, panel by panel.)
 fn efficiency_plot(path: &Path, e: &crate::output::EfficiencySummary) -> Result<()> {
@@ -575,31 +611,31 @@ fn efficiency_plot(path: &Path, e: &crate::output::EfficiencySummary) -> Result<
             / n
     };
     let floors = |v: &dyn Fn(&crate::output::EfficiencyCurve) -> f64| e.curves.iter().map(v).sum::<f64>() / n;
+    let [c_prop, c_ind, c_all, c_pers, c_dmdc] =
+        ["proposed", "individual", "individual on all data", "persistence", "dmdc"]
+            .map(|m| palette(m).expect("in the palette"));
     render(path, |root| {
         let (plot, side) = root.split_horizontally(W - LEGEND_W);
         let entries = vec![
-            ("proposed (phase 2 on the share)".to_string(), COLOURS[0], true),
-            ("individual on the share".to_string(), COLOURS[2], true),
-            ("individual on all data".to_string(), COLOURS[3], true),
-            ("persistence (NRMSE)".to_string(), COLOURS[4], true),
-            ("DMDc on all data".to_string(), COLOURS[5], true),
+            ("proposed (phase 2 on the share)".to_string(), c_prop, true),
+            ("individual on the share".to_string(), c_ind, true),
+            ("individual on all data".to_string(), c_all, true),
+            ("persistence (NRMSE)".to_string(), c_pers, true),
+            ("DMDc on all data".to_string(), c_dmdc, true),
             ("means over the target systems".to_string(), WHITE, true),
         ];
         legend(path, &side, &entries)?;
         let (left, right) = plot.split_horizontally((W - LEGEND_W) / 2);
         let x0 = shares.first().copied().unwrap_or(0.01) * 0.8;
-        let title = format!("d = {}, {} dB", e.cell.0, e.cell.1);
+        let title = format!("d = {}, {} dB, L5 = {}", e.cell.0, e.cell.1, e.cell.2);
         // NRMSE panel (log-log).
         let nr = |r: &crate::output::EfficiencyRow| r.nrmse;
         let p_line: Vec<(f64, f64)> =
             shares.iter().map(|&f| (f, mean_at(Method::Proposed, f, &nr))).collect();
         let i_line: Vec<(f64, f64)> =
             shares.iter().map(|&f| (f, mean_at(Method::Individual, f, &nr))).collect();
-        let levels = [
-            (all_data(&nr), COLOURS[3]),
-            (floors(&|c| c.persistence), COLOURS[4]),
-            (floors(&|c| c.dmdc.0), COLOURS[5]),
-        ];
+        let levels =
+            [(all_data(&nr), c_all), (floors(&|c| c.persistence), c_pers), (floors(&|c| c.dmdc.0), c_dmdc)];
         let vals: Vec<f64> = p_line
             .iter()
             .chain(&i_line)
@@ -611,21 +647,20 @@ fn efficiency_plot(path: &Path, e: &crate::output::EfficiencySummary) -> Result<
         let lo = vals.iter().copied().fold(hi, f64::min);
         let panel = Panel { path, x0, caption: format!("One-step NRMSE, {title}"), y_desc: "NRMSE (%)" };
         let y = (10f64.powf(lo.log10().floor())..10f64.powf(hi.log10().ceil())).log_scale();
-        panel.draw(&left, y, &[(p_line, COLOURS[0]), (i_line, COLOURS[2])], &levels)?;
-        let sc = |r: &crate::output::EfficiencyRow| r.lqr_score;
+        panel.draw(&left, y, &[(p_line, c_prop), (i_line, c_ind)], &levels)?;
+        let sc = |r: &crate::output::EfficiencyRow| r.best_score();
         let lines: Vec<(Vec<(f64, f64)>, RGBColor)> =
-            [(Method::Proposed, COLOURS[0]), (Method::Individual, COLOURS[2])]
+            [(Method::Proposed, c_prop), (Method::Individual, c_ind)]
                 .into_iter()
                 .map(|(m, c)| (shares.iter().map(|&f| (f, mean_at(m, f, &sc))).collect(), c))
                 .collect();
-        let panel =
-            Panel { path, x0, caption: format!("Score (decoded-state LQR), {title}"), y_desc: "score" };
-        panel.draw(
-            &right,
-            0.0..1.0,
-            &lines,
-            &[(all_data(&sc), COLOURS[3]), (floors(&|c| c.dmdc.1), COLOURS[5])],
-        )
+        let panel = Panel {
+            path,
+            x0,
+            caption: format!("Best learned controller, {title}"),
+            y_desc: "score / reference",
+        };
+        panel.draw(&right, 0.0..1.0, &lines, &[(all_data(&sc), c_all), (floors(&|c| c.dmdc.1), c_dmdc)])
     })
 }
 
@@ -637,13 +672,11 @@ fn training_plot(path: &Path, u: &UnitResult) -> Result<()> {
         .copied()
         .filter(|m| u.systems.iter().any(|s| s.curves.iter().any(|c| c.0 == *m)))
         .collect();
+    let colours = colours_of(methods.iter().map(|m| m.name()));
     render(path, |root| {
         let (plot, side) = root.split_horizontally(W - LEGEND_W);
-        let mut entries: Vec<(String, RGBColor, bool)> = methods
-            .iter()
-            .enumerate()
-            .map(|(i, m)| (m.name().to_string(), COLOURS[i % COLOURS.len()], true))
-            .collect();
+        let mut entries: Vec<(String, RGBColor, bool)> =
+            methods.iter().zip(&colours).map(|(m, &c)| (m.name().to_string(), c, true)).collect();
         for note in [
             "thick: validation, thin: training",
             "(on the reference system the",
@@ -686,9 +719,8 @@ fn training_plot(path: &Path, u: &UnitResult) -> Result<()> {
                 .label_style(("sans-serif", 11))
                 .draw()
                 .map_err(|e| plot_err(path, e))?;
-            for (mi, m) in methods.iter().enumerate() {
+            for (m, &colour) in methods.iter().zip(&colours) {
                 let Some((_, c)) = s.curves.iter().find(|c| c.0 == *m) else { continue };
-                let colour = COLOURS[mi % COLOURS.len()];
                 for (values, width) in [(&c.validation, 2), (&c.train, 1)] {
                     let points = values
                         .iter()
@@ -711,10 +743,10 @@ pub fn capacity_plot(path: &Path, result: &crate::experiment::FleetResult) -> Re
     let rows = crate::output::capacity(result);
     let cfg = &result.config;
     let max_n = cfg.max_size().max(1) as f64;
-    let loop_colour = |l: &crate::experiment::FleetLoop| {
-        let i = cfg.loops.iter().position(|x| x == l).unwrap_or(0);
-        COLOURS[[0, 1, 2, 4, 5, 6][i % 6]]
-    };
+    let names: Vec<String> = cfg.loops.iter().map(|l| l.name()).collect();
+    let colours = colours_of(names.iter().map(String::as_str));
+    let loop_colour =
+        |l: &crate::experiment::FleetLoop| colours[cfg.loops.iter().position(|x| x == l).unwrap_or(0)];
     render(path, |root| {
         let (plot, side) = root.split_horizontally(W - LEGEND_W);
         let mut entries: Vec<(String, RGBColor, bool)> =
@@ -775,6 +807,41 @@ pub fn capacity_plot(path: &Path, result: &crate::experiment::FleetResult) -> Re
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    #[test]
+    fn every_named_series_has_its_own_colour_and_unknown_ones_take_free_colours() {
+        let named = [
+            "proposed / latent-mpc",
+            "proposed / decoded-mpc",
+            "proposed / decoded-lqr",
+            "proposed / oracle-lqr †",
+            "proposed-per-system",
+            "proposed-reference",
+            "individual",
+            "individual on all data",
+            "shared",
+            "dmdc / dmdc-mpc",
+            "persistence",
+            "reference",
+        ];
+        let c = colours_of(named);
+        for i in 0..c.len() {
+            for j in 0..i {
+                assert_ne!(c[i], c[j], "{} and {}", named[i], named[j]);
+            }
+        }
+        // The same method or floor has the same colour in every figure.
+        assert_eq!(palette("proposed"), palette("proposed / latent-mpc"));
+        assert_eq!(palette("dmdc"), palette("full-state dmdc-mpc"));
+        assert_eq!(palette("d2 decoded-mpc"), palette("proposed / decoded-mpc"));
+        // A name the palette does not know never takes a colour another series of the figure has.
+        let mixed = colours_of(["proposed / latent-mpc", "something else", "dmdc / dmdc-mpc", "another"]);
+        assert!(
+            ![mixed[0], mixed[2]].contains(&mixed[1]) && ![mixed[0], mixed[2], mixed[1]].contains(&mixed[3])
+        );
+    }
+
     #[test]
     fn png_has_signature_and_chunks() {
         let rgb = vec![200u8; (super::W * super::H * 3) as usize];

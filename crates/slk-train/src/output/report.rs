@@ -231,15 +231,15 @@ pub struct Report {
     pub findings: Vec<String>,
     /// How we read the paper's open points (docs/protocol.md).
     pub interpretations: Vec<String>,
-    /// The paper's three claims as measured here, at d = 2 and d = 4 (15 dB, L5 = 0).
+    /// The paper's claims as measured here, at d = 2 and d = 4 (15 dB, L5 = 0).
     #[serde(default)]
     pub claims: Vec<crate::output::Claim>,
     /// Per SNR and system, the best proposed configuration against the best floor.
     #[serde(default)]
     pub worth_using: Vec<crate::output::WorthRow>,
-    /// The data-efficiency curve of the headline cell, when the config asked for it.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub efficiency: Option<crate::output::EfficiencySummary>,
+    /// The data-efficiency curves, one per cell, when the config asked for them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub efficiency: Vec<crate::output::EfficiencySummary>,
     /// The moving-goal table, when the config asked for it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub moving_goals: Vec<crate::output::GoalRow>,
@@ -255,7 +255,7 @@ pub const INTERPRETATIONS: &[&str] = &[
     "State scale (config `dsk.state_scale`, `lsk.state_scale`; default `auto`): one common scale for the four states in fits with a latent narrower than the state (d < 4) and no L5 (the losses weigh the states as the NRMSE does), each state's own standard deviation otherwise (the pole's angle weighs as the cart's position; the controllers and the latent spectrum need it); the paper's preset scales each state by its own (docs/method.md#state-scale).",
     "Phase 2 gets `adapt_fraction` of the trajectories (train and validation split sent; the test split is the clean common one).",
     "Sample complexity counts the state packets each method's training data needed on the uplink; the proposed method's reference-system cost is counted for the reference system only.",
-    "The shared baseline pools the received data of every system (normalisation fitted on the pool); it has no L5 (no single LQR gain), so it appears only where the L5 weight is 0.",
+    "The shared baseline pools the received data of every system (normalisation fitted on the pool); with L5 on, each sample's reconstruction error is weighed with its own system's LQR gain, so every L5 cell has both baselines.",
     "DMDc is fitted on the same received data as the individual baseline; persistence needs none.",
     "Latent MPC (beyond docs/control.md): the last predicted state is weighted by the model's Riccati cost-to-go instead of Q_z (config `control.terminal`); with the stage weight the latent MPC lost the unstable plant at N ≤ 20.",
     "Closed loop: the sensor encodes and sends z_k, lost uplink packets are bridged by the model's prediction, a lost command is held; scores use the paper's window and tolerances.",
@@ -328,7 +328,7 @@ impl Report {
                 })
                 .collect(),
             worth_using: crate::output::worth_using(units),
-            efficiency: None,
+            efficiency: Vec::new(),
             moving_goals: crate::output::goal_rows(units),
         }
     }
@@ -579,21 +579,22 @@ impl Report {
         s += &self.answer();
         let _ = writeln!(
             s,
-            "Training preset `{}`. The paper's three claims, ours as mean ± std over seeds:
+            "Training preset `{}`. The paper's claims as it states them (the sample reduction against the individual models, Baseline 1; the prediction and control gains against the shared model, Baseline 2; \"comparable to Baseline 1\" read as docs/protocol.md#claims says), ours as mean ± std over seeds, the other baseline's reading beside:
 ",
             self.config.preset.name()
         );
         let _ = writeln!(s, "| claim | paper | ours | verdict | why |\n|---|---|---|---|---|");
         for c in &self.claims {
-            let ours = c.ours.map_or("undefined".to_string(), |o| format!("{:.1} ± {:.1} %", o.mean, o.std));
-            let _ = writeln!(
-                s,
-                "| {} | {:.2} % | {ours} | **{}** | {} |",
-                c.claim,
-                c.paper,
-                c.verdict.words(),
-                c.reason
-            );
+            let ours = c.ours.map_or("undefined".to_string(), |o| {
+                if c.unit == "%" {
+                    format!("{:.1} ± {:.1} %", o.mean, o.std)
+                } else {
+                    format!("{:.2} ± {:.2} {}", o.mean, o.std, c.unit)
+                }
+            });
+            let paper = c.paper.map_or("comparable".to_string(), |p| format!("{p:.2} %"));
+            let _ =
+                writeln!(s, "| {} | {paper} | {ours} | **{}** | {} |", c.claim, c.verdict.words(), c.reason);
         }
         let _ = writeln!(
             s,
@@ -666,7 +667,7 @@ impl Report {
         }
         s += &self.findings_matrix();
         s += &self.per_bit();
-        if let Some(e) = &self.efficiency {
+        for e in &self.efficiency {
             s += &e.markdown();
         }
         s += &self.goal_side_by_side();

@@ -10,7 +10,7 @@ use crate::output::write_atomic;
 /// for `results`; returns the report.
 pub fn finish_run(exp: &Experiment, results: &[UnitResult]) -> Result<Report> {
     let mut report = Report::build(&exp.config, results);
-    report.efficiency = crate::output::EfficiencySummary::of(&exp.load_efficiency()?);
+    report.efficiency = crate::output::EfficiencySummary::of_cells(&exp.load_efficiency()?);
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     write_atomic(&exp.out.join("report.json"), json.as_bytes())?;
     write_atomic(&exp.out.join("report.md"), report.markdown().as_bytes())?;
