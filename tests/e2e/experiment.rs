@@ -411,7 +411,8 @@ fn the_data_efficiency_curves_are_computed_reported_and_resumed() {
                 r.method == Method::Proposed
                     && r.best_score() >= all.best_score() - slk_train::output::WORTH_MARGIN
             });
-            assert_eq!(c.matching_score, first.map(|r| r.trajectories));
+            let testable = all.best_score() >= 0.01;
+            assert_eq!(c.matching_score, first.filter(|_| testable).map(|r| r.trajectories));
         }
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();

@@ -147,21 +147,28 @@ fn pct(s: Option<Stat>) -> String {
     s.map_or("undefined".into(), |s| format!("{:+.1} ± {:.1} %", s.mean, s.std))
 }
 
-/// The claims, read in the cell d = `d`, `snr` dB, L5 = 0 of `units` (`reference` the
+/// The claims, read in the cell d = `d`, `snr` dB, L5 = `goal` of `units` (`reference` the
 /// phase-1 system, left out of the sample count as the paper does): the sample reduction
 /// against the individual models (Baseline 1), the prediction and control gains against the
 /// shared model (Baseline 2) with the individual reading beside, and "comparable to
 /// Baseline 1" in prediction and in control (docs/protocol.md#claims). (Over 80 lines on
 /// purpose: the claims one after another, each with its verdict and reason.)
-pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_inputs: usize) -> Vec<Claim> {
+pub fn claims(
+    units: &[UnitResult],
+    reference: u8,
+    d: usize,
+    snr: f64,
+    goal: f64,
+    packet_inputs: usize,
+) -> Vec<Claim> {
     let cell: Vec<&UnitResult> = units
         .iter()
-        .filter(|u| u.unit.latent_dim == d && u.unit.snr_db == snr && u.unit.goal == 0.0)
+        .filter(|u| u.unit.latent_dim == d && u.unit.snr_db == snr && u.unit.goal == goal)
         .collect();
     if cell.is_empty() {
         return Vec::new();
     }
-    let at = format!("d = {d}, {snr} dB, L5 = 0");
+    let at = format!("d = {d}, {snr} dB, L5 = {goal}");
     // Samples: the target systems' uplink packets, proposed against individual.
     let samples: Vec<f64> = cell
         .iter()
@@ -226,7 +233,9 @@ pub fn claims(units: &[UnitResult], reference: u8, d: usize, snr: f64, packet_in
         } else if p > 0.99 && b > 0.99 {
             Verdict::Tie
         } else if ours.is_none() && p >= 0.01 {
-            Verdict::Holds // the shared model scores 0 on every seed, the proposed above it
+            // The shared model scores 0 on every seed, the proposed above it: better without a
+            // ratio; "holds" only where the proposed models hold the plants.
+            if p >= 0.9 { Verdict::Holds } else { Verdict::Partly }
         } else {
             Verdict::of(ours.map(|s| s.mean), 92.91)
         };

@@ -54,7 +54,8 @@ pub struct EfficiencyCurve {
     /// data.
     pub matching_nrmse: Option<usize>,
     /// The fewest trajectories at which the proposed method's best learned controller scores
-    /// within [`WORTH_MARGIN`] of the individual's best on all data.
+    /// within [`WORTH_MARGIN`] of the individual's best on all data (`None` also where no
+    /// learned controller scores above 0.01 on all data: nothing to match).
     pub matching_score: Option<usize>,
 }
 
@@ -124,6 +125,7 @@ impl EfficiencySummary {
                 let matching_nrmse =
                     all_data.and_then(|a| proposed().find(|r| r.nrmse <= a.nrmse)).map(|r| r.trajectories);
                 let matching_score = all_data
+                    .filter(|a| a.best_score() >= 0.01)
                     .and_then(|a| proposed().find(|r| r.best_score() >= a.best_score() - WORTH_MARGIN))
                     .map(|r| r.trajectories);
                 EfficiencyCurve {
@@ -189,18 +191,28 @@ impl EfficiencySummary {
                     sc(i)
                 );
             }
-            let at = |m: Option<usize>| {
-                m.map_or("never in the sizes tried".into(), |k| format!("{k} trajectories"))
+            let at = |m: Option<usize>| match m {
+                None => "never in the sizes tried".to_string(),
+                Some(1) => "1 trajectory".to_string(),
+                Some(k) => format!("{k} trajectories"),
+            };
+            // Where no learned controller holds a plant even on all the data, "matching" in
+            // score measures nothing.
+            let all_best =
+                c.rows.iter().rfind(|r| r.method == Method::Individual).map_or(0.0, |r| r.best_score());
+            let in_score = if all_best < 0.01 {
+                "— (no learned controller holds the plant here, even on all data)".to_string()
+            } else {
+                format!("**{}**", at(c.matching_score))
             };
             let _ = writeln!(
                 s,
-                "| {} | floors | | persistence {:.2}, DMDc {:.2} | | DMDc MPC {:.2} | matches in NRMSE at **{}**, in score at **{}** |",
+                "| {} | floors | | persistence {:.2}, DMDc {:.2} | | DMDc MPC {:.2} | matches in NRMSE at **{}**, in score at {in_score} |",
                 c.system,
                 c.persistence,
                 c.dmdc.0,
                 c.dmdc.1,
                 at(c.matching_nrmse),
-                at(c.matching_score)
             );
         }
         s

@@ -231,7 +231,8 @@ pub struct Report {
     pub findings: Vec<String>,
     /// How we read the paper's open points (docs/protocol.md).
     pub interpretations: Vec<String>,
-    /// The paper's claims as measured here, at d = 2 and d = 4 (15 dB, L5 = 0).
+    /// The paper's claims as measured here, at d = 2 and d = 4 (15 dB, L5 = 0), then at d = 2
+    /// with the grid's largest L5 weight.
     #[serde(default)]
     pub claims: Vec<crate::output::Claim>,
     /// Per SNR and system, the best proposed configuration against the best floor.
@@ -279,6 +280,17 @@ fn epoch_cap(config: &Config, system: u8, m: Method) -> usize {
     cap + if refit { polish } else { 0 }
 }
 
+/// The cells the claims are read in, as (d, L5 weight) at 15 dB: the paper's set-up (L5 = 0)
+/// at d = 2 and 4, then d = 2 at the grid's largest L5 weight when it is above 0.
+fn claim_cells(config: &Config) -> Vec<(usize, f64)> {
+    let top = config.goal_weights.iter().copied().fold(0.0, f64::max);
+    let mut out = vec![(2, 0.0), (4, 0.0)];
+    if top > 0.0 {
+        out.push((2, top));
+    }
+    out
+}
+
 fn stat_of<T>(items: &[T], f: impl Fn(&T) -> Option<f64>) -> Stat {
     Stat::of(&items.iter().filter_map(f).collect::<Vec<_>>())
 }
@@ -321,10 +333,19 @@ impl Report {
             headline: heads,
             findings,
             interpretations: INTERPRETATIONS.iter().map(|s| s.to_string()).collect(),
-            claims: [2, 4]
-                .iter()
-                .flat_map(|&d| {
-                    crate::output::claims(units, config.reference, d, 15.0, config.control.packet_inputs)
+            // The paper's set-up (L5 = 0) at d = 2 and 4, then the goal-oriented cell at d = 2,
+            // where the learned controllers hold the plants.
+            claims: claim_cells(config)
+                .into_iter()
+                .flat_map(|(d, goal)| {
+                    crate::output::claims(
+                        units,
+                        config.reference,
+                        d,
+                        15.0,
+                        goal,
+                        config.control.packet_inputs,
+                    )
                 })
                 .collect(),
             worth_using: crate::output::worth_using(units),
