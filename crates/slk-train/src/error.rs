@@ -4,6 +4,9 @@
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
+    /// The worker pool could not start its threads.
+    #[error("could not start the worker threads: {0}")]
+    Threads(#[source] rayon::ThreadPoolBuildError),
     /// A config field is out of range.
     #[error("invalid config `{field}`: {reason}")]
     InvalidConfig {

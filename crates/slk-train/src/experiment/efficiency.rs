@@ -11,7 +11,8 @@ use slk_sim::{Dataset, DatasetConfig};
 
 use crate::config::Config;
 use crate::error::Result;
-use crate::experiment::unit::{Method, Unit, UnitSetup};
+use crate::experiment::grid::{Method, Unit};
+use crate::experiment::unit::UnitSetup;
 use slk_loop::{Controller, ControllerKind, Dmdc, latent_predict, nrmse, run_control_recorded, state_range};
 use slk_model::train::{LinkedData, collect_over_link, train_individual_linked, train_lsk_linked};
 

@@ -14,7 +14,9 @@ use slk_sim::{CartPoleParams, Dataset, DatasetConfig, Scenario, System};
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::experiment::unit::{Unit, UnitSetup, par_map, phase1_ranked, phase2, state_spread};
+use crate::experiment::grid::Unit;
+use crate::experiment::pool::par_map;
+use crate::experiment::unit::{UnitSetup, phase1_ranked, phase2, state_spread};
 
 /// One loop the capacity curve compares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -3,8 +3,12 @@
 
 mod efficiency;
 mod fleet;
+mod grid;
+mod pool;
+mod schema;
 mod shared;
 mod steps;
+mod store;
 mod unit;
 
 pub use efficiency::{
@@ -15,9 +19,9 @@ pub use fleet::{
     FleetResult, FleetRun, FleetTimings, LatentFit, adapt_fleet, assemble_fleet, family, fleet_jobs,
     run_fleet_experiment, run_fleet_job,
 };
+pub use grid::{Method, Unit, units};
+pub use schema::{ControlCell, LossCurve, MovedGoal, NrmseCell, Samples, SystemResult, UnitResult};
 pub use shared::RunCache;
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
-pub use unit::{
-    ControlCell, Experiment, LossCurve, Method, MovedGoal, NrmseCell, Progress, Samples, SystemResult, Unit,
-    UnitResult, run_unit, run_unit_with, units,
-};
+pub use store::{Experiment, Progress};
+pub use unit::{run_unit, run_unit_with};

@@ -9,7 +9,8 @@ use std::hash::Hash;
 use std::sync::{Arc, Mutex};
 
 use crate::error::Result;
-use crate::experiment::unit::{SystemData, Unit};
+use crate::experiment::grid::Unit;
+use crate::experiment::unit::SystemData;
 use slk_loop::{ControlSummary, Dmdc};
 
 /// Which floor: system id, SNR (its bits), seed.

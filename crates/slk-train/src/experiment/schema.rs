@@ -1,0 +1,129 @@
+//! What a unit writes to `units/`: its result per system (prediction, samples, control,
+//! physics, epochs, rules), read back by `--resume` and `slk-train report`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::experiment::grid::{Method, Unit};
+use slk_loop::{ControlSummary, ControllerKind, GoalFrame, LinearCheck};
+use slk_model::train::EpochLog;
+
+/// Uplink cost of the training data a method used for one system.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Samples {
+    /// State packets sent.
+    pub attempted: u64,
+    /// State packets delivered.
+    pub delivered: u64,
+    /// Bits sent.
+    pub bits: u64,
+}
+
+/// NRMSE of one method at the config's depths (percent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NrmseCell {
+    /// The method.
+    pub method: Method,
+    /// One value per depth of the config; `None` where the rollout left the finite numbers.
+    pub values: Vec<Option<f64>>,
+}
+
+/// One controller of one method on one system.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControlCell {
+    /// The method whose model the controller uses.
+    pub method: Method,
+    /// The outcome.
+    pub summary: ControlSummary,
+}
+
+/// What one unit measured on one system.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SystemResult {
+    /// System id (1–5 the paper's, 101 + i plant i of the config).
+    pub system: u8,
+    /// The rule target β (m).
+    #[serde(default)]
+    pub beta: f64,
+    /// The system's rule as STL text.
+    #[serde(default)]
+    pub rule: String,
+    /// NRMSE per method.
+    pub nrmse: Vec<NrmseCell>,
+    /// Training-data uplink cost per method (persistence needs none and is absent).
+    pub samples: Vec<(Method, Samples)>,
+    /// Closed-loop outcomes.
+    pub control: Vec<ControlCell>,
+    /// Mean robustness of the proposed model's mined latent rule on the test trajectories.
+    pub latent_rule_robustness: Option<f64>,
+    /// The latent rule as STL text, when one was mined.
+    pub latent_rule: Option<String>,
+    /// Epochs trained (best epoch + 1) per learned method.
+    pub epochs: Vec<(Method, usize)>,
+    /// Training and validation loss per epoch of every learned method's last phase.
+    #[serde(default)]
+    pub curves: Vec<(Method, LossCurve)>,
+    /// Every learned model's latent spectrum and input direction against the plant's
+    /// linearisation through its encoder, and its latent MPC's local closed loop.
+    #[serde(default)]
+    pub physics: Vec<(Method, LinearCheck)>,
+    /// The proposed model's controllers (and the floor) with the rule's target moved at run
+    /// time, when the config asks for this cell.
+    #[serde(default)]
+    pub moved_goals: Vec<MovedGoal>,
+}
+
+/// One controller's score with the goal moved by `delta` in one frame (config's own loop).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MovedGoal {
+    /// The move Δ of β (m).
+    pub delta: f64,
+    /// What the sensor encodes and the controllers aim at.
+    pub frame: GoalFrame,
+    /// The method whose model it is (the floor for `dmdc-mpc`).
+    pub method: Method,
+    /// The controller.
+    pub controller: ControllerKind,
+    /// Mean score over the episodes.
+    pub score: f64,
+    /// Mean score of the reference (the true LQR at the moved target, exact state).
+    pub reference_score: f64,
+}
+
+/// A fit's loss per epoch (f32 is plenty for a curve and halves the unit files).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct LossCurve {
+    /// Mean training loss per epoch.
+    pub train: Vec<f32>,
+    /// Validation loss per epoch.
+    pub validation: Vec<f32>,
+    /// Learning rate per epoch.
+    pub lr: Vec<f32>,
+}
+
+impl LossCurve {
+    /// The curve of a fit's history.
+    pub fn of(history: &[EpochLog]) -> LossCurve {
+        LossCurve {
+            train: history.iter().map(|h| h.train_loss as f32).collect(),
+            validation: history.iter().map(|h| h.val_loss as f32).collect(),
+            lr: history.iter().map(|h| h.lr as f32).collect(),
+        }
+    }
+}
+
+/// Everything one unit measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnitResult {
+    /// The unit.
+    pub unit: Unit,
+    /// One entry per system, in config order.
+    pub systems: Vec<SystemResult>,
+    /// Wall-clock seconds the unit took (not in the unit's file, which must be the same bits
+    /// on every run: the run folder's `timings/` holds it).
+    #[serde(skip)]
+    pub seconds: f64,
+    /// Seconds per stage (data, phase 1, shared, phase 2, individual, evaluation, control);
+    /// in `timings/` like [`UnitResult::seconds`].
+    #[serde(skip)]
+    pub stage_seconds: Vec<(String, f64)>,
+}
