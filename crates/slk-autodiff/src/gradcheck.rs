@@ -90,6 +90,8 @@ mod tests {
         assert!(err < 1e-6, "{name}: relative error {err:e}");
     }
 
+    /// Every operation of the tape against central differences. (Over 80 lines on purpose: one
+    /// check per operation, listed in the tape's order.)
     #[test]
     fn every_op_matches_central_differences() {
         let a = (3, 4, vals(12, 1));

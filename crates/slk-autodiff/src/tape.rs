@@ -432,7 +432,9 @@ impl<T: Real> Tape<T> {
     }
 
     /// [`Tape::backward`]'s body (its element-by-element arms compiled for AVX2 where the core
-    /// has it; the products and sums run their own kernels).
+    /// has it; the products and sums run their own kernels). (Over 80 lines on purpose: one
+    /// dispatcher, an arm per operation, so that every arm is compiled in the AVX2 twin; an arm
+    /// moved into a function of its own would leave it.)
     #[inline(always)]
     fn backward_body(&mut self, out: Var) {
         // Each gradient buffer is cleared when its node first receives a gradient (its first

@@ -271,7 +271,8 @@ impl CompiledGradient {
         Ok(())
     }
 
-    /// The sub-gradient of the root's value at `at` into `self.grad`; returns the value.
+    /// The sub-gradient of the root's value at `at` into `self.grad`; returns the value. (Over
+    /// 80 lines on purpose: one reverse sweep, an arm per node kind of the compiled formula.)
     fn backward(&mut self, n: usize, at: usize, ties: Ties) -> f64 {
         let root = self.prog.root();
         for ((adj, touched), &(_, len)) in self.adj.iter_mut().zip(&mut self.touched).zip(&self.ranges) {

@@ -355,44 +355,44 @@ fn resolve_config(cli: &Cli, out: &std::path::Path) -> Result<Config, Box<dyn st
     Ok(config)
 }
 
-fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
-    let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(utc_timestamp()));
-    let config = resolve_config(&cli, &out)?;
-    let exp = Experiment::create(config, &out, cli.resume).map_err(|e| match e {
-        slk_train::error::Error::RunExists { path } => {
-            format!("{path} exists; pass --resume to finish that run, or choose another folder").into()
-        }
-        e => Box::<dyn std::error::Error>::from(e),
-    })?;
-    eprintln!("slk-train: run folder {}", out.display());
-    let start = Instant::now();
-    // On a terminal an indicatif bar (rate, ETA); otherwise one log line a unit, for CI logs.
-    let tty = std::io::stderr().is_terminal();
-    let total = slk_train::experiment::units(&exp.config).len() as u64;
-    let bar = (tty && !cli.quiet).then(|| {
-        let b = indicatif::ProgressBar::new(total);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} {pos}/{len} units  {per_sec}  ETA {eta}  {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    });
-    let last = Mutex::new(());
-    let progress = |p: &Progress| {
-        if cli.quiet {
+/// The run's progress on stderr: on a terminal an indicatif bar (rate, ETA), otherwise one log
+/// line a unit (for CI logs); nothing when quiet.
+struct ProgressDisplay {
+    bar: Option<indicatif::ProgressBar>,
+    quiet: bool,
+    start: Instant,
+    /// Keeps the log lines of two workers apart.
+    line: Mutex<()>,
+}
+
+impl ProgressDisplay {
+    fn new(total: u64, quiet: bool, start: Instant) -> ProgressDisplay {
+        let bar = (std::io::stderr().is_terminal() && !quiet).then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:30} {pos}/{len} units  {per_sec}  ETA {eta}  {msg}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            b
+        });
+        ProgressDisplay { bar, quiet, start, line: Mutex::new(()) }
+    }
+
+    fn show(&self, p: &Progress) {
+        if self.quiet {
             return;
         }
         let what = if p.resumed { "(from disk)" } else { "done" };
-        match &bar {
+        match &self.bar {
             Some(b) => {
                 b.set_position(p.done as u64);
                 b.set_message(format!("{} {what}", p.unit.name()));
             }
             None => {
-                let _guard = last.lock();
-                let elapsed = start.elapsed().as_secs_f64();
+                let _guard = self.line.lock();
+                let elapsed = self.start.elapsed().as_secs_f64();
                 let eta = if p.done > 0 { elapsed / p.done as f64 * (p.total - p.done) as f64 } else { 0.0 };
                 let mut err = std::io::stderr().lock();
                 let _ = writeln!(
@@ -405,11 +405,30 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 let _ = err.flush();
             }
         }
-    };
-    let results = exp.run(&progress)?;
-    if let Some(b) = &bar {
-        b.finish();
     }
+
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish();
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(utc_timestamp()));
+    let config = resolve_config(&cli, &out)?;
+    let exp = Experiment::create(config, &out, cli.resume).map_err(|e| match e {
+        slk_train::error::Error::RunExists { path } => {
+            format!("{path} exists; pass --resume to finish that run, or choose another folder").into()
+        }
+        e => Box::<dyn std::error::Error>::from(e),
+    })?;
+    eprintln!("slk-train: run folder {}", out.display());
+    let start = Instant::now();
+    let total = slk_train::experiment::units(&exp.config).len() as u64;
+    let display = ProgressDisplay::new(total, cli.quiet, start);
+    let results = exp.run(&|p: &Progress| display.show(p))?;
+    display.finish();
     if exp.config.efficiency_on() && !cli.quiet {
         eprintln!(
             "slk-train: data-efficiency curves ({} sizes × {} cells × {} seeds)",

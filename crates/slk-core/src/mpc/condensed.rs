@@ -45,7 +45,8 @@ pub(super) struct Prediction {
 
 impl Prediction {
     /// The prediction matrices of `(A, B)` under the pre-stabilising gain `k` (q × d), with
-    /// stage weight `q_z` and terminal weight `q_n`.
+    /// stage weight `q_z` and terminal weight `q_n`. (Over 80 lines on purpose: the condensed
+    /// matrices built in one pass over the horizon, each from the one before.)
     #[allow(clippy::too_many_arguments)] // the problem's data, as Mpc::new receives it
     pub(super) fn new(
         a: &[f64],
@@ -288,7 +289,8 @@ impl FastPath {
     /// recomputed from the multipliers, `U = U* − M N_A λ_A`, and accepted (true, `u` the
     /// solution) when they meet the QP's optimality conditions: every multiplier ≥ 0, every
     /// held input at its bound and every free one within it. False after `max_steps` steps or
-    /// when M is numerically singular on the set.
+    /// when M is numerically singular on the set. (Over 80 lines on purpose: the method's loop
+    /// in one place, in the order of the steps above, on the caller's scratch.)
     fn dual_active_set(&self, u: &mut [f64], u_max: f64, max_steps: usize, s: &mut ActiveSetScratch) -> bool {
         let nu = u.len();
         let m = &self.m;

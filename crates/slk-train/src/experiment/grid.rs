@@ -39,6 +39,15 @@ impl Method {
         Method::Dmdc,
     ];
 
+    /// The learned methods (every one but the floors), in report order.
+    pub const LEARNED: [Method; 5] = [
+        Method::Proposed,
+        Method::ProposedPerSystem,
+        Method::ProposedReference,
+        Method::Individual,
+        Method::Shared,
+    ];
+
     /// Whether this is one of the proposed method's readings (trained by phase 2 on a target).
     pub fn is_proposed(self) -> bool {
         matches!(self, Method::Proposed | Method::ProposedPerSystem | Method::ProposedReference)

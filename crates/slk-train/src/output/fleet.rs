@@ -100,13 +100,24 @@ pub fn capacity(result: &FleetResult) -> Vec<CapacityRow> {
 /// The fleet report in Markdown: the answer, the capacity table, the curve per size and the
 /// plants (the same bytes for the same results: no timings).
 pub fn fleet_markdown(result: &FleetResult) -> String {
-    let cfg = &result.config;
-    let cell = &cfg.options.cell;
     let rows = capacity(result);
     let mut s = String::new();
     s.push_str("# slk fleet: plants held on one shared cell\n\n");
     s.push_str(&answer(result, &rows));
     s.push_str("\n\n");
+    s.push_str(&setup(result));
+    s.push_str(&capacity_table(&rows));
+    s.push_str(&held_table(result, &rows));
+    s.push_str(&plants(result));
+    s.push_str("\nWhere the time went (phase 1, each plant's phase 2, the fleet runs) is in timings.json.\n");
+    s
+}
+
+/// The cell, the codings and the bars the fleet ran with.
+fn setup(result: &FleetResult) -> String {
+    let cfg = &result.config;
+    let cell = &cfg.options.cell;
+    let mut s = String::new();
     s.push_str(&format!(
         "Cell: {} slots per uplink frame and per downlink frame every {:.0} ms period, slot {:.0} kHz × {:.3} ms, \
          mean SNR {:.1} dB at {:.0} m (path-loss exponent {}), slots planned for {:.0} % outage, header {} bits. Uplink values \
@@ -138,6 +149,12 @@ pub fn fleet_markdown(result: &FleetResult) -> String {
         100.0 * FLEET_HOLD_BAR,
         cfg.seeds.len(),
     ));
+    s
+}
+
+/// Each loop's capacity at both bars, its ceiling and its bits per plant and period.
+fn capacity_table(rows: &[CapacityRow]) -> String {
+    let mut s = String::new();
     s.push_str(&format!(
         "## Capacity\n\nPlants held: the largest fleet up to which every size holds {:.0} % (and {:.0} %) of its plants. \
          Ceiling: the share of the largest fleet the loop holds in a cell with room for every packet (its models' \
@@ -147,7 +164,7 @@ pub fn fleet_markdown(result: &FleetResult) -> String {
         100.0 * FLEET_HOLD_BAR,
         100.0 * FLEET_LOOSE_BAR
     ));
-    for r in &rows {
+    for r in rows {
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {:.1} | {:.1} |\n",
             r.fleet_loop.name(),
@@ -159,6 +176,13 @@ pub fn fleet_markdown(result: &FleetResult) -> String {
             r.downlink_bits
         ));
     }
+    s
+}
+
+/// The share of plants each loop holds at every fleet size.
+fn held_table(result: &FleetResult, rows: &[CapacityRow]) -> String {
+    let cfg = &result.config;
+    let mut s = String::new();
     s.push_str("\n## Share of plants held by fleet size\n\nMean over seeds (lowest seed in brackets).\n\n| loop | scheduler |");
     for n in &cfg.sizes {
         s.push_str(&format!(" N = {n} |"));
@@ -166,13 +190,19 @@ pub fn fleet_markdown(result: &FleetResult) -> String {
     s.push_str("\n|---|---|");
     s.push_str(&"---|".repeat(cfg.sizes.len()));
     s.push('\n');
-    for r in &rows {
+    for r in rows {
         s.push_str(&format!("| {} | {} |", r.fleet_loop.name(), r.policy.name()));
         for (h, m) in r.held.iter().zip(&r.held_min) {
             s.push_str(&format!(" {h:.2} ({m:.2}) |"));
         }
         s.push('\n');
     }
+    s
+}
+
+/// Each seed's plants: their SNRs and the phase-2 data each sent.
+fn plants(result: &FleetResult) -> String {
+    let mut s = String::new();
     s.push_str("\n## The plants\n\n");
     for (seed, plants) in &result.plants {
         let n = plants.len().max(1) as f64;
@@ -186,7 +216,6 @@ pub fn fleet_markdown(result: &FleetResult) -> String {
             bits / 1e3
         ));
     }
-    s.push_str("\nWhere the time went (phase 1, each plant's phase 2, the fleet runs) is in timings.json.\n");
     s
 }
 

@@ -223,13 +223,7 @@ pub(super) fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
     let mut out = Vec::new();
     for c in cells {
         let tag = format!("d = {}, {} dB, L5 = {}", c.latent_dim, c.snr_db, c.goal);
-        for m in [
-            Method::Proposed,
-            Method::ProposedPerSystem,
-            Method::ProposedReference,
-            Method::Individual,
-            Method::Shared,
-        ] {
+        for m in Method::LEARNED {
             for floor in [Method::Persistence, Method::Dmdc] {
                 let mut parts = Vec::new();
                 for (di, depth) in depths.iter().enumerate() {
@@ -263,13 +257,7 @@ pub(super) fn findings(cells: &[Cell], depths: &[usize]) -> Vec<String> {
                 }
             }
         }
-        for m in [
-            Method::Proposed,
-            Method::ProposedPerSystem,
-            Method::ProposedReference,
-            Method::Individual,
-            Method::Shared,
-        ] {
+        for m in Method::LEARNED {
             for kind in ControllerKind::LEARNED {
                 let losing: Vec<String> = c
                     .systems

@@ -120,13 +120,7 @@ impl Report {
             let _ = writeln!(s, "|---|---|---|{}---|---|---|", "---|".repeat(2 * self.depths.len()));
             for cell in self.cells.iter().filter(|c| c.snr_db == snr) {
                 let n = cell.systems.len();
-                for m in [
-                    Method::Proposed,
-                    Method::ProposedPerSystem,
-                    Method::ProposedReference,
-                    Method::Individual,
-                    Method::Shared,
-                ] {
+                for m in Method::LEARNED {
                     if !cell.systems[0].nrmse.iter().any(|x| x.method == m) {
                         continue;
                     }
