@@ -147,3 +147,10 @@ pub fn value<E: Into<Error>>(what: &'static str) -> impl Fn(E) -> PyErr {
 pub fn py_err<E: Into<Error>>(e: E) -> PyErr {
     e.into().into()
 }
+
+/// Issues a Python `UserWarning` with `message` (shown once per place by Python's filters).
+pub fn warn(py: Python<'_>, message: &str) -> PyResult<()> {
+    let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+    let text = std::ffi::CString::new(message.replace('\0', " ")).expect("no NUL left");
+    PyErr::warn(py, &category, &text, 1)
+}

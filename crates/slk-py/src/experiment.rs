@@ -101,7 +101,11 @@ pub fn experiment_prepare<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let cfg = config_of(py, Some(config), false)?;
     let exp = Experiment::create(cfg, &out, resume).map_err(py_err)?;
-    let todo: Vec<Unit> = exp.pending().0.into_iter().map(|(_, u)| u).collect();
+    let pending = exp.pending();
+    for (_, why) in &pending.damaged {
+        crate::errors::warn(py, &format!("{why}; counted as still to compute"))?;
+    }
+    let todo: Vec<Unit> = pending.todo.into_iter().map(|(_, u)| u).collect();
     to_py(py, &todo)
 }
 

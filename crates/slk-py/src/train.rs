@@ -24,15 +24,23 @@ pub fn train<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let cfg = config_of(py, config, quick)?;
     let out = out.unwrap_or_else(|| PathBuf::from("runs").join(slk_train::output::utc_timestamp()));
+    let redone = std::sync::Mutex::new(Vec::new());
     let report = py
         .detach(|| -> Result<String, slk_train::error::Error> {
             let exp = Experiment::create(cfg, &out, resume)?;
-            let results = exp.run(&|_| {})?;
+            let results = exp.run(&|p| {
+                if let Some(why) = &p.redone {
+                    redone.lock().expect("no worker panics").push(why.clone());
+                }
+            })?;
             exp.run_efficiency()?;
             let report = slk_train::output::finish_run(&exp, &results)?;
             Ok(serde_json::to_string(&report).expect("the report serialises"))
         })
         .map_err(py_err)?;
+    for why in redone.into_inner().expect("no worker panics") {
+        crate::errors::warn(py, &format!("{why}; computed the unit again"))?;
+    }
     py.import("json")?.call_method1("loads", (report,))
 }
 

@@ -73,3 +73,15 @@ def test_a_run_folder_that_exists_says_how_to_resume_in_python(quick_run) -> Non
     with pytest.raises(slk.FileError, match=r"resume=True") as e:
         slk.train(quick=True, out=str(out))
     assert "--resume" not in str(e.value)
+
+
+def test_a_damaged_unit_file_is_a_python_warning_and_its_unit_is_computed_again(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import slk.experiment as ex
+
+    out = tmp_path / "run"
+    todo = ex.prepare(slk.quick_config(), str(out))
+    assert len(todo) == 2
+    (out / "units" / "d2_snr15_seed0_goal0.json").write_text("{cut in half")
+    with pytest.warns(UserWarning, match="d2_snr15_seed0_goal0.json"):
+        again = ex.prepare(slk.quick_config(), str(out), resume=True)
+    assert again == todo

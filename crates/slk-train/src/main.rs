@@ -381,6 +381,14 @@ impl ProgressDisplay {
     }
 
     fn show(&self, p: &Progress) {
+        if let Some(why) = &p.redone {
+            // A warning, shown even when quiet.
+            let line = format!("slk-train: warning: {why}; computed the unit again");
+            match &self.bar {
+                Some(b) => b.println(line),
+                None => eprintln!("{line}"),
+            }
+        }
         if self.quiet {
             return;
         }

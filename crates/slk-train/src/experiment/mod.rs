@@ -23,5 +23,5 @@ pub use grid::{Method, Unit, units};
 pub use schema::{ControlCell, LossCurve, MovedGoal, NrmseCell, Samples, SystemResult, UnitResult};
 pub use shared::RunCache;
 pub use steps::{Evaluation, PredictionRow, StepSettings, adapt, evaluate, fit, plant_of};
-pub use store::{Experiment, Progress};
+pub use store::{Experiment, Pending, Progress};
 pub use unit::{run_unit, run_unit_with};

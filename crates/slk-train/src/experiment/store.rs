@@ -50,6 +50,22 @@ pub struct Progress {
     pub unit: Unit,
     /// Whether it came from an earlier run's file.
     pub resumed: bool,
+    /// Why an earlier run's file of this unit was not used (it was computed again), if one was
+    /// there and could not be read back.
+    pub redone: Option<String>,
+}
+
+/// What a run folder holds of its grid: the units still to compute, the finished ones, and the
+/// unit files that could not be read back (each with its index in [`units`] order).
+#[derive(Debug, Default)]
+pub struct Pending {
+    /// Units still to compute.
+    pub todo: Vec<(usize, Unit)>,
+    /// Units read back from their files.
+    pub finished: Vec<(usize, UnitResult)>,
+    /// Unit files that could not be read back, with the path and why (their units are in
+    /// `todo`).
+    pub damaged: Vec<(usize, String)>,
 }
 
 impl Experiment {
@@ -175,24 +191,23 @@ impl Experiment {
         }
     }
 
-    /// The units still to compute, with their index in [`units`] order, and the finished ones
-    /// read back from their files. A unit file that cannot be read back is named on stderr
+    /// The units still to compute and the finished ones read back from their files, each with
+    /// its index in [`units`] order; a unit file that cannot be read back is listed with why,
     /// and its unit counted as still to compute.
-    pub fn pending(&self) -> (Vec<(usize, Unit)>, Vec<(usize, UnitResult)>) {
-        #![allow(clippy::type_complexity)] // (to compute, finished), each with its grid index
-        let (mut todo, mut done) = (Vec::new(), Vec::new());
+    pub fn pending(&self) -> Pending {
+        let mut p = Pending::default();
         for (i, u) in units(&self.config).into_iter().enumerate() {
             let path = self.unit_path(&u);
             match path.exists().then(|| Self::read_unit(&path, &u)) {
-                Some(Ok(r)) => done.push((i, r)),
+                Some(Ok(r)) => p.finished.push((i, r)),
                 Some(Err(why)) => {
-                    eprintln!("slk-train: warning: {}: {why}; computing the unit again", path.display());
-                    todo.push((i, u));
+                    p.damaged.push((i, format!("{}: {why}", path.display())));
+                    p.todo.push((i, u));
                 }
-                None => todo.push((i, u)),
+                None => p.todo.push((i, u)),
             }
         }
-        (todo, done)
+        p
     }
 
     /// Computes unit number `index` of the grid (its models into the run folder's `models/`),
@@ -229,12 +244,12 @@ impl Experiment {
     }
 
     /// Runs every unit not yet on disk, on the config's threads; returns all results in order.
-    /// A unit file that cannot be read back is named on stderr and its unit computed again.
+    /// A unit file that cannot be read back is computed again, its progress saying why.
     pub fn run(&self, progress: &(dyn Fn(&Progress) + Sync)) -> Result<Vec<UnitResult>> {
         let total = units(&self.config).len();
         let mut results: Vec<Option<UnitResult>> = vec![None; total];
         let done = AtomicUsize::new(0);
-        let (mut todo, finished) = self.pending();
+        let Pending { mut todo, finished, damaged } = self.pending();
         // The units of one (SNR, seed) one after the other, so the data sets they share are
         // let go early (the grid's order has d outermost); results keep the grid's order.
         let place = |u: &Unit| {
@@ -244,7 +259,7 @@ impl Experiment {
         todo.sort_by_key(|(_, u)| place(u));
         for (i, r) in finished {
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
-            progress(&Progress { done: n, total, unit: r.unit, resumed: true });
+            progress(&Progress { done: n, total, unit: r.unit, resumed: true, redone: None });
             results[i] = Some(r);
         }
         let computed = par_map(self.config.threads, &todo, |&(i, u)| {
@@ -253,7 +268,8 @@ impl Experiment {
                 .and_then(|r| self.save(&r).map(|()| r))
                 .map_err(|e| Error::Unit { unit: u.name(), source: Box::new(e) })?;
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
-            progress(&Progress { done: n, total, unit: u, resumed: false });
+            let redone = damaged.iter().find(|d| d.0 == i).map(|d| d.1.clone());
+            progress(&Progress { done: n, total, unit: u, resumed: false, redone });
             Ok((i, r))
         })?;
         for (i, r) in computed {
