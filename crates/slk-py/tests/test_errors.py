@@ -85,3 +85,18 @@ def test_a_damaged_unit_file_is_a_python_warning_and_its_unit_is_computed_again(
     with pytest.warns(UserWarning, match="d2_snr15_seed0_goal0.json"):
         again = ex.prepare(slk.quick_config(), str(out), resume=True)
     assert again == todo
+
+
+def test_a_unit_result_that_cannot_be_the_configs_is_refused_naming_the_field(quick_run) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    import slk.experiment as ex
+
+    _report, out = quick_run
+    result = json.loads((out / "units" / "d2_snr15_seed0_goal0.json").read_text())
+    result["systems"][2]["control"][4]["summary"]["score"] = -5.0
+    with pytest.raises(slk.InvalidValue, match=r"systems\[2\]\.control\[4\]\.summary\.score = -5"):
+        ex.save_unit(str(out), result)
+    result["systems"] = result["systems"][:3]
+    with pytest.raises(slk.InvalidValue, match=r"are not the config's"):
+        ex.save_unit(str(out), result)

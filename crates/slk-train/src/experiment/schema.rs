@@ -127,3 +127,87 @@ pub struct UnitResult {
     #[serde(skip)]
     pub stage_seconds: Vec<(String, f64)>,
 }
+
+impl UnitResult {
+    /// Checks that this result can have been computed with `cfg`: the unit is one of its grid,
+    /// the systems are the config's in order, every NRMSE row has one value per depth (finite
+    /// and ≥ 0, or absent where a rollout diverged), the floors are there, no more packets were
+    /// delivered than sent, and every score is a fraction in [0, 1]. The error names the first
+    /// field that fails (`systems[2].control[5].summary.score`) and its value. One validator
+    /// for every reader of unit files: `--resume`, `slk-train report` and Python.
+    pub fn check(&self, cfg: &crate::config::Config) -> Result<(), String> {
+        if !crate::experiment::units(cfg).contains(&self.unit) {
+            return Err(format!("unit {} is not one of the config's grid", self.unit.name()));
+        }
+        let ids: Vec<u8> = self.systems.iter().map(|s| s.system).collect();
+        if ids != cfg.system_ids() {
+            return Err(format!("systems {ids:?} are not the config's {:?}", cfg.system_ids()));
+        }
+        let fraction = |field: String, v: f64| {
+            if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{field} = {v}: must be in [0, 1]")) }
+        };
+        for (si, s) in self.systems.iter().enumerate() {
+            let at = |rest: String| format!("systems[{si}].{rest}");
+            for m in [Method::Persistence, Method::Dmdc] {
+                if !s.nrmse.iter().any(|n| n.method == m) {
+                    return Err(at(format!("nrmse: the {} floor is missing", m.name())));
+                }
+            }
+            for (ni, n) in s.nrmse.iter().enumerate() {
+                if n.values.len() != cfg.depths.len() {
+                    return Err(at(format!(
+                        "nrmse[{ni}] ({}): {} values for the config's {} depths",
+                        n.method.name(),
+                        n.values.len(),
+                        cfg.depths.len()
+                    )));
+                }
+                if let Some(v) = n.values.iter().flatten().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                    return Err(at(format!(
+                        "nrmse[{ni}] ({}) = {v}: must be finite and >= 0",
+                        n.method.name()
+                    )));
+                }
+            }
+            for (xi, (m, x)) in s.samples.iter().enumerate() {
+                if x.delivered > x.attempted {
+                    return Err(at(format!(
+                        "samples[{xi}] ({}): {} packets delivered of {} sent",
+                        m.name(),
+                        x.delivered,
+                        x.attempted
+                    )));
+                }
+            }
+            for (ci, c) in s.control.iter().enumerate() {
+                let f = |name: &str| at(format!("control[{ci}].summary.{name}"));
+                fraction(f("score"), c.summary.score)?;
+                fraction(f("reference_score"), c.summary.reference_score)?;
+                if c.summary.uplink_delivered > c.summary.uplink_packets {
+                    return Err(format!(
+                        "{}: {} delivered of {} sent",
+                        f("uplink_delivered"),
+                        c.summary.uplink_delivered,
+                        c.summary.uplink_packets
+                    ));
+                }
+                if c.summary.downlink_delivered > c.summary.downlink_packets {
+                    return Err(format!(
+                        "{}: {} delivered of {} sent",
+                        f("downlink_delivered"),
+                        c.summary.downlink_delivered,
+                        c.summary.downlink_packets
+                    ));
+                }
+                if c.summary.packet_inputs == 0 {
+                    return Err(format!("{} = 0: must be >= 1", f("packet_inputs")));
+                }
+            }
+            for (gi, g) in s.moved_goals.iter().enumerate() {
+                fraction(at(format!("moved_goals[{gi}].score")), g.score)?;
+                fraction(at(format!("moved_goals[{gi}].reference_score")), g.reference_score)?;
+            }
+        }
+        Ok(())
+    }
+}

@@ -107,12 +107,13 @@ impl Experiment {
     }
 
     /// A finished unit's file, or why it cannot be used (unreadable, damaged, another unit).
-    fn read_unit(path: &Path, u: &Unit) -> std::result::Result<UnitResult, String> {
+    fn read_unit(&self, path: &Path, u: &Unit) -> std::result::Result<UnitResult, String> {
         let text = read_text(path).map_err(|e| e.to_string())?;
         let r: UnitResult = serde_json::from_str(&text).map_err(|e| format!("damaged unit file ({e})"))?;
         if r.unit != *u {
             return Err(format!("the file holds unit {}", r.unit.name()));
         }
+        r.check(&self.config).map_err(|why| format!("does not match the run's config.toml: {why}"))?;
         Ok(r)
     }
 
@@ -131,7 +132,7 @@ impl Experiment {
             .iter()
             .map(|u| {
                 let path = self.unit_path(u);
-                Self::read_unit(&path, u).map_err(|why| Error::Data(format!("{}: {why}", path.display())))
+                self.read_unit(&path, u).map_err(|why| Error::Data(format!("{}: {why}", path.display())))
             })
             .collect()
     }
@@ -198,7 +199,7 @@ impl Experiment {
         let mut p = Pending::default();
         for (i, u) in units(&self.config).into_iter().enumerate() {
             let path = self.unit_path(&u);
-            match path.exists().then(|| Self::read_unit(&path, &u)) {
+            match path.exists().then(|| self.read_unit(&path, &u)) {
                 Some(Ok(r)) => p.finished.push((i, r)),
                 Some(Err(why)) => {
                     p.damaged.push((i, format!("{}: {why}", path.display())));
@@ -229,11 +230,10 @@ impl Experiment {
     }
 
     /// Writes a unit's result atomically into `units/` (and, when it was measured, its
-    /// wall-clock time into `timings/`); the unit must be one of the config's.
+    /// wall-clock time into `timings/`); the result must pass [`UnitResult::check`] against
+    /// the run's config.
     pub fn save(&self, r: &UnitResult) -> Result<()> {
-        if !units(&self.config).contains(&r.unit) {
-            return Err(Error::Data(format!("unit {} is not one of the run's units", r.unit.name())));
-        }
+        r.check(&self.config).map_err(|why| Error::Data(format!("unit result {}: {why}", r.unit.name())))?;
         let json = serde_json::to_string(r).expect("results serialise");
         let timing = serde_json::json!({ "seconds": r.seconds, "stages": r.stage_seconds });
         if r.seconds > 0.0 {

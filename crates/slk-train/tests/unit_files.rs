@@ -1,0 +1,92 @@
+//! Unit files read back are checked against the run's config (`UnitResult::check`): a file
+//! that does not match it is an error naming the field and the value (`slk-train report`), or
+//! counted as damaged and computed again (`--resume`), never rendered as if it did. On the
+//! committed quick run of `tests/golden/quick/`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use slk_train::config::Config;
+use slk_train::experiment::{UnitResult, units};
+
+fn golden() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/quick")
+}
+
+fn config() -> Config {
+    Config::from_toml(&std::fs::read_to_string(golden().join("config.toml")).unwrap(), "config.toml").unwrap()
+}
+
+fn results(cfg: &Config) -> Vec<UnitResult> {
+    units(cfg)
+        .iter()
+        .map(|u| {
+            let path = golden().join("units").join(format!("{}.json", u.name()));
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn the_committed_units_pass_and_every_mismatch_names_its_field() {
+    let cfg = config();
+    let rs = results(&cfg);
+    for r in &rs {
+        r.check(&cfg).unwrap();
+    }
+    let fails = |cfg: &Config, r: &UnitResult, want: &str| {
+        let e = r.check(cfg).unwrap_err();
+        assert!(e.contains(want), "{e:?} lacks {want:?}");
+    };
+    // Other systems, other depths, a unit outside the grid.
+    fails(&Config { systems: vec![1, 2, 3], ..cfg.clone() }, &rs[0], "are not the config's [1, 2, 3]");
+    fails(&Config { depths: vec![1, 10], ..cfg.clone() }, &rs[0], "3 values for the config's 2 depths");
+    fails(&Config { seeds: vec![7], ..cfg.clone() }, &rs[0], "is not one of the config's grid");
+    // Impossible values.
+    let mut r = rs[0].clone();
+    r.systems[2].control[4].summary.score = -5.0;
+    fails(&cfg, &r, "systems[2].control[4].summary.score = -5: must be in [0, 1]");
+    let mut r = rs[1].clone();
+    let c = &mut r.systems[0].control[0].summary;
+    c.uplink_delivered = c.uplink_packets + 1;
+    fails(&cfg, &r, "systems[0].control[0].summary.uplink_delivered");
+    let mut r = rs[0].clone();
+    r.systems[1].samples[0].1.delivered = r.systems[1].samples[0].1.attempted + 1;
+    fails(&cfg, &r, "systems[1].samples[0]");
+    let mut r = rs[0].clone();
+    r.systems[3].nrmse[0].values[1] = Some(-1.0);
+    fails(&cfg, &r, "systems[3].nrmse[0]");
+    let mut r = rs[0].clone();
+    r.systems[4].nrmse.retain(|n| n.method != slk_train::experiment::Method::Dmdc);
+    fails(&cfg, &r, "the dmdc floor is missing");
+}
+
+fn copy_run(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("slk-unit-files-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("units")).unwrap();
+    std::fs::copy(golden().join("config.toml"), dir.join("config.toml")).unwrap();
+    for e in std::fs::read_dir(golden().join("units")).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, dir.join("units").join(p.file_name().unwrap())).unwrap();
+    }
+    dir
+}
+
+#[test]
+fn report_refuses_units_that_do_not_match_the_config() {
+    let dir = copy_run("report");
+    let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let edited = text.replace("systems = [1, 2, 3, 4, 5]", "systems = [1, 2, 3]");
+    assert_ne!(edited, text, "the fixture's config lists the five systems");
+    std::fs::write(dir.join("config.toml"), edited).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_slk-train")).arg("report").arg(&dir).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("does not match the run's config.toml") && stderr.contains("[1, 2, 3]"),
+        "{stderr}"
+    );
+    assert!(!dir.join("report.md").exists(), "nothing rendered");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
