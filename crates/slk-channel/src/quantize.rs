@@ -60,14 +60,16 @@ impl Quantization {
         }
     }
 
-    /// The value the receiver decodes for `v` (non-finite values pass through unchanged).
+    /// The value the receiver decodes for `v` (non-finite values pass through unchanged; a
+    /// finite value beyond a coding's range saturates at its largest value, so a finite value
+    /// never arrives as an infinity).
     #[inline]
     pub fn apply(&self, v: f64) -> f64 {
         if !v.is_finite() {
             return v;
         }
         match *self {
-            Quantization::F32 => f64::from(v as f32),
+            Quantization::F32 => f64::from((v.clamp(-F32_MAX, F32_MAX)) as f32),
             Quantization::F16 => round_to_f16(v),
             Quantization::Uniform { bits, lo, hi } => {
                 let levels = ((1u64 << bits) - 1) as f64;
@@ -86,6 +88,9 @@ impl Quantization {
     }
 }
 
+/// The largest finite single-precision value.
+const F32_MAX: f64 = f32::MAX as f64;
+
 /// Rounds to the nearest IEEE half-precision value (ties to even), saturating at ±65504.
 fn round_to_f16(v: f64) -> f64 {
     let a = v.abs();
@@ -101,6 +106,20 @@ fn round_to_f16(v: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn finite_values_beyond_a_codings_range_saturate_and_never_arrive_infinite() {
+        for q in [Quantization::F32, Quantization::F16, Quantization::Uniform { bits: 8, lo: -1.0, hi: 1.0 }]
+        {
+            for v in [1e308, -1e308, f64::MAX, f64::MIN] {
+                let d = q.apply(v);
+                assert!(d.is_finite() && d.signum() == v.signum(), "{q:?}: {v} -> {d}");
+            }
+        }
+        assert_eq!(Quantization::F32.apply(1e308), f64::from(f32::MAX));
+        assert_eq!(Quantization::F32.apply(1.5), 1.5);
+        assert!(Quantization::F32.apply(f64::NAN).is_nan());
+    }
 
     #[test]
     fn f16_rounding_matches_ieee_half_points() {

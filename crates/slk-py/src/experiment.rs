@@ -13,6 +13,7 @@ use crate::errors::{invalid, py_err, value};
 /// The config named by `config`: None for the default, a dict of the TOML fields, or TOML text.
 pub fn config_of(py: Python<'_>, config: Option<&Bound<'_, PyAny>>, quick: bool) -> PyResult<Config> {
     match config {
+        Some(_) if quick => Err(invalid("pass either `config` or `quick=True`, not both")),
         None if quick => Ok(Config::quick()),
         None => Ok(Config::default()),
         Some(c) if c.is_instance_of::<PyDict>() => {

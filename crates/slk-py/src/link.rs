@@ -52,6 +52,9 @@ impl Link {
     #[new]
     #[pyo3(signature = (snr_db = 15.0, seed = 0, **params))]
     fn new(py: Python<'_>, snr_db: f64, seed: u64, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        if params.is_some_and(|d| d.contains("mean_snr_db").unwrap_or(false)) {
+            return Err(invalid("`mean_snr_db` is the `snr_db` argument here: pass snr_db=…"));
+        }
         let mut p = link_params(py, params)?;
         p.mean_snr_db = snr_db;
         let inner = slk_channel::Link::new(p, seed).map_err(value("link"))?;

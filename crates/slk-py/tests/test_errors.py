@@ -1,5 +1,7 @@
 """Bad inputs raise the package's exceptions with a message that says what and where."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -100,3 +102,25 @@ def test_a_unit_result_that_cannot_be_the_configs_is_refused_naming_the_field(qu
     result["systems"] = result["systems"][:3]
     with pytest.raises(slk.InvalidValue, match=r"are not the config's"):
         ex.save_unit(str(out), result)
+
+
+def test_arguments_the_call_would_ignore_are_refused() -> None:
+    with pytest.raises(slk.InvalidValue, match="not both"):
+        slk.train({"seeds": [0]}, quick=True, out="/tmp/never-written")
+    with pytest.raises(slk.InvalidValue, match="snr_db"):
+        slk.Link(mean_snr_db=5.0)
+
+
+def test_a_finite_value_beyond_the_packets_coding_saturates_and_never_arrives_infinite() -> None:
+    import numpy as np
+
+    _ok, got = slk.Link().transmit([1e308, -1e308, 1.5])
+    assert np.all(np.isfinite(got)) and got[0] > 3e38 and got[1] < -3e38 and got[2] == 1.5
+
+
+def test_a_temperature_that_would_overflow_the_soft_min_is_refused() -> None:
+    f = slk.stl.parse("always[0,2](p >= 0)")
+    with pytest.raises(slk.InvalidValue, match="temperature"):
+        f.smooth_robustness({"p": [1.0, 2.0, 3.0]}, 1e-309)
+    # The smallest accepted temperature: far from the exact value, but finite.
+    assert all(math.isfinite(v) for v in f.smooth_robustness({"p": [1.0, 2.0, 3.0]}, 1e-300))

@@ -78,8 +78,8 @@ pub enum Error {
         /// The trace length.
         len: usize,
     },
-    /// A smoothing temperature that is not finite and positive.
-    #[error("temperature {0} must be finite and > 0")]
+    /// A smoothing temperature outside [`crate::TEMPERATURES`].
+    #[error("temperature {0} must be in [1e-300, 1e300] (beyond, the soft min and max overflow)")]
     Temperature(f64),
     /// A monitor sample with the wrong number of values.
     #[error("sample has {got} values, the monitor's signals are {expected}")]

@@ -30,7 +30,7 @@ pub use eval::robustness;
 pub use grad::{CompiledGradient, Ties, robustness_gradient};
 pub use monitor::Monitor;
 pub use parser::parse;
-pub use smooth::{smooth_gradient, smooth_robustness};
+pub use smooth::{TEMPERATURES, smooth_gradient, smooth_robustness};
 pub use trace::{Params, Trace};
 
 impl core::str::FromStr for Formula {

@@ -96,8 +96,12 @@ fn eval_nodes(prog: &Program, cols: &[&[f64]], n: usize, s: Soft) -> Result<Vec<
     Ok(out)
 }
 
+/// The temperatures the smooth semantics accepts: below 1e-300 the soft min's `ln(n) / τ`
+/// overflows to an infinity (with a zero gradient), above 1e300 its exponent does.
+pub const TEMPERATURES: core::ops::RangeInclusive<f64> = 1e-300..=1e300;
+
 fn soft(temperature: f64) -> Result<Soft> {
-    if temperature.is_finite() && temperature > 0.0 {
+    if TEMPERATURES.contains(&temperature) {
         Ok(Soft { tau: temperature })
     } else {
         Err(Error::Temperature(temperature))
@@ -191,4 +195,19 @@ pub fn smooth_gradient(
         }
     }
     Ok((vals[root][at], grad))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temperatures_that_would_overflow_are_refused() {
+        for t in [0.0, -1.0, 1e-309, 1e-301, 1e301, f64::INFINITY, f64::NAN] {
+            assert!(matches!(soft(t), Err(Error::Temperature(_))), "{t}");
+        }
+        for t in [1e-300, 1e-3, 10.0, 1e300] {
+            assert!(soft(t).is_ok(), "{t}");
+        }
+    }
 }

@@ -140,9 +140,9 @@ impl LskConfig {
             return bad("restarts", "must be in 1..=16");
         }
         if let LogicGradient::Smooth { temperature } = self.logic_gradient
-            && !(temperature.is_finite() && temperature > 0.0)
+            && !slk_stl::TEMPERATURES.contains(&temperature)
         {
-            return bad("logic_gradient.temperature", "must be finite and > 0");
+            return bad("logic_gradient.temperature", "must be in [1e-300, 1e300] (slk_stl::TEMPERATURES)");
         }
         if self.rule_window.0 > self.rule_window.1 {
             return bad("rule_window", "first sample must be <= last");
