@@ -336,6 +336,7 @@ fn bad_plant_definitions_name_the_field_and_create_no_run_folder() {
         (format!("reference = 102\n{base}"), "reference"),
         (with_rule(base, "always[151,251](p >= "), "plants[0].rule"),
         (with_rule(base, "always[151,251](height >= 1.0)"), "plants[0].rule"),
+        (with_rule(base, "always[300,400]((p >= 1.3) && (p <= 1.7))"), "past the episode's last sample 251"),
         (
             base.replace(
                 "pole_length = 0.9",

@@ -124,3 +124,10 @@ def test_a_temperature_that_would_overflow_the_soft_min_is_refused() -> None:
         f.smooth_robustness({"p": [1.0, 2.0, 3.0]}, 1e-309)
     # The smallest accepted temperature: far from the exact value, but finite.
     assert all(math.isfinite(v) for v in f.smooth_robustness({"p": [1.0, 2.0, 3.0]}, 1e-300))
+
+
+def test_data_that_cannot_train_is_refused_before_any_folder(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "never"
+    with pytest.raises(slk.InvalidValue, match=r"snr_db.*-10 dB"):
+        slk.train(slk.quick_config().replace("snr_db = [15.0]", "snr_db = [-10.0]"), out=str(out))
+    assert not out.exists()

@@ -159,12 +159,16 @@ impl PlantSpec {
         if self.snr_db.is_some_and(|s| !(s.is_finite() && (-100.0..=200.0).contains(&s))) {
             return Err(bad("snr_db", "must be in [-100, 200] dB"));
         }
-        if let Some(text) = &self.rule {
-            let f = slk_stl::parse(text).map_err(|e| bad("rule", &e.to_string()))?;
-            // Every signal must be one of the state's: a monitor over them accepts it.
-            slk_stl::Monitor::new(&f, &RULE_SIGNALS, &slk_stl::Params::new())
-                .map_err(|e| bad("rule", &format!("{e} (signals: p, v, theta, omega)")))?;
-        }
+        let rule = match &self.rule {
+            Some(text) => {
+                let f = slk_stl::parse(text).map_err(|e| bad("rule", &e.to_string()))?;
+                // Every signal must be one of the state's: a monitor over them accepts it.
+                slk_stl::Monitor::new(&f, &RULE_SIGNALS, &slk_stl::Params::new())
+                    .map_err(|e| bad("rule", &format!("{e} (signals: p, v, theta, omega)")))?;
+                Some(f)
+            }
+            None => None,
+        };
         let spec = slk_sim::CartPoleParamsSpec {
             pole_mass: self.pole_mass,
             cart_mass: self.cart_mass,
@@ -180,9 +184,24 @@ impl PlantSpec {
             s.initial = slk_sim::InitialStateBox { lo, hi };
         }
         s.validate().map_err(|e| bad("initial", &e.to_string()))?;
+        // The rule is read from the episode's start: its window must lie within the episode.
+        if let Some(f) = &rule
+            && f.horizon() > s.steps as u64
+        {
+            return Err(bad(
+                "rule",
+                &format!(
+                    "reads up to sample {}, past the episode's last sample {} (windows must end by {})",
+                    f.horizon(),
+                    s.steps,
+                    s.steps
+                ),
+            ));
+        }
         // The rule follower must exist (its LQR design needs a stabilisable plant).
-        s.rule_follower()
-            .map_err(|e| bad("pole_mass", &format!("no rule-following LQR for this plant: {e}")))?;
+        s.rule_follower().map_err(|e| {
+            bad("pole_mass, cart_mass, pole_length", &format!("no rule-following LQR for this plant: {e}"))
+        })?;
         Ok(s)
     }
 }
@@ -491,6 +510,52 @@ impl Config {
         self.lsk.validate()?;
         self.control.validate()?;
         self.link.validate().map_err(|e| Error::InvalidConfig { field: "link", reason: e.to_string() })?;
+        self.check_data_feasible()
+    }
+
+    /// What can be known before any folder is made: every system's data leaves a validation
+    /// trajectory, phase 2's share does too, and at every SNR of the grid enough packets arrive
+    /// for phase 2's validation split to hold transitions (in expectation, from the link's
+    /// closed-form outage).
+    fn check_data_feasible(&self) -> Result<()> {
+        let bad = |field, reason: String| Err(Error::InvalidConfig { field, reason });
+        let validation = |k: usize| {
+            slk_sim::DatasetConfig { trajectories: k, ..Default::default() }.split_sizes().map_or(0, |s| s.1)
+        };
+        for id in self.system_ids() {
+            let n = self.trajectories_of(id);
+            if validation(n) == 0 {
+                return bad(
+                    "trajectories",
+                    format!(
+                        "system {id}: {n} trajectories leave no validation trajectory (70/15/15 split; at least 4)"
+                    ),
+                );
+            }
+            let small = ((self.adapt_fraction * n as f64).round() as usize).max(3);
+            let v = if id == self.reference { validation(n) } else { validation(small) };
+            if v == 0 {
+                return bad(
+                    "adapt_fraction",
+                    format!(
+                        "system {id}: phase 2 gets {small} of its {n} trajectories, which leave no validation trajectory (at least 4: raise `adapt_fraction` or `trajectories`)"
+                    ),
+                );
+            }
+            let steps = self.scenario(id)?.steps as f64;
+            for &snr in &self.snr_db {
+                let p = 1.0 - slk_channel::Outage::of(&self.link_of(id, snr)).probability;
+                let expected = p * p * steps * v as f64;
+                if expected < 1.0 {
+                    return bad(
+                        "snr_db",
+                        format!(
+                            "system {id} at {snr} dB: a packet arrives with probability {p:.2e}, so its {v} validation trajectories would hold about {expected:.2} transitions: training cannot stop early on them"
+                        ),
+                    );
+                }
+            }
+        }
         Ok(())
     }
 }
@@ -515,6 +580,24 @@ fn overlay(base: &mut toml::Table, top: toml::Table) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn data_that_cannot_train_is_refused_before_any_folder_naming_the_field() {
+        let field = |c: Config| match c.validate() {
+            Err(Error::InvalidConfig { field, reason }) => (field, reason),
+            other => panic!("{other:?}"),
+        };
+        let (f, why) = field(Config { snr_db: vec![-10.0], ..Config::quick() });
+        assert_eq!(f, "snr_db");
+        assert!(why.contains("-10 dB") && why.contains("transitions"), "{why}");
+        let (f, why) = field(Config { trajectories: 20, adapt_fraction: 0.1, ..Config::quick() });
+        assert_eq!(f, "adapt_fraction");
+        assert!(why.contains("phase 2 gets 3 of its 20 trajectories"), "{why}");
+        let (f, _) = field(Config { trajectories: 3, ..Config::quick() });
+        assert!(f == "trajectories" || f == "adapt_fraction", "{f}");
+        // The paper's lowest SNR trains.
+        Config { snr_db: vec![5.0], ..Config::quick() }.validate().unwrap();
+    }
 
     #[test]
     fn the_commented_plants_example_is_a_valid_plant() {
