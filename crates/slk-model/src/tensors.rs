@@ -84,6 +84,38 @@ pub fn to_safetensors(model: &Model) -> Result<Vec<u8>> {
     safetensors::serialize(views, &Some(meta)).map_err(st_err("write"))
 }
 
+/// The header metadata [`to_safetensors`] writes, where a file has it, against the tensors:
+/// `format` is `slk`, each of `p`, `q`, `d`, `h1` given is the tensors' dimension, and
+/// `slk_format_version` is one this build reads (2 exactly when the plant block is there).
+fn check_metadata(meta: &HashMap<String, String>, dims: [(&str, usize); 4], plant: bool) -> Result<()> {
+    let bad = |what: String| Err(Error::Data(format!("safetensors metadata: {what}")));
+    if let Some(f) = meta.get("format")
+        && f != "slk"
+    {
+        return bad(format!("`format` = {f:?}, expected \"slk\""));
+    }
+    for (key, got) in dims {
+        if let Some(v) = meta.get(key)
+            && v.parse::<usize>().ok() != Some(got)
+        {
+            return bad(format!("`{key}` = {v:?}, but the tensors have {key} = {got}"));
+        }
+    }
+    if let Some(v) = meta.get("slk_format_version") {
+        let want = if plant { slk_core::format::VERSION } else { 1 };
+        match v.parse::<u32>() {
+            Ok(n) if n == u32::from(want) => {}
+            _ => {
+                return bad(format!(
+                    "`slk_format_version` = {v:?}, expected {want} ({} plant block)",
+                    if plant { "with a" } else { "no" }
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// A model from safetensors bytes written by [`to_safetensors`] (or by hand with the same names,
 /// shapes and dtype); a missing tensor, a wrong shape or dtype is an error naming it.
 pub fn from_safetensors(bytes: &[u8]) -> Result<Model> {
@@ -120,6 +152,10 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<Model> {
     let mut values: HashMap<&str, Vec<f32>> = HashMap::new();
     let lsk = get("lsk.l_a")?.is_some();
     let plant = get("plant.a")?.is_some();
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(st_err("read"))?;
+    if let Some(meta) = header.metadata() {
+        check_metadata(meta, [("p", p), ("q", q), ("d", d), ("h1", h)], plant)?;
+    }
     for &(name, s, shape) in &ENTRIES {
         if !s.present(lsk, plant) {
             continue;
@@ -181,5 +217,36 @@ mod tests {
         let back = from_safetensors(&to_safetensors(&with).unwrap()).unwrap();
         assert!(back.has_plant() && back.has_lsk());
         assert_eq!(back.to_bytes(), with.to_bytes());
+    }
+
+    /// `bytes` written again with the metadata entry `key` set to `value`.
+    fn with_meta(bytes: &[u8], key: &str, value: &str) -> Vec<u8> {
+        let st = SafeTensors::deserialize(bytes).unwrap();
+        let (_, header) = SafeTensors::read_metadata(bytes).unwrap();
+        let mut meta = header.metadata().clone().unwrap();
+        meta.insert(key.into(), value.into());
+        let views: Vec<(String, TensorView<'_>)> = st
+            .tensors()
+            .into_iter()
+            .map(|(n, t)| (n, TensorView::new(t.dtype(), t.shape().to_vec(), t.data()).unwrap()))
+            .collect();
+        safetensors::serialize(views, &Some(meta)).unwrap()
+    }
+
+    #[test]
+    fn metadata_that_contradicts_the_tensors_is_an_error_naming_it() {
+        let m = Model::from_bytes(include_bytes!("../../slk-core/models/sensor_d2.slk")).unwrap();
+        let st = to_safetensors(&m).unwrap();
+        assert!(from_safetensors(&with_meta(&st, "d", "2")).is_ok(), "agreeing metadata reads");
+        for (key, value, want) in [
+            ("d", "4", "`d` = \"4\", but the tensors have d = 2"),
+            ("p", "x", "`p` = \"x\""),
+            ("format", "other", "`format`"),
+            ("slk_format_version", "7", "`slk_format_version` = \"7\""),
+            ("slk_format_version", "2", "expected 1 (no plant block)"),
+        ] {
+            let e = from_safetensors(&with_meta(&st, key, value)).unwrap_err().to_string();
+            assert!(e.contains(want), "{key} = {value}: {e}");
+        }
     }
 }
