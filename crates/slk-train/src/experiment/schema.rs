@@ -183,21 +183,12 @@ impl UnitResult {
                 let f = |name: &str| at(format!("control[{ci}].summary.{name}"));
                 fraction(f("score"), c.summary.score)?;
                 fraction(f("reference_score"), c.summary.reference_score)?;
-                if c.summary.uplink_delivered > c.summary.uplink_packets {
-                    return Err(format!(
-                        "{}: {} delivered of {} sent",
-                        f("uplink_delivered"),
-                        c.summary.uplink_delivered,
-                        c.summary.uplink_packets
-                    ));
-                }
-                if c.summary.downlink_delivered > c.summary.downlink_packets {
-                    return Err(format!(
-                        "{}: {} delivered of {} sent",
-                        f("downlink_delivered"),
-                        c.summary.downlink_delivered,
-                        c.summary.downlink_packets
-                    ));
+                let links = [
+                    ("uplink_delivered", c.summary.uplink_delivered, c.summary.uplink_packets),
+                    ("downlink_delivered", c.summary.downlink_delivered, c.summary.downlink_packets),
+                ];
+                if let Some((name, got, sent)) = links.into_iter().find(|l| l.1 > l.2) {
+                    return Err(format!("{}: {got} delivered of {sent} sent", f(name)));
                 }
                 if c.summary.packet_inputs == 0 {
                     return Err(format!("{} = 0: must be >= 1", f("packet_inputs")));
