@@ -131,7 +131,8 @@ impl From<Error> for PyErr {
         // A run folder that exists: say how to finish it in Python's words.
         if let Error::Train(slk_train::error::Error::RunExists { path }) = &e {
             return file(format!(
-                "{path} exists; pass resume=True to finish that run, or choose another folder"
+                "{} exists; pass resume=True to finish that run, or choose another folder",
+                path.display()
             ));
         }
         if e.is_file() { file(e.to_string()) } else { invalid(e.to_string()) }

@@ -34,18 +34,18 @@ pub enum Error {
         message: String,
     },
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{}: {source}", path.display())]
     Io {
         /// The file.
-        path: String,
+        path: std::path::PathBuf,
         /// The cause.
         source: std::io::Error,
     },
     /// A new run's folder exists already (finish it by resuming, or choose another folder).
-    #[error("{path} exists; resume it to finish that run, or choose another folder")]
+    #[error("{} exists; resume it to finish that run, or choose another folder", path.display())]
     RunExists {
         /// The folder.
-        path: String,
+        path: std::path::PathBuf,
     },
     /// A folder that must be new exists already and is not empty.
     #[error("{} exists and is not empty; choose another folder", path.display())]
@@ -54,10 +54,10 @@ pub enum Error {
         path: std::path::PathBuf,
     },
     /// `--resume` on a folder that holds a run of another config.
-    #[error("{path} holds a run of another config; resume it with that config (or start a new folder)")]
+    #[error("{} holds a run of another config; resume it with that config (or start a new folder)", path.display())]
     ConfigMismatch {
         /// The folder.
-        path: String,
+        path: std::path::PathBuf,
     },
     /// One unit of the grid failed.
     #[error("unit {unit}: {source}")]
@@ -111,10 +111,10 @@ pub enum Error {
         reason: String,
     },
     /// A plot could not be drawn.
-    #[error("plot {path}: {message}")]
+    #[error("plot {}: {message}", path.display())]
     Plot {
         /// The file.
-        path: String,
+        path: std::path::PathBuf,
         /// The plotting library's message.
         message: String,
     },

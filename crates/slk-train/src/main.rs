@@ -427,7 +427,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let config = resolve_config(&cli, &out)?;
     let exp = Experiment::create(config, &out, cli.resume).map_err(|e| match e {
         slk_train::error::Error::RunExists { path } => {
-            format!("{path} exists; pass --resume to finish that run, or choose another folder").into()
+            format!("{} exists; pass --resume to finish that run, or choose another folder", path.display())
+                .into()
         }
         e => Box::<dyn std::error::Error>::from(e),
     })?;

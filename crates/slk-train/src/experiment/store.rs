@@ -16,13 +16,12 @@ use crate::output::{create_dir, read_text, write_atomic};
 
 /// Removes the temporary files (`.NAME.tmpPID`) a killed writer left in `dir`.
 fn remove_stale_temporaries(dir: &Path) -> Result<()> {
-    let io = |e: std::io::Error| Error::Io { path: dir.display().to_string(), source: e };
+    let io = |e: std::io::Error| Error::Io { path: dir.to_path_buf(), source: e };
     for entry in std::fs::read_dir(dir).map_err(io)? {
         let path = entry.map_err(io)?.path();
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         if name.starts_with('.') && name.contains(".tmp") && path.is_file() {
-            std::fs::remove_file(&path)
-                .map_err(|e| Error::Io { path: path.display().to_string(), source: e })?;
+            std::fs::remove_file(&path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
         }
     }
     Ok(())
@@ -78,11 +77,11 @@ impl Experiment {
             let text = read_text(&saved)?;
             let old = Config::from_toml(&text, &saved.display().to_string())?;
             if old != config {
-                return Err(Error::ConfigMismatch { path: out.display().to_string() });
+                return Err(Error::ConfigMismatch { path: out.to_path_buf() });
             }
         } else {
             if out.exists() {
-                return Err(Error::RunExists { path: out.display().to_string() });
+                return Err(Error::RunExists { path: out.to_path_buf() });
             }
             create_dir(out)?;
             write_atomic(&saved, config.to_toml().as_bytes())?;

@@ -9,14 +9,16 @@ use crate::error::{Error, Result};
 /// reader never sees a partial file and a killed writer leaves the old file intact.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     slk_sim::io::write_atomic(path, bytes).map_err(|e| match e {
-        slk_sim::Error::Io { path, message } => Error::Io { path, source: std::io::Error::other(message) },
+        slk_sim::Error::Io { path, message } => {
+            Error::Io { path: path.into(), source: std::io::Error::other(message) }
+        }
         other => Error::Sim(other),
     })
 }
 
 /// Creates `dir` and its parents if missing.
 pub fn create_dir(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.display().to_string(), source: e })
+    std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })
 }
 
 /// Creates `dir` for a new run: refused when it exists with anything in it.
@@ -31,7 +33,7 @@ pub fn create_run_dir(dir: &Path) -> Result<()> {
 
 /// Reads a UTF-8 text file.
 pub fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.display().to_string(), source: e })
+    std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
 }
 
 #[cfg(test)]

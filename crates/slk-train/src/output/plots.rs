@@ -77,7 +77,7 @@ const W: u32 = 960;
 const H: u32 = 540;
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Plot { path: path.display().to_string(), message: e.to_string() }
+    Error::Plot { path: path.to_path_buf(), message: e.to_string() }
 }
 
 /// Renders into an RGB buffer and writes the PNG atomically.
