@@ -3,11 +3,11 @@
 //! loop every runner drives: the private link of [`crate::run_control`] and the shared cell of
 //! [`crate::fleet`] decide only which packets arrive.
 
-use slk_channel::{Direction, Link, LinkParams, Quantization};
+use slk_channel::{Direction, LinkParams, Quantization};
 use slk_core::layout::MAX_D;
 use slk_core::mpc::Mpc;
 use slk_core::{Model, Predictor};
-use slk_sim::{CartPole, Lqr, RuleFollower, Scenario, SimRng, State, Stream};
+use slk_sim::{CartPole, Lqr, RuleFollower, Scenario, SimRng, State};
 
 use crate::Dmdc;
 use crate::control::{
@@ -15,6 +15,7 @@ use crate::control::{
     episode_start, gauss_newton_target,
 };
 use crate::error::{Error, Result};
+use crate::plant_side::{PlantSide, episode_link, sensor_payload};
 use crate::tracking::{TrackLaw, Tracker};
 
 /// The controller's estimate of the plant.
@@ -162,7 +163,7 @@ pub struct LoopSetup<'a> {
 pub struct PlantLoop<'a> {
     setup: LoopSetup<'a>,
     est: Estimate<'a>,
-    actuator: Actuator,
+    side: PlantSide,
     tracker: Option<Tracker<'a>>,
     /// The controller's record of the actuator after this period's send, and before it (for
     /// the acknowledgement to correct).
@@ -172,9 +173,6 @@ pub struct PlantLoop<'a> {
     last_down: bool,
     buffered_steps: u64,
     mpc_steps: u64,
-    x: State,
-    rng: SimRng,
-    k: usize,
     states: Vec<State>,
     estimates: Vec<Vec<f64>>,
     applied: Vec<f64>,
@@ -263,16 +261,13 @@ impl<'a> PlantLoop<'a> {
             setup,
             est,
             belief: actuator.clone(),
-            belief_before: actuator.clone(),
-            actuator,
+            belief_before: actuator,
+            side: PlantSide::from_parts(x0, rng, cfg.on_loss),
             tracker,
             last_plan: Vec::new(),
             last_down: false,
             buffered_steps: 0,
             mpc_steps: 0,
-            x: x0,
-            rng,
-            k: 0,
             states: vec![x0],
             estimates: Vec::new(),
             applied: Vec::new(),
@@ -296,29 +291,24 @@ impl<'a> PlantLoop<'a> {
 
     /// The plant's true state now.
     pub fn state(&self) -> &State {
-        &self.x
+        self.side.state()
     }
 
     /// Sampling periods run so far.
     pub fn period(&self) -> usize {
-        self.k
+        self.side.period()
     }
 
     /// The sensor's uplink payload this period (the latent, or the state for the floor), for
     /// the link to quantise in place; also takes what the plant side measures for its tracker.
     pub fn sense(&mut self) -> Result<&mut [f64]> {
-        let x = self.x;
-        self.payload.clear();
+        let x = self.side.state();
         let xm = [x[0] - self.setup.shift, x[1], x[2], x[3]];
-        match &self.est {
-            Estimate::Latent { model, .. } | Estimate::Decoded { model, .. } => {
-                let mut z = [0f32; MAX_D];
-                let z = &mut z[..model.dims().d];
-                model.encode(&xm.map(|v| v as f32), z)?;
-                self.payload.extend(z.iter().map(|&v| f64::from(v)));
-            }
-            Estimate::State { .. } => self.payload.extend_from_slice(&xm),
-        }
+        let sensor = match &self.est {
+            Estimate::Latent { model, .. } | Estimate::Decoded { model, .. } => Some(*model),
+            Estimate::State { .. } => None,
+        };
+        sensor_payload(sensor, &xm, &mut self.payload)?;
         // What the plant side measures (the tracker's input) before the link quantises it.
         // The decoded controllers' tracker corrects on the sensor's own latent decoded, so the
         // plant side knows no more of the state than the uplink carries.
@@ -349,7 +339,7 @@ impl<'a> PlantLoop<'a> {
     pub fn receive_uplink(&mut self, delivered: bool) -> Result<()> {
         let cfg = self.setup.cfg;
         self.uplink_delivered = delivered;
-        if cfg.ack && delivered && self.k > 0 {
+        if cfg.ack && delivered && self.side.period() > 0 {
             self.belief.clone_from(&self.belief_before);
             self.belief.receive(self.last_down.then_some(self.last_plan.as_slice()));
         }
@@ -456,9 +446,9 @@ impl<'a> PlantLoop<'a> {
     pub fn actuate(&mut self, delivered: bool) -> Result<bool> {
         let plant = self.setup.plant;
         let down = delivered && !self.packet.is_empty();
-        let buffered_before = self.actuator.buffered();
+        let buffered_before = self.side.actuator().buffered();
         let (sent_reference, sent_plan) = self.packet.split_at(self.reference_len);
-        let mut applied = self.actuator.receive(down.then_some(sent_plan));
+        let mut applied = self.side.receive(down.then_some(sent_plan));
         // Settling: from the second period the plan is spent, the reference stays at its end.
         let hold = self.setup.cfg.after_plan == AfterPlan::Settle && self.spent && !down;
         if let Some(t) = &mut self.tracker {
@@ -481,12 +471,10 @@ impl<'a> PlantLoop<'a> {
             l.downlink.push(down);
             l.packets.push(self.packet.clone());
         }
-        self.k += 1;
-        self.x = plant.step_noisy(&self.x, applied, &mut self.rng);
-        if !self.x.iter().all(|v| v.is_finite()) {
+        if !self.side.step(plant, applied) {
             return Ok(false);
         }
-        self.states.push(self.x);
+        self.states.push(*self.side.state());
         Ok(true)
     }
 
@@ -549,8 +537,7 @@ pub(crate) fn run_episode(
     let (x0, rng) = episode_start(scenario, cfg.seed, e);
     let ideal = rf.episode(x0, false, &mut rng.clone())?;
     let reference_score = scenario.score.score(&ideal.states, scenario.system.beta);
-    let stream = Stream::EpisodeLink { system: scenario.system.id, index: e }.id();
-    let mut channel = Link::with_stream(*link, cfg.seed, stream)?;
+    let mut channel = episode_link(link, cfg.seed, scenario.system.id, e)?;
     let setup = LoopSetup { controller, cfg, plant: &rf.plant, lqr, x_star, shift };
     let mut lp = PlantLoop::new(setup, mpc.as_deref(), x0, rng, record)?;
     for _ in 0..scenario.steps {

@@ -8,6 +8,7 @@ mod episode;
 pub mod fleet;
 mod nrmse;
 mod physics;
+mod plant_side;
 mod tracking;
 
 pub use control::{
@@ -28,4 +29,5 @@ mod error;
 
 pub use error::{Error, Result};
 pub use physics::{LinearCheck, encoder_jacobian, encoder_weight, latent_mpc_gain, linear_check};
+pub use plant_side::{LinkedPlant, PlantSide, episode_link, sensor_payload};
 pub use tracking::{TrackLaw, Tracker};

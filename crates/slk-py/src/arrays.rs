@@ -84,3 +84,48 @@ pub fn rows(obj: &Bound<'_, PyAny>, name: &str, n: usize) -> PyResult<(Vec<f64>,
         s => Err(invalid(format!("`{name}` must have shape ({n},) or (m, {n}), got {s:?}"))),
     }
 }
+
+/// The integer argument `name` as a `T`: any Python int is taken, and one outside `T`'s range
+/// (a negative seed, a horizon of 2**70) is `slk.InvalidValue` naming the argument and the
+/// range, never an `OverflowError`.
+pub fn int_arg<T: TryFrom<i128>>(obj: &Bound<'_, PyAny>, name: &str, lo: i128, hi: i128) -> PyResult<T> {
+    if !obj.is_instance_of::<pyo3::types::PyInt>() {
+        let kind = obj.get_type().name().map(|n| n.to_string()).unwrap_or_default();
+        return Err(invalid(format!("`{name}` must be an integer, got a {kind}")));
+    }
+    let out_of_range = || {
+        let shown = obj.repr().map(|r| r.to_string()).unwrap_or_default();
+        invalid(format!("`{name}` must be an integer in {lo}..={hi}, got {shown}"))
+    };
+    let v: i128 = obj.extract().map_err(|_| out_of_range())?;
+    if !(lo..=hi).contains(&v) {
+        return Err(out_of_range());
+    }
+    T::try_from(v).map_err(|_| out_of_range())
+}
+
+/// [`int_arg`] for an optional argument.
+pub fn opt_int_arg<T: TryFrom<i128>>(
+    obj: Option<&Bound<'_, PyAny>>,
+    name: &str,
+    lo: i128,
+    hi: i128,
+) -> PyResult<Option<T>> {
+    obj.map(|o| int_arg(o, name, lo, hi)).transpose()
+}
+
+/// A sequence of integer arguments, element `i` checked by [`int_arg`] as `name[i]`.
+pub fn int_list<T: TryFrom<i128>>(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    lo: i128,
+    hi: i128,
+) -> PyResult<Vec<T>> {
+    let items = obj.try_iter().map_err(|_| invalid(format!("`{name}` must be a sequence of integers")))?;
+    items.enumerate().map(|(i, item)| int_arg(&item?, &format!("{name}[{i}]"), lo, hi)).collect()
+}
+
+/// The range of a seed (a 64-bit unsigned integer).
+pub const SEED: (i128, i128) = (0, u64::MAX as i128);
+/// The range of a count or an index.
+pub const COUNT: (i128, i128) = (0, usize::MAX as i128);

@@ -1,20 +1,22 @@
 //! `slk.LinkedPlants`: many cart-poles, each with its own wireless link in the loop, stepped
 //! in one call — the core of the Gymnasium environments in `slk.gym` (docs/python-tools.md).
 //!
-//! One sampling period of plant `i`: the sensor sends the state (or the model's latent) on
-//! the uplink; the observation is what arrived, or the last value that did, with a flag; the
-//! agent's input goes down the downlink, and the actuator holds its last input when the
-//! packet is lost; the plant steps. The reward is the paper's control score spread over the
-//! steps, so an episode's return is its score.
+//! Each plant is a [`slk_loop::LinkedPlant`], the plant end of the experiment's closed loop
+//! driven by the agent: the sensor sends the state (or the model's latent) on the uplink; the
+//! observation is what arrived, or the last value that did, with a flag; the agent's input goes
+//! down the downlink, and the actuator holds its last input when the packet is lost; the plant
+//! steps with the experiment's process noise. The reward is the paper's control score spread
+//! over the steps, so an episode's return is its score.
 
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use slk_channel::{Direction, Link, LinkParams};
+use slk_channel::LinkParams;
+use slk_loop::LinkedPlant;
 use slk_sim::{RuleFollower, Scenario, State};
 
-use crate::arrays::floats;
+use crate::arrays::{COUNT, SEED, floats, int_list, opt_int_arg};
 use crate::errors::{invalid, value};
 use crate::model::Model;
 
@@ -23,82 +25,37 @@ type Column<'py, T> = Bound<'py, PyArray1<T>>;
 /// A step's observations, rewards, terminations and truncations.
 type Stepped<'py> = (Rows<'py>, Column<'py, f64>, Column<'py, bool>, Column<'py, bool>);
 
-/// What the sensor sends.
-#[derive(Clone)]
-enum Payload {
-    State,
-    Latent(Box<slk_core::Model>),
-}
-
-/// One plant, its link and what its controller has seen.
-struct Slot {
-    x: State,
-    link: Link,
-    /// Periods stepped in this episode.
-    k: usize,
-    /// The last values that arrived (zeros before the first).
-    seen: Vec<f64>,
-    arrived: bool,
-    /// The input the actuator applies (held on a lost downlink; 0 before the first).
-    applied: f64,
-    /// The state left the finite numbers; the episode has terminated.
-    failed: bool,
-}
-
 /// Many plants of one kind, each with its own seeded link: reset and stepped as a batch.
 #[pyclass(module = "slk._slk")]
 pub struct LinkedPlants {
     scenario: Scenario,
     rf: RuleFollower,
     params: LinkParams,
-    payload: Payload,
+    /// The model whose latent the sensor sends (the state without one).
+    sensor: Option<Box<slk_core::Model>>,
     downlink: bool,
-    slots: Vec<Option<Slot>>,
+    slots: Vec<Option<LinkedPlant>>,
 }
 
 impl LinkedPlants {
     fn width(&self) -> usize {
-        match &self.payload {
-            Payload::State => 4,
-            Payload::Latent(m) => m.dims().d,
-        }
+        self.sensor.as_ref().map_or(4, |m| m.dims().d)
     }
 
     /// Row `i` of the observation: what was seen, then 1.0 if it arrived this period.
-    fn observe(&self, slot: &Slot, row: &mut [f64]) {
-        let w = self.width();
-        row[..w].copy_from_slice(&slot.seen);
-        row[w] = if slot.arrived { 1.0 } else { 0.0 };
-    }
-
-    /// The sensor's packet of period `k`, over the uplink.
-    fn sense(&self, slot: &mut Slot) -> Result<(), slk_core::ModelError> {
-        let mut payload = match &self.payload {
-            Payload::State => slot.x.to_vec(),
-            Payload::Latent(m) => {
-                let mut z = vec![0f32; m.dims().d];
-                m.encode(&slot.x.map(|v| v as f32), &mut z)?;
-                z.iter().map(|&v| f64::from(v)).collect()
-            }
-        };
-        slot.arrived = slot.link.transmit(Direction::Uplink, &mut payload).delivered;
-        if slot.arrived {
-            slot.seen = payload;
-        }
-        Ok(())
+    fn observe(&self, slot: &LinkedPlant, row: &mut [f64]) {
+        let (seen, arrived) = slot.observation();
+        let w = seen.len();
+        row[..w].copy_from_slice(seen);
+        row[w] = if arrived { 1.0 } else { 0.0 };
     }
 
     /// The score's share of state `x` at sample `k` of the episode.
     fn reward(&self, k: usize, x: &State) -> f64 {
-        let s = &self.scenario.score;
-        if k < s.window_start || k > s.window_end {
-            return 0.0;
-        }
-        let hit = (x[0] - self.scenario.system.beta).abs() < s.position_tol && x[2].abs() < s.angle_tol;
-        if hit { 1.0 / (s.window_end - s.window_start + 1) as f64 } else { 0.0 }
+        self.scenario.score.share(k, x, self.scenario.system.beta)
     }
 
-    fn slot(&self, i: usize) -> PyResult<&Slot> {
+    fn slot(&self, i: usize) -> PyResult<&LinkedPlant> {
         self.slots[i].as_ref().ok_or_else(|| invalid(format!("plant {i} has not been reset")))
     }
 }
@@ -110,19 +67,20 @@ impl LinkedPlants {
     /// `snr_db` (other link fields in the dict `link`); the sensor sends the state, or with
     /// `model` (a `Model`) its latent; `downlink=False` applies the inputs without a link.
     #[new]
-    #[pyo3(signature = (n = 1, system = None, snr_db = 15.0, model = None, downlink = true, link = None))]
+    #[pyo3(
+        signature = (n = None, system = None, snr_db = 15.0, model = None, downlink = true, link = None),
+        text_signature = "(n=1, system=None, snr_db=15.0, model=None, downlink=True, link=None)"
+    )]
     fn new(
         py: Python<'_>,
-        n: usize,
+        n: Option<&Bound<'_, PyAny>>,
         system: Option<&Bound<'_, PyAny>>,
         snr_db: f64,
         model: Option<PyRef<'_, Model>>,
         downlink: bool,
         link: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        if !(1..=1_000_000).contains(&n) {
-            return Err(invalid(format!("`n` must be in 1..=1000000, got {n}")));
-        }
+        let n: usize = opt_int_arg(n, "n", 1, 1_000_000)?.unwrap_or(1);
         if !snr_db.is_finite() {
             return Err(invalid(format!("`snr_db` must be finite, got {snr_db}")));
         }
@@ -134,8 +92,8 @@ impl LinkedPlants {
         let mut params = crate::link::link_params(py, link)?;
         params.mean_snr_db = snr_db;
         params.validate().map_err(value("link"))?;
-        let payload = match model {
-            None => Payload::State,
+        let sensor = match model {
+            None => None,
             Some(m) => {
                 let d = m.inner.dims();
                 if d.p != 4 || d.q != 1 {
@@ -144,11 +102,11 @@ impl LinkedPlants {
                         d.p, d.q
                     )));
                 }
-                Payload::Latent(Box::new(m.inner.clone()))
+                Some(Box::new(m.inner.clone()))
             }
         };
         let slots = (0..n).map(|_| None).collect();
-        Ok(LinkedPlants { scenario, rf, params, payload, downlink, slots })
+        Ok(LinkedPlants { scenario, rf, params, sensor, downlink, slots })
     }
 
     /// Number of plants.
@@ -188,16 +146,19 @@ impl LinkedPlants {
     }
 
     /// reset(seeds, indices=None) -> ndarray (len(seeds), obs_dim): starts a new episode on
-    /// each plant of `indices` (default all, in order) with its seed: the initial state is
-    /// `slk.simulate(system, 1, seed)`'s, the link is `slk.Link(snr_db, seed, **link)`, and the
-    /// first observation is the initial state's trip over the uplink.
+    /// each plant of `indices` (default all, in order) with its seed: episode 0 of the
+    /// experiment's closed loop with `[control] seed` = seed (its initial state, process noise
+    /// and link draws), and the first observation is the initial state's trip over the uplink.
     #[pyo3(signature = (seeds, indices = None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        seeds: Vec<u64>,
-        indices: Option<Vec<usize>>,
+        seeds: &Bound<'py, PyAny>,
+        indices: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let seeds: Vec<u64> = int_list(seeds, "seeds", SEED.0, SEED.1)?;
+        let indices: Option<Vec<usize>> =
+            indices.map(|i| int_list(i, "indices", COUNT.0, COUNT.1)).transpose()?;
         let indices = indices.unwrap_or_else(|| (0..self.slots.len()).collect());
         if seeds.len() != indices.len() {
             return Err(invalid(format!(
@@ -215,22 +176,9 @@ impl LinkedPlants {
                     self.slots.len()
                 )));
             }
-            let mut rng = slk_sim::stream_rng(
-                seed,
-                slk_sim::Stream::Trajectory { system: self.scenario.system.id, index: 0 }.id(),
-            );
-            let x = self.scenario.initial.sample(&mut rng);
-            let link = Link::new(self.params, seed).map_err(value("link"))?;
-            let mut slot = Slot {
-                x,
-                link,
-                k: 0,
-                seen: vec![0.0; self.width()],
-                arrived: false,
-                applied: 0.0,
-                failed: false,
-            };
-            self.sense(&mut slot).map_err(value("encode"))?;
+            let slot =
+                LinkedPlant::start(&self.scenario, &self.params, self.sensor.as_deref(), self.downlink, seed)
+                    .map_err(value("reset"))?;
             self.observe(&slot, obs.row_mut(row).as_slice_mut().expect("rows are contiguous"));
             self.slots[i] = Some(slot);
         }
@@ -247,8 +195,9 @@ impl LinkedPlants {
         &mut self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
-        skip: Option<Vec<usize>>,
+        skip: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Stepped<'py>> {
+        let skip: Option<Vec<usize>> = skip.map(|s| int_list(s, "skip", COUNT.0, COUNT.1)).transpose()?;
         let n = self.slots.len();
         let a = floats(actions, "actions")?;
         if a.data.len() != n || a.shape.iter().filter(|&&s| s != 1).count() > 1 {
@@ -268,14 +217,14 @@ impl LinkedPlants {
         }
         for i in (0..n).filter(|&i| stepped[i]) {
             let s = self.slot(i)?;
-            if s.failed || s.k >= self.scenario.steps {
+            if s.failed() || s.period() >= self.scenario.steps {
                 return Err(invalid(format!("plant {i}'s episode has ended; reset it first")));
             }
         }
         let m = self.obs_dim();
         let mut slots = std::mem::take(&mut self.slots);
         let this = &*self;
-        let outcome = py.detach(|| -> Result<_, slk_core::ModelError> {
+        let outcome = py.detach(|| -> slk_loop::Result<_> {
             let mut obs = Array2::zeros((n, m));
             let (mut reward, mut term, mut trunc) =
                 (Array1::zeros(n), Array1::from_elem(n, false), Array1::from_elem(n, false));
@@ -286,28 +235,15 @@ impl LinkedPlants {
                     this.observe(s, obs.row_mut(i).as_slice_mut().expect("rows are contiguous"));
                     continue;
                 }
-                let mut packet = [a.data[i]];
-                let delivered = !this.downlink || s.link.transmit(Direction::Downlink, &mut packet).delivered;
-                if delivered {
-                    s.applied = packet[0];
+                if s.period() == 0 {
+                    reward[i] += this.reward(0, s.state());
                 }
-                if s.k == 0 {
-                    reward[i] += this.reward(0, &s.x);
+                if s.step(&this.rf.plant, this.sensor.as_deref(), a.data[i])? {
+                    reward[i] += this.reward(s.period(), s.state());
+                } else {
+                    term[i] = true;
                 }
-                match this.rf.plant.try_step(&s.x, s.applied) {
-                    Ok(x) => {
-                        s.x = x;
-                        s.k += 1;
-                        reward[i] += this.reward(s.k, &s.x);
-                        this.sense(s)?;
-                    }
-                    Err(_) => {
-                        s.failed = true;
-                        s.arrived = false;
-                        term[i] = true;
-                    }
-                }
-                trunc[i] = !s.failed && s.k >= this.scenario.steps;
+                trunc[i] = !s.failed() && s.period() >= this.scenario.steps;
                 this.observe(s, obs.row_mut(i).as_slice_mut().expect("rows are contiguous"));
             }
             Ok((obs, reward, term, trunc))
@@ -325,9 +261,9 @@ impl LinkedPlants {
         for i in 0..n {
             let s = self.slot(i)?;
             for j in 0..4 {
-                x[(i, j)] = s.x[j];
+                x[(i, j)] = s.state()[j];
             }
-            u[i] = s.applied;
+            u[i] = s.applied();
         }
         Ok((x.into_pyarray(py), u.into_pyarray(py)))
     }

@@ -1,5 +1,5 @@
-"""The Gymnasium environments: the checker passes, an episode is the one rebuilt from
-``slk.simulate`` and ``slk.Link`` value for value, the vector steps like single environments."""
+"""The Gymnasium environments: the checker passes, an episode is the experiment's closed loop
+step for step on the same seed, the vector steps like single environments."""
 
 import os
 import warnings
@@ -34,40 +34,30 @@ def test_check_env_passes_for_state_and_latent_payloads() -> None:
     assert env.observation_space.shape == (slk.Model.load(MODEL).d + 1,)
 
 
-@pytest.mark.parametrize("system,snr_db,seed", [(3, 5.0, 7), (1, 15.0, 0)])
-def test_an_episode_equals_simulate_plus_link_value_for_value(system: int, snr_db: float, seed: int) -> None:
-    env = slk.gym.CartPoleLinkEnv(system=system, snr_db=snr_db)
-    obs, info = env.reset(seed=seed)
-    cp = slk.CartPole(system)
-    x = slk.simulate(system, 1, seed=seed)["states"][0, 0]
-    link = slk.Link(snr_db, seed=seed)
-    seen, applied = np.zeros(4), 0.0
-
-    def sense(x: np.ndarray) -> np.ndarray:
-        nonlocal seen
-        ok, v = link.transmit(x, "uplink")
-        if ok:
-            seen = v
-        return np.concatenate([seen, [1.0 if ok else 0.0]])
-
-    assert np.array_equal(obs, sense(x)) and np.array_equal(info["state"], x)
-    total, lost = 0.0, 0
-    for k in range(1, cp_steps(env) + 1):
-        u = policy(obs, cp)
+@pytest.mark.parametrize("which", [0, 1])
+def test_an_episode_equals_the_experiments_closed_loop_step_for_step(rust_reference: dict, which: int) -> None:
+    """Episode 0 of the experiment's closed loop (one input a packet, no tracking), recorded by
+    the Rust crates: sending its inputs, the environment gives its states, applied inputs,
+    uplink deliveries and score, bit for bit, on the same seed."""
+    ref = rust_reference["episodes"][which]
+    env = slk.gym.CartPoleLinkEnv(system=ref["system"], snr_db=ref["snr_db"],
+                                  model=str(MODEL) if ref["latent"] else None)
+    obs, info = env.reset(seed=ref["seed"])
+    states = np.array(ref["states"])
+    assert np.array_equal(info["state"], states[0]) and obs[-1] == float(ref["uplink"][0])
+    total = 0.0  # the first step's reward carries the initial state's share
+    steps = len(ref["sent"])
+    assert steps == cp_steps(env)
+    for k, u in enumerate(ref["sent"]):
         obs, reward, terminated, truncated, info = env.step(np.array([u]))
-        ok, d = link.transmit([u], "downlink")
-        applied = d[0] if ok else applied
-        lost += not ok
-        x = cp.step(x, applied)
-        assert np.array_equal(info["state"], x) and info["applied"] == applied, k
-        assert np.array_equal(obs, sense(x)), k
-        hit = abs(x[0] - cp.beta) < 0.2 and abs(x[2]) < 0.05
-        assert reward == (1 / 101 if 151 <= k <= 251 and hit else 0.0), k
         total += reward
-        assert not terminated and truncated == (k == 251)
-    assert 0.0 <= total <= 1.0 + 1e-12
-    if snr_db == 5.0:
-        assert lost > 10  # the link really drops packets at 5 dB
+        assert np.array_equal(info["state"], states[k + 1]), k
+        assert info["applied"] == ref["applied"][k], k
+        if k + 1 < steps:
+            assert obs[-1] == float(ref["uplink"][k + 1]), k
+        assert not terminated and truncated == (k + 1 == steps)
+    assert abs(total - ref["score"]) < 1e-12
+    assert not all(ref["downlink"]) and not all(ref["uplink"])  # the 5 dB link really drops packets
     with pytest.raises(slk.InvalidValue, match="reset it first"):
         env.step(np.array([0.0]))
 

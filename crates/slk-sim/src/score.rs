@@ -42,12 +42,26 @@ impl ScoreConfig {
 
     /// Score of one episode in [0, 1]; samples of the window past the end count as failures.
     pub fn score(&self, states: &[State], beta: f64) -> f64 {
-        let n = self.window_end - self.window_start + 1;
         let hits = (self.window_start..=self.window_end)
             .filter_map(|k| states.get(k))
-            .filter(|x| (x[0] - beta).abs() < self.position_tol && x[2].abs() < self.angle_tol)
+            .filter(|x| self.hit(x, beta))
             .count();
-        hits as f64 / n as f64
+        hits as f64 / self.window_len() as f64
+    }
+
+    /// Sample `k`'s share of the score when the state then is `x`: 1 / (window length) inside
+    /// the window near the target, upright; else 0. Summed over an episode it is its score.
+    pub fn share(&self, k: usize, x: &State, beta: f64) -> f64 {
+        let inside = (self.window_start..=self.window_end).contains(&k);
+        if inside && self.hit(x, beta) { 1.0 / self.window_len() as f64 } else { 0.0 }
+    }
+
+    fn hit(&self, x: &State, beta: f64) -> bool {
+        (x[0] - beta).abs() < self.position_tol && x[2].abs() < self.angle_tol
+    }
+
+    fn window_len(&self) -> usize {
+        self.window_end - self.window_start + 1
     }
 }
 

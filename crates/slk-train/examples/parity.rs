@@ -1,5 +1,6 @@
 //! Writes reference values for the Python package's parity tests (crates/slk-py/tests): a
-//! simulated data set, robustness signals and model outputs, as JSON with round-trip floats.
+//! simulated data set, robustness signals, model outputs and closed-loop episodes of the
+//! experiment (for the Gymnasium environment to replay), as JSON with round-trip floats.
 //!
 //! `cargo run -p slk-train --example parity -- OUT.json`
 
@@ -45,10 +46,40 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         z1s.push(z1.iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
         xds.push(xd.iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
     }
+    // Episode 0 of the experiment's closed loop, one input a packet and no tracking (what an
+    // agent of the Gymnasium environment sends): the DMDc floor on the state at 5 dB, and the
+    // true LQR on the committed model's latent.
+    let s3 = Scenario::paper(3)?;
+    let dmdc_data = DatasetConfig { trajectories: 20, train_frac: 1.0, validation_frac: 0.0, explore: true };
+    let dmdc = slk_loop::Dmdc::fit(&Dataset::generate(&s3, &dmdc_data, 7)?.train)?;
+    let episodes = [
+        (s3, slk_loop::Controller::DmdcMpc(&dmdc), false, 5.0, 7),
+        (Scenario::paper(1)?, slk_loop::Controller::OracleLqr(&model), true, 5.0, 3),
+    ]
+    .into_iter()
+    .map(|(scenario, controller, latent, snr_db, seed)| -> Result<_, Box<dyn std::error::Error>> {
+        let link = slk_channel::LinkParams { mean_snr_db: snr_db, ..Default::default() };
+        let cfg = slk_loop::ControlConfig {
+            episodes: 1,
+            packet_inputs: 1,
+            tracking: false,
+            seed,
+            ..Default::default()
+        };
+        let s = slk_loop::run_control_recorded(&scenario, controller, &link, &cfg, true)?;
+        let log = s.episode.ok_or("no episode recorded")?;
+        Ok(serde_json::json!({
+            "system": scenario.system.id, "snr_db": snr_db, "seed": seed, "latent": latent,
+            "score": s.score, "states": log.states, "applied": log.applied, "uplink": log.uplink,
+            "downlink": log.downlink, "sent": log.packets.iter().map(|p| p[0]).collect::<Vec<_>>(),
+        }))
+    })
+    .collect::<Result<Vec<_>, _>>()?;
     let json = serde_json::json!({
         "trajectory": {"system": 2, "seed": 7, "trajectories": 3, "states": states, "inputs": inputs},
         "robustness": {"formula": formula, "values": rho, "smooth_temperature": 5.0, "smooth": smooth},
         "model": {"path": model_path, "z": zs, "z_next": z1s, "x_next": xds},
+        "episodes": episodes,
     });
     std::fs::write(&out, serde_json::to_string(&json)?)?;
     Ok(())

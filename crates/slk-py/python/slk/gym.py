@@ -16,8 +16,9 @@ actuator holds its last input when the packet is lost; the plant steps. The rewa
 paper's control score spread over the steps (1/101 per step of the score window spent near the
 target, upright), so an episode's return is its score in [0, 1]. Episodes are truncated after
 the plant's 251 periods; a state that leaves the finite numbers terminates. ``reset(seed=s)``
-starts from ``slk.simulate(system, 1, s)``'s initial state with ``slk.Link(snr_db, s)``: the
-same episode can be rebuilt from those two. Requires ``pip install "slk[gym]"``.
+starts episode 0 of the experiment's closed loop with ``[control] seed = s``: its initial
+state, process noise and link draws, so an agent that sends the experiment's inputs sees the
+experiment's episode step for step. Requires ``pip install "slk[gym]"``.
 """
 
 from __future__ import annotations
