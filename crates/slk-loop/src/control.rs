@@ -50,6 +50,17 @@ impl ControllerKind {
     pub fn is_oracle(self) -> bool {
         self == ControllerKind::OracleLqr
     }
+
+    /// The controller's name in configs, files and reports (`latent-mpc`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::LatentMpc => "latent-mpc",
+            ControllerKind::DecodedMpc => "decoded-mpc",
+            ControllerKind::DecodedLqr => "decoded-lqr",
+            ControllerKind::OracleLqr => "oracle-lqr",
+            ControllerKind::DmdcMpc => "dmdc-mpc",
+        }
+    }
 }
 
 /// What the plant-side tracker does once the actuator has played every input of its plan.
@@ -265,6 +276,7 @@ impl Controller<'_> {
 
 /// The outcome of one controller on one system.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ControlSummary {
     /// The controller.
     pub controller: ControllerKind,
@@ -328,6 +340,7 @@ fn one() -> usize {
 
 /// One closed-loop episode, step by step (k = 0..T−1 unless a field says otherwise).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct EpisodeLog {
     /// True plant states x_0..x_T.
     pub states: Vec<State>,
@@ -430,13 +443,7 @@ pub fn gauss_newton_target(model: &Model, z: &[f32], q_x: &[f64; 4], x_star: &St
 }
 
 pub(crate) fn controller_label(c: &Controller<'_>) -> &'static str {
-    match c.kind() {
-        ControllerKind::LatentMpc => "latent-mpc",
-        ControllerKind::DecodedMpc => "decoded-mpc",
-        ControllerKind::DecodedLqr => "decoded-lqr",
-        ControllerKind::OracleLqr => "oracle-lqr",
-        ControllerKind::DmdcMpc => "dmdc-mpc",
-    }
+    c.kind().name()
 }
 
 /// The closed-loop prediction error at `depth`, one value per start k:

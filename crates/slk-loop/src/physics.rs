@@ -15,6 +15,7 @@ use slk_core::mpc::{MpcConfig, Terminal};
 
 /// The latent spectrum and input direction of a model against the true linearisation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LinearCheck {
     /// Spectral radius of the plant's A_d at the target.
     pub true_radius: f64,

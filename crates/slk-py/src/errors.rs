@@ -50,6 +50,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 }
 
 fn raise(cell: &'static PyOnceLock<Py<PyType>>, msg: String) -> PyErr {
+    let msg = slk_train::error::readable(&msg);
     Python::attach(|py| match cell.get(py) {
         Some(t) => PyErr::from_type(t.bind(py).clone(), msg),
         // Unreachable once the module is initialised; a plain ValueError rather than a panic.

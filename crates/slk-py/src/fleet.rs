@@ -62,8 +62,17 @@ pub fn fleet_jobs<'py>(py: Python<'py>, config: Option<&Bound<'py, PyAny>>) -> P
 /// fleet_adapt(config, seed, threads=0) -> str: draws seed `seed`'s family and adapts every
 /// plant (GIL released); returns the adapted fleet as JSON text for [`fleet_run_job`].
 #[pyfunction]
-#[pyo3(signature = (config, seed, threads = 0))]
-pub fn fleet_adapt(py: Python<'_>, config: &Bound<'_, PyAny>, seed: u64, threads: usize) -> PyResult<String> {
+#[pyo3(signature = (config, seed, threads = None), text_signature = "(config, seed, threads=0)")]
+pub fn fleet_adapt(
+    py: Python<'_>,
+    config: &Bound<'_, PyAny>,
+    seed: &Bound<'_, PyAny>,
+    threads: Option<&Bound<'_, PyAny>>,
+) -> PyResult<String> {
+    let seed: u64 = crate::arrays::int_arg(seed, "seed", crate::arrays::SEED.0, crate::arrays::SEED.1)?;
+    let threads: usize =
+        crate::arrays::opt_int_arg(threads, "threads", 0, slk_train::config::MAX_THREADS as i128)?
+            .unwrap_or(0);
     let cfg = fleet_config_of(py, Some(config), false)?;
     if !cfg.fleet.seeds.contains(&seed) {
         return Err(invalid(format!("seed {seed} is not one of the config's fleet.seeds")));
@@ -134,14 +143,20 @@ pub fn fleet_assemble<'py>(
 /// process into the folder `out` (default runs/fleet-<UTC time>; new or empty), as
 /// `slk-train fleet` writes it; returns capacity.json as a list. The GIL is released.
 #[pyfunction]
-#[pyo3(signature = (config = None, out = None, quick = false, threads = 0))]
+#[pyo3(
+    signature = (config = None, out = None, quick = false, threads = None),
+    text_signature = "(config=None, out=None, quick=False, threads=0)"
+)]
 pub fn fleet<'py>(
     py: Python<'py>,
     config: Option<&Bound<'py, PyAny>>,
     out: Option<PathBuf>,
     quick: bool,
-    threads: usize,
+    threads: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let threads: usize =
+        crate::arrays::opt_int_arg(threads, "threads", 0, slk_train::config::MAX_THREADS as i128)?
+            .unwrap_or(0);
     if quick && config.is_some() {
         return Err(invalid("give `config` or `quick=True`, not both"));
     }

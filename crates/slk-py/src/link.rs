@@ -50,8 +50,15 @@ pub struct Link {
 impl Link {
     /// Link(snr_db=15.0, seed=0, **params): any field of the Rust `LinkParams` by keyword.
     #[new]
-    #[pyo3(signature = (snr_db = 15.0, seed = 0, **params))]
-    fn new(py: Python<'_>, snr_db: f64, seed: u64, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+    #[pyo3(signature = (snr_db = 15.0, seed = None, **params), text_signature = "(snr_db=15.0, seed=0, **params)")]
+    fn new(
+        py: Python<'_>,
+        snr_db: f64,
+        seed: Option<&Bound<'_, PyAny>>,
+        params: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let (lo, hi) = crate::arrays::SEED;
+        let seed: u64 = crate::arrays::opt_int_arg(seed, "seed", lo, hi)?.unwrap_or(0);
         if params.is_some_and(|d| d.contains("mean_snr_db").unwrap_or(false)) {
             return Err(invalid("`mean_snr_db` is the `snr_db` argument here: pass snr_db=…"));
         }
@@ -96,9 +103,11 @@ impl Link {
     fn sample_losses<'py>(
         &mut self,
         py: Python<'py>,
-        n: usize,
+        n: &Bound<'py, PyAny>,
         direction: &str,
     ) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let (lo, hi) = crate::arrays::COUNT;
+        let n: usize = crate::arrays::int_arg(n, "n", lo, hi)?;
         let dir = self::direction(direction)?;
         if n > 100_000_000 {
             return Err(invalid(format!("`n` must be <= 1e8, got {n}")));

@@ -254,11 +254,13 @@ fn status_name(s: MpcStatus) -> &'static str {
 /// own validator (the horizon cap, positive weights).
 fn control_config(
     q_x: Option<&Bound<'_, PyAny>>,
-    horizon: Option<usize>,
+    horizon: Option<&Bound<'_, PyAny>>,
     r: Option<f64>,
     terminal: &str,
 ) -> PyResult<ControlConfig> {
     let base = ControlConfig::default();
+    let (lo, hi) = crate::arrays::COUNT;
+    let horizon: Option<usize> = crate::arrays::opt_int_arg(horizon, "horizon", lo, hi)?;
     let q_x = match q_x {
         Some(q) => {
             let v = vector(q, "q_x", 4)?;
@@ -343,7 +345,7 @@ impl Mpc {
         model: &Model,
         target: &Bound<'_, PyAny>,
         q_x: Option<&Bound<'_, PyAny>>,
-        horizon: Option<usize>,
+        horizon: Option<&Bound<'_, PyAny>>,
         r: Option<f64>,
         u_max: Option<f64>,
         terminal: &str,
@@ -415,7 +417,7 @@ impl DecodedMpc {
         b: &Bound<'_, PyAny>,
         target: &Bound<'_, PyAny>,
         q_x: Option<&Bound<'_, PyAny>>,
-        horizon: Option<usize>,
+        horizon: Option<&Bound<'_, PyAny>>,
         r: Option<f64>,
         u_max: Option<f64>,
         terminal: &str,

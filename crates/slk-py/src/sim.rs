@@ -122,14 +122,18 @@ impl CartPole {
 /// and `inputs` (n, T): rule-following episodes from the initial-state distribution, the
 /// same trajectories as the Rust data sets of that seed.
 #[pyfunction]
-#[pyo3(signature = (system, trajectories, seed = 0, explore = true))]
+#[pyo3(signature = (system, trajectories, seed = None, explore = true), text_signature = "(system, trajectories, seed=0, explore=True)")]
 pub fn simulate<'py>(
     py: Python<'py>,
     system: &Bound<'py, PyAny>,
-    trajectories: usize,
-    seed: u64,
+    trajectories: &Bound<'py, PyAny>,
+    seed: Option<&Bound<'py, PyAny>>,
     explore: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let (lo, hi) = crate::arrays::COUNT;
+    let trajectories: usize = crate::arrays::int_arg(trajectories, "trajectories", lo, hi)?;
+    let (lo, hi) = crate::arrays::SEED;
+    let seed: u64 = crate::arrays::opt_int_arg(seed, "seed", lo, hi)?.unwrap_or(0);
     // 252 states × 4 values and 251 inputs of 8 bytes, held twice (data set and arrays).
     const MAX_TRAJECTORIES: usize = 20_000;
     if trajectories == 0 || trajectories > MAX_TRAJECTORIES {

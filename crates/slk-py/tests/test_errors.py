@@ -111,6 +111,32 @@ def test_arguments_the_call_would_ignore_are_refused() -> None:
         slk.Link(mean_snr_db=5.0)
 
 
+def test_an_integer_out_of_range_is_invalid_value_naming_the_argument() -> None:
+    model = slk.Model.load(MODEL)
+    for call, name in [
+        (lambda: slk.Link(seed=-1), "seed"),
+        (lambda: slk.simulate(1, 2, seed=2**64), "seed"),
+        (lambda: slk.simulate(1, -3), "trajectories"),
+        (lambda: slk.Mpc(model, [0.0] * 4, horizon=-1), "horizon"),
+        (lambda: slk.Mpc(model, [0.0] * 4, horizon=2**70), "horizon"),
+        (lambda: slk.LinkedPlants(-2), "n"),
+        (lambda: slk.LinkedPlants(2).reset([1, -1]), r"seeds\[1\]"),
+        (lambda: slk.Link().sample_losses(1.5), "n"),
+    ]:
+        with pytest.raises(slk.InvalidValue, match=name):
+            call()
+
+
+def test_an_error_shows_a_long_value_short() -> None:
+    with pytest.raises(slk.InvalidValue) as e:
+        slk.train("systems = '" + "a" * 10_000_000 + "'", out="/tmp/never-written")
+    msg = str(e.value)
+    assert len(msg) < 5000 and "systems" in msg and "more characters" in msg, msg[:300]
+    with pytest.raises(slk.InvalidValue) as e:
+        slk.train({"systems": [1e-320]}, out="/tmp/never-written")
+    assert "1e-320" in str(e.value) and len(str(e.value)) < 1000, str(e.value)
+
+
 def test_a_finite_value_beyond_the_packets_coding_saturates_and_never_arrives_infinite() -> None:
     import numpy as np
 

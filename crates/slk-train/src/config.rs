@@ -346,7 +346,7 @@ impl Config {
         let file_err =
             |e: &dyn std::fmt::Display| Error::ConfigFile { path: origin.into(), message: e.to_string() };
         // Parsed once on the defaults, for errors with positions and field names ...
-        let c: Config = toml::from_str(text).map_err(|e| file_err(&e))?;
+        let c: Config = toml::from_str(text).map_err(|e| file_err(&located(text, &e)))?;
         // ... and the given fields laid over the preset's values, so a partial table (an
         // `[dsk.adam]` with only `beta1`) keeps the preset's other fields.
         let given: toml::Table = toml::from_str(text).map_err(|e| file_err(&e))?;
@@ -490,7 +490,7 @@ impl Config {
         {
             return bad("efficiency_trajectories", "must be at most 20 counts, each in 1..=`trajectories`");
         }
-        if self.threads > 256 {
+        if self.threads > MAX_THREADS {
             return bad("threads", "must be <= 256");
         }
         let d = DskConfig::default();
@@ -544,15 +544,29 @@ impl Config {
             }
             let steps = self.scenario(id)?.steps as f64;
             for &snr in &self.snr_db {
-                let p = 1.0 - slk_channel::Outage::of(&self.link_of(id, snr)).probability;
+                let link = self.link_of(id, snr);
+                let p = 1.0 - slk_channel::Outage::of(&link).probability;
                 let expected = p * p * steps * v as f64;
                 if expected < 1.0 {
-                    return bad(
-                        "snr_db",
-                        format!(
-                            "system {id} at {snr} dB: a packet arrives with probability {p:.2e}, so its {v} validation trajectories would hold about {expected:.2} transitions: training cannot stop early on them"
-                        ),
+                    // A packet needs an SNR of 2^(R̄/B) − 1: beyond 8 bit/s/Hz (24 dB) the
+                    // link's rate, not its SNR, is what makes every packet fail.
+                    let spectral = link.target_rate_bps / link.bandwidth_hz;
+                    let reason = format!(
+                        "system {id} at {} dB: a packet arrives with probability {p:.2e} (it needs an SNR of 2^(target_rate_bps / bandwidth_hz) − 1 = {:.3e} with target_rate_bps = {:e}, bandwidth_hz = {:e}), so its {v} validation trajectories would hold about {expected:.2} transitions: training cannot stop early on them",
+                        link.mean_snr_db,
+                        (spectral * std::f64::consts::LN_2).exp_m1(),
+                        link.target_rate_bps,
+                        link.bandwidth_hz
                     );
+                    let rate = spectral > 8.0;
+                    return match id.checked_sub(PLANT_ID_BASE).map(usize::from) {
+                        Some(index) if index < self.plants.len() => Err(Error::InvalidPlant {
+                            index,
+                            field: if rate { "link.bandwidth_hz" } else { "snr_db" },
+                            reason,
+                        }),
+                        _ => bad(if rate { "link.bandwidth_hz" } else { "snr_db" }, reason),
+                    };
                 }
             }
         }
@@ -560,7 +574,77 @@ impl Config {
     }
 }
 
+/// Most worker threads a run may ask for.
+pub const MAX_THREADS: usize = 256;
+
 /// Lays the fields of `top` over `base`, table by table.
+/// A TOML error naming the field: where serde can only point at a whole table (a tagged table
+/// such as `[dsk.schedule]` is read whole), the message is led by the table's fields whose
+/// value is of the type (or is the variant) it complains of.
+fn located(text: &str, e: &toml::de::Error) -> String {
+    let msg = e.to_string();
+    let Some(span) = e.span() else { return msg };
+    let Some(path) = table_at(text, span.start) else { return msg };
+    let Ok(doc) = text.parse::<toml::Table>() else { return msg };
+    let mut table = &doc;
+    for key in &path {
+        match table.get(key) {
+            Some(toml::Value::Table(t)) => table = t,
+            _ => return msg,
+        }
+    }
+    let m = e.message();
+    let quoted = m.split('`').nth(1);
+    let fits = |v: &toml::Value| {
+        if let Some(rest) = m.strip_prefix("unknown variant ") {
+            return quoted.is_some_and(|q| v.as_str() == Some(q)) && rest.starts_with('`');
+        }
+        let Some(what) = m.strip_prefix("invalid type: ").or_else(|| m.strip_prefix("invalid value: "))
+        else {
+            return false;
+        };
+        match what.split([' ', '`', ',']).next().unwrap_or("") {
+            "boolean" => v.is_bool(),
+            "integer" => v.is_integer(),
+            "floating" => v.is_float(),
+            "string" => v.is_str(),
+            "sequence" => v.is_array(),
+            "map" => v.is_table(),
+            _ => false,
+        }
+    };
+    let names: Vec<String> = table
+        .iter()
+        .filter(|(_, v)| fits(v))
+        .map(|(k, _)| format!("`{}`", path.iter().chain([k]).cloned().collect::<Vec<_>>().join(".")))
+        .collect();
+    if names.is_empty() { msg } else { format!("{}: {msg}", names.join(" or ")) }
+}
+
+/// The path of the table whose header (`[a.b]`) or inline value (`key = { … }`) starts at byte
+/// `at` of `text`.
+fn table_at(text: &str, at: usize) -> Option<Vec<String>> {
+    let rest = text.get(at..)?;
+    let split = |h: &str| h.split('.').map(|k| k.trim().trim_matches('"').to_string()).collect::<Vec<_>>();
+    if rest.starts_with('[') && !rest.starts_with("[[") {
+        let header = rest[1..].split(']').next()?;
+        return Some(split(header));
+    }
+    if !rest.starts_with('{') {
+        return None;
+    }
+    // An inline table: its key on its line, under the last header above it.
+    let before = &text[..at];
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let key = before[line_start..].trim_end().strip_suffix('=')?.trim();
+    let header = before[..line_start].lines().rev().find_map(|l| {
+        l.trim().strip_prefix('[').filter(|h| !h.starts_with('[')).and_then(|h| h.split(']').next())
+    });
+    let mut path = header.map(split).unwrap_or_default();
+    path.extend(split(key));
+    Some(path)
+}
+
 fn overlay(base: &mut toml::Table, top: toml::Table) {
     for (k, v) in top {
         match (base.get_mut(&k), v) {
@@ -582,6 +666,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_wrong_value_in_a_tagged_table_is_named_by_its_field() {
+        let err = |text: &str| Config::from_toml(text, "c.toml").unwrap_err().to_string();
+        let e = err("[dsk.schedule]\nkind = \"cosine\"\nmin_lr = false\n");
+        assert!(e.contains("`dsk.schedule.min_lr`: "), "{e}");
+        let e = err("[link]\nfading = { kind = \"gauss-markov\", rho = \"high\" }\n");
+        assert!(e.contains("`link.fading.rho`: "), "{e}");
+        let e = err("[lsk.logic_gradient]\nkind = \"smoth\"\n");
+        assert!(e.contains("kind = \"smoth\"") && e.contains("unknown variant `smoth`"), "{e}");
+        let e = err("[link.quantization]\nkind = \"uniform\"\nbits = 300\nlo = -1.0\nhi = 1.0\n");
+        assert!(e.contains("`link.quantization.bits`: "), "{e}");
+    }
+
+    #[test]
     fn data_that_cannot_train_is_refused_before_any_folder_naming_the_field() {
         let field = |c: Config| match c.validate() {
             Err(Error::InvalidConfig { field, reason }) => (field, reason),
@@ -595,6 +692,13 @@ mod tests {
         assert!(why.contains("phase 2 gets 3 of its 20 trajectories"), "{why}");
         let (f, _) = field(Config { trajectories: 3, ..Config::quick() });
         assert!(f == "trajectories" || f == "adapt_fraction", "{f}");
+        // A rate the bandwidth cannot carry is the link's fault, not the SNR's (found by the
+        // property tests: a bandwidth of 1e-320 Hz was blamed on `snr_db`).
+        let quick = Config::quick();
+        let narrow = LinkParams { bandwidth_hz: 1e-320, ..quick.link };
+        let (f, why) = field(Config { link: narrow, ..quick.clone() });
+        assert_eq!(f, "link.bandwidth_hz");
+        assert!(why.contains("bandwidth_hz = 1e-320") && why.contains("needs an SNR"), "{why}");
         // The paper's lowest SNR trains.
         Config { snr_db: vec![5.0], ..Config::quick() }.validate().unwrap();
     }

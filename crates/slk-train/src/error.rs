@@ -126,3 +126,81 @@ pub enum Error {
 
 /// Result alias of slk-train.
 pub type Result<T> = core::result::Result<T, Error>;
+
+/// Characters a line of an error message keeps; the rest is cut and counted.
+const MAX_LINE: usize = 300;
+/// Lines an error message keeps.
+const MAX_LINES: usize = 40;
+/// Digits past which a decimal number is written in exponent form.
+const MAX_DIGITS: usize = 24;
+
+/// An error message as the command line and the Python package show it: a decimal number of
+/// more than 24 digits (serde writes 1e-320 with 320 of them) in its shortest exponent form,
+/// every line cut to 300 characters and the message to 40 lines, each cut saying how much it
+/// left out. A value the user gave is therefore shown, recognisably, but never at length.
+pub fn readable(message: &str) -> String {
+    let mut out = String::with_capacity(message.len().min(MAX_LINE * MAX_LINES));
+    let lines = message.split('\n').count();
+    for (i, line) in message.split('\n').take(MAX_LINES).enumerate() {
+        if i > 0 {
+            out.push('\n');
+        }
+        let line = short_numbers(line);
+        let n = line.chars().count();
+        if n > MAX_LINE {
+            let keep = MAX_LINE - 40;
+            out.extend(line.chars().take(keep));
+            out.push_str(&format!("… ({} more characters)", n - keep));
+        } else {
+            out.push_str(&line);
+        }
+    }
+    if lines > MAX_LINES {
+        out.push_str(&format!("\n… ({} more lines)", lines - MAX_LINES));
+    }
+    out
+}
+
+/// `line` with every run of digits and points of more than [`MAX_DIGITS`] digits that reads
+/// as a number written as `{:e}`.
+fn short_numbers(line: &str) -> std::borrow::Cow<'_, str> {
+    let is_num = |c: char| c.is_ascii_digit() || c == '.';
+    let long = |run: &str| run.chars().filter(char::is_ascii_digit).count() > MAX_DIGITS;
+    if !line.split(|c: char| !is_num(c)).any(long) {
+        return line.into();
+    }
+    let mut out = String::with_capacity(line.len());
+    let mut rest = line;
+    while let Some(start) = rest.find(is_num) {
+        out.push_str(&rest[..start]);
+        let run_len = rest[start..].find(|c: char| !is_num(c)).unwrap_or(rest.len() - start);
+        let run = &rest[start..start + run_len];
+        match run.parse::<f64>() {
+            Ok(v) if long(run) => out.push_str(&format!("{v:e}")),
+            _ => out.push_str(run),
+        }
+        rest = &rest[start + run_len..];
+    }
+    out.push_str(rest);
+    out.into()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::readable;
+
+    #[test]
+    fn long_numbers_and_lines_are_cut_and_counted() {
+        let tiny = format!("invalid type: floating point `{}`, expected u8", 1e-320);
+        assert!(tiny.len() > 320);
+        assert_eq!(readable(&tiny), "invalid type: floating point `1e-320`, expected u8");
+        let huge = format!("got {} for `x`", 1.5e300);
+        assert_eq!(readable(&huge), "got 1.5e300 for `x`");
+        assert_eq!(readable("M = 10 at 15.0 dB, 1234567.25"), "M = 10 at 15.0 dB, 1234567.25");
+        let line = format!("`name` = \"{}\": too long", "a".repeat(10_000_000));
+        let r = readable(&line);
+        assert!(r.len() < 400 && r.contains("`name`") && r.ends_with("(9999761 more characters)"), "{r}");
+        let many = vec!["x"; 100].join("\n");
+        assert!(readable(&many).ends_with("… (60 more lines)"));
+    }
+}

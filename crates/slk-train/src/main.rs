@@ -278,7 +278,7 @@ fn main() -> ExitCode {
         return match step(command) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
-                eprintln!("slk-train: error: {e}");
+                eprintln!("slk-train: error: {}", slk_train::error::readable(&e.to_string()));
                 ExitCode::from(2)
             }
         };
@@ -290,7 +290,7 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("slk-train: error: {e}");
+            eprintln!("slk-train: error: {}", slk_train::error::readable(&e.to_string()));
             ExitCode::from(2)
         }
     }

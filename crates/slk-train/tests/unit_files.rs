@@ -59,6 +59,38 @@ fn the_committed_units_pass_and_every_mismatch_names_its_field() {
     let mut r = rs[0].clone();
     r.systems[4].nrmse.retain(|n| n.method != slk_train::experiment::Method::Dmdc);
     fails(&cfg, &r, "the dmdc floor is missing");
+    // A control cell of a loop the config does not run (found by the fuzzer: a renamed field
+    // took its default M = 1, and the report showed a NaN margin), a second copy of one, a
+    // loop without its floor.
+    let mut r = rs[0].clone();
+    r.systems[0].control[10].summary.packet_inputs = 7;
+    fails(
+        &cfg,
+        &r,
+        "systems[0].control[10].summary: M = 7, ack true, tracking true is not one of the config's loops",
+    );
+    let mut r = rs[0].clone();
+    let again = r.systems[1].control[0].clone();
+    r.systems[1].control.push(again);
+    fails(&cfg, &r, "a second proposed latent-mpc of the loop M = 10");
+    let mut r = rs[0].clone();
+    r.systems[0].control.retain(|c| c.method != slk_train::experiment::Method::Dmdc || c.summary.tracking);
+    fails(&cfg, &r, "the DMDc floor of the loop M = 10, ack true, tracking false is missing");
+}
+
+#[test]
+fn unit_files_with_unknown_or_renamed_fields_are_refused() {
+    let cfg = config();
+    let path = golden().join("units").join(format!("{}.json", units(&cfg)[0].name()));
+    let text = std::fs::read_to_string(path).unwrap();
+    for (from, to) in
+        [("\"packet_inputs\"", "\"packet_|||inputs\""), ("\"beta\"", "\"betta\""), ("\"bits\"", "\"bitz\"")]
+    {
+        let damaged = text.replacen(from, to, 1);
+        assert_ne!(damaged, text);
+        let e = serde_json::from_str::<UnitResult>(&damaged).unwrap_err().to_string();
+        assert!(e.contains("unknown field"), "{from}: {e}");
+    }
 }
 
 fn copy_run(tag: &str) -> PathBuf {

@@ -18,6 +18,7 @@ use slk_autodiff::{Tape, Var};
 
 /// Losses of one epoch.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EpochLog {
     /// Epoch (0-based).
     pub epoch: usize,

@@ -9,6 +9,7 @@ use slk_model::train::EpochLog;
 
 /// Uplink cost of the training data a method used for one system.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Samples {
     /// State packets sent.
     pub attempted: u64,
@@ -20,6 +21,7 @@ pub struct Samples {
 
 /// NRMSE of one method at the config's depths (percent).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct NrmseCell {
     /// The method.
     pub method: Method,
@@ -29,6 +31,7 @@ pub struct NrmseCell {
 
 /// One controller of one method on one system.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ControlCell {
     /// The method whose model the controller uses.
     pub method: Method,
@@ -38,6 +41,7 @@ pub struct ControlCell {
 
 /// What one unit measured on one system.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SystemResult {
     /// System id (1–5 the paper's, 101 + i plant i of the config).
     pub system: u8,
@@ -74,6 +78,7 @@ pub struct SystemResult {
 
 /// One controller's score with the goal moved by `delta` in one frame (config's own loop).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MovedGoal {
     /// The move Δ of β (m).
     pub delta: f64,
@@ -91,6 +96,7 @@ pub struct MovedGoal {
 
 /// A fit's loss per epoch (f32 is plenty for a curve and halves the unit files).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct LossCurve {
     /// Mean training loss per epoch.
     pub train: Vec<f32>,
@@ -113,6 +119,7 @@ impl LossCurve {
 
 /// Everything one unit measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct UnitResult {
     /// The unit.
     pub unit: Unit,
@@ -179,8 +186,47 @@ impl UnitResult {
                     )));
                 }
             }
+            let loops: Vec<(usize, bool, bool)> = crate::experiment::unit::control_variants(&cfg.control)
+                .iter()
+                .map(|v| (v.packet_inputs, v.ack, v.tracking))
+                .collect();
+            for &(m, ack, tracking) in &loops {
+                let floor = |c: &&ControlCell| {
+                    c.method == Method::Dmdc
+                        && (c.summary.packet_inputs, c.summary.ack, c.summary.tracking) == (m, ack, tracking)
+                };
+                if !s.control.iter().any(|c| floor(&c)) {
+                    return Err(at(format!(
+                        "control: the DMDc floor of the loop M = {m}, ack {ack}, tracking {tracking} is missing"
+                    )));
+                }
+            }
             for (ci, c) in s.control.iter().enumerate() {
                 let f = |name: &str| at(format!("control[{ci}].summary.{name}"));
+                let key = (c.summary.packet_inputs, c.summary.ack, c.summary.tracking);
+                if !loops.contains(&key) {
+                    return Err(format!(
+                        "{}: M = {}, ack {}, tracking {} is not one of the config's loops {loops:?} (M, ack, tracking)",
+                        at(format!("control[{ci}].summary")),
+                        key.0,
+                        key.1,
+                        key.2
+                    ));
+                }
+                let same = |d: &ControlCell| {
+                    d.method == c.method
+                        && d.summary.controller == c.summary.controller
+                        && (d.summary.packet_inputs, d.summary.ack, d.summary.tracking) == key
+                };
+                if s.control[..ci].iter().any(same) {
+                    return Err(format!(
+                        "{}: a second {} {} of the loop M = {}",
+                        at(format!("control[{ci}]")),
+                        c.method.name(),
+                        c.summary.controller.name(),
+                        key.0
+                    ));
+                }
                 fraction(f("score"), c.summary.score)?;
                 fraction(f("reference_score"), c.summary.reference_score)?;
                 let links = [

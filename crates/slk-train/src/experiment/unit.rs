@@ -112,16 +112,23 @@ impl UnitSetup {
     /// without packetised control either (the loop of one input per packet), each only when it
     /// differs from the ones before (so the report shows every mechanism's share).
     fn control_variants(&self) -> Vec<slk_loop::ControlConfig> {
-        let untracked = slk_loop::ControlConfig { tracking: false, ..self.control };
-        let plain = slk_loop::ControlConfig { packet_inputs: 1, ack: false, ..untracked };
-        let mut out = vec![self.control];
-        for v in [untracked, plain] {
-            if !out.contains(&v) {
-                out.push(v);
-            }
-        }
-        out
+        control_variants(&self.control)
     }
+}
+
+/// The closed-loop settings a unit runs for the loop `control`: it, then without plant-side
+/// tracking, then without packetised control either, each only when it differs from the ones
+/// before.
+pub(crate) fn control_variants(control: &slk_loop::ControlConfig) -> Vec<slk_loop::ControlConfig> {
+    let untracked = slk_loop::ControlConfig { tracking: false, ..*control };
+    let plain = slk_loop::ControlConfig { packet_inputs: 1, ack: false, ..untracked };
+    let mut out = vec![*control];
+    for v in [untracked, plain] {
+        if !out.contains(&v) {
+            out.push(v);
+        }
+    }
+    out
 }
 
 /// Every system's data of a unit: all trajectories over the link, the phase-2 share of the

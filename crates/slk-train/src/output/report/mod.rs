@@ -358,13 +358,7 @@ pub fn paper_nrmse(method: Method, d: usize) -> Option<f64> {
 
 /// The report's name of a controller.
 pub fn controller_name(c: ControllerKind) -> &'static str {
-    match c {
-        ControllerKind::LatentMpc => "latent-mpc",
-        ControllerKind::DecodedMpc => "decoded-mpc",
-        ControllerKind::DecodedLqr => "decoded-lqr",
-        ControllerKind::OracleLqr => "oracle-lqr",
-        ControllerKind::DmdcMpc => "dmdc-mpc",
-    }
+    c.name()
 }
 
 /// A controller's name in the report's tables: the oracle reference carries the mark † that
