@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use slk_channel::LinkParams;
-use slk_sim::Scenario;
+use slk_sim::{Scenario, Stream};
 
 use crate::error::{Error, Result};
 use slk_loop::ControlConfig;
@@ -513,11 +513,59 @@ impl Config {
         self.check_data_feasible()
     }
 
+    /// Checks that every plant of `plants` can be held by its own data controller (the LQR of
+    /// its linearisation at β, which every data set and reference episode uses): on trial
+    /// episodes from the plant's own starts, without exploration. A plant it cannot hold (a β
+    /// of 10 m with the paper's pole: the pole falls and the cart ends kilometres away) would
+    /// train on nothing but crashes and score every controller against a reference of 0.
+    fn check_plants_hold(&self) -> Result<()> {
+        const TRIALS: u64 = 3;
+        for (index, spec) in self.plants.iter().enumerate() {
+            let id = PLANT_ID_BASE + index as u8;
+            let scenario = self.scenario(id)?;
+            let rf = scenario.rule_follower()?;
+            let (mut held, mut theta, mut off) = (0, 0.0f64, 0.0f64);
+            for e in 0..TRIALS {
+                let mut rng = Stream::Episode { system: id, index: e }.rng(self.control.seed);
+                let x0 = scenario.initial.sample(&mut rng);
+                match rf.episode(x0, false, &mut rng) {
+                    Ok(t) => {
+                        if scenario.score.score(&t.states, scenario.system.beta) > 0.0 {
+                            held += 1;
+                        }
+                        for x in &t.states {
+                            theta = theta.max(x[2].abs());
+                            off = off.max((x[0] - scenario.system.beta).abs());
+                        }
+                    }
+                    Err(_) => theta = f64::INFINITY,
+                }
+            }
+            if held == 0 {
+                let what = if theta.is_finite() {
+                    format!("the pole reaches |θ| = {theta:.2} rad and the cart {off:.3e} m from β")
+                } else {
+                    "the state leaves the finite numbers".to_string()
+                };
+                return Err(Error::InvalidPlant {
+                    index,
+                    field: "beta",
+                    reason: format!(
+                        "plant `{}`: its data controller (the LQR of its linearisation at β = {} m) holds it in the score window on none of {TRIALS} trial episodes from its starts: {what}; a target this far from the starts needs a smaller `beta`, or a plant (pole_length, cart_mass, pole_mass) the linear law can bring there",
+                        spec.name, scenario.system.beta
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// What can be known before any folder is made: every system's data leaves a validation
     /// trajectory, phase 2's share does too, and at every SNR of the grid enough packets arrive
     /// for phase 2's validation split to hold transitions (in expectation, from the link's
     /// closed-form outage).
     fn check_data_feasible(&self) -> Result<()> {
+        self.check_plants_hold()?;
         let bad = |field, reason: String| Err(Error::InvalidConfig { field, reason });
         let validation = |k: usize| {
             slk_sim::DatasetConfig { trajectories: k, ..Default::default() }.split_sizes().map_or(0, |s| s.1)
@@ -701,6 +749,18 @@ mod tests {
         assert!(why.contains("bandwidth_hz = 1e-320") && why.contains("needs an SNR"), "{why}");
         // The paper's lowest SNR trains.
         Config { snr_db: vec![5.0], ..Config::quick() }.validate().unwrap();
+    }
+
+    #[test]
+    fn a_plant_its_own_data_controller_cannot_hold_is_refused_naming_beta() {
+        let plant = |beta: f64| {
+            format!(
+                "[[plants]]\nname = \"far\"\ncart_mass = 1.0\npole_mass = 0.1\npole_length = 0.5\nbeta = {beta:?}\n"
+            )
+        };
+        let e = Config::from_toml(&plant(10.0), "c.toml").unwrap_err().to_string();
+        assert!(e.contains("plants[0].beta") && e.contains("none of 3 trial episodes"), "{e}");
+        Config::from_toml(&plant(2.0), "c.toml").unwrap();
     }
 
     #[test]

@@ -128,7 +128,7 @@ pub enum Error {
 pub type Result<T> = core::result::Result<T, Error>;
 
 /// Characters a line of an error message keeps; the rest is cut and counted.
-const MAX_LINE: usize = 300;
+const MAX_LINE: usize = 1000;
 /// Lines an error message keeps.
 const MAX_LINES: usize = 40;
 /// Digits past which a decimal number is written in exponent form.
@@ -136,7 +136,7 @@ const MAX_DIGITS: usize = 24;
 
 /// An error message as the command line and the Python package show it: a decimal number of
 /// more than 24 digits (serde writes 1e-320 with 320 of them) in its shortest exponent form,
-/// every line cut to 300 characters and the message to 40 lines, each cut saying how much it
+/// every line cut to 1,000 characters and the message to 40 lines, each cut saying how much it
 /// left out. A value the user gave is therefore shown, recognisably, but never at length.
 pub fn readable(message: &str) -> String {
     let mut out = String::with_capacity(message.len().min(MAX_LINE * MAX_LINES));
@@ -199,7 +199,7 @@ mod tests {
         assert_eq!(readable("M = 10 at 15.0 dB, 1234567.25"), "M = 10 at 15.0 dB, 1234567.25");
         let line = format!("`name` = \"{}\": too long", "a".repeat(10_000_000));
         let r = readable(&line);
-        assert!(r.len() < 400 && r.contains("`name`") && r.ends_with("(9999761 more characters)"), "{r}");
+        assert!(r.len() < 1100 && r.contains("`name`") && r.ends_with("(9999061 more characters)"), "{r}");
         let many = vec!["x"; 100].join("\n");
         assert!(readable(&many).ends_with("… (60 more lines)"));
     }

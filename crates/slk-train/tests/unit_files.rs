@@ -122,3 +122,22 @@ fn report_refuses_units_that_do_not_match_the_config() {
     assert!(!dir.join("report.md").exists(), "nothing rendered");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_diverged_rollout_renders_as_diverged_never_as_nan() {
+    // Found by the fuzzer: an NRMSE of `null` (a rollout that left the finite numbers) rendered
+    // a NaN margin and a NaN % headline.
+    let cfg = config();
+    let mut rs = results(&cfg);
+    for n in rs[0].systems[0].nrmse.iter_mut().filter(|n| {
+        matches!(n.method, slk_train::experiment::Method::Shared | slk_train::experiment::Method::Persistence)
+    }) {
+        n.values[0] = None;
+    }
+    rs[0].check(&cfg).unwrap();
+    let report = slk_train::output::Report::build(&cfg, &rs);
+    for text in [report.markdown(), report.details_markdown()] {
+        assert!(!text.contains("NaN") && !text.split(|c: char| !c.is_alphanumeric()).any(|w| w == "inf"));
+        assert!(text.contains("diverged"));
+    }
+}

@@ -133,7 +133,9 @@ fn nrmse_mean(c: &Cell, m: Method, di: usize) -> Option<f64> {
         .systems
         .iter()
         .filter_map(|s| s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[di].mean))
+        .filter(|v| v.is_finite())
         .collect();
+    // A rollout that diverged on any system leaves the mean undefined.
     (v.len() == c.systems.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 

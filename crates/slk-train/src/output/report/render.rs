@@ -130,7 +130,10 @@ impl Report {
                         let head = if wins == n { "✓".to_string() } else { format!("{wins}/{n}") };
                         margins.sort_by(f64::total_cmp);
                         let m = margins.get(margins.len() / 2).copied().unwrap_or(f64::NAN);
-                        if m >= 1e3 {
+                        if m.is_nan() {
+                            // Both rollouts diverged (or no system has both).
+                            " diverged |".to_string()
+                        } else if m >= 1e3 {
                             format!(" {floor} diverged ({wins}/{n} below it) |")
                         } else if m <= -1e3 {
                             " diverged |".to_string()
@@ -144,8 +147,13 @@ impl Report {
                                 .systems
                                 .iter()
                                 .filter_map(|sys| {
+                                    // A diverged rollout (NaN) is infinitely far off.
                                     let get = |m| {
-                                        sys.nrmse.iter().find(|x| x.method == m).map(|x| x.values[di].mean)
+                                        sys.nrmse
+                                            .iter()
+                                            .find(|x| x.method == m)
+                                            .map(|x| x.values[di].mean)
+                                            .map(|v| if v.is_nan() { f64::INFINITY } else { v })
                                     };
                                     Some((get(m)?, get(floor)?))
                                 })
