@@ -433,5 +433,11 @@ fn the_data_efficiency_curves_are_computed_reported_and_resumed() {
     assert_eq!(finish_run(&exp, &results).unwrap(), report);
     // Without the lists nothing is computed and the report has no such section.
     assert!(Report::build(&Config::quick(), &results).efficiency.is_empty());
+    // A damaged curve file is an error naming the field, never rendered.
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    v["systems"][0]["points"][0]["nrmse"] = serde_json::json!(-1.0);
+    std::fs::write(&file, v.to_string()).unwrap();
+    let e = exp.load_efficiency().unwrap_err().to_string();
+    assert!(e.contains("does not match") && e.contains("systems[0].points[0].nrmse = -1"), "{e}");
     std::fs::remove_dir_all(&out).unwrap();
 }

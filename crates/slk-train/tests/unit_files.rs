@@ -69,6 +69,13 @@ fn the_committed_units_pass_and_every_mismatch_names_its_field() {
         &r,
         "systems[0].control[10].summary: M = 7, ack true, tracking true is not one of the config's loops",
     );
+    // No bits for the packets sent (found by the fuzzer: a ratio per kbit rendered an infinity).
+    let mut r = rs[0].clone();
+    r.systems[0].control[0].summary.uplink_bits = 0;
+    fails(&cfg, &r, "systems[0].control[0].summary.uplink_bits = 0 for 1004 packets sent");
+    let mut r = rs[0].clone();
+    r.systems[2].samples[1].1.bits = 3;
+    fails(&cfg, &r, "systems[2].samples[1]");
     let mut r = rs[0].clone();
     let again = r.systems[1].control[0].clone();
     r.systems[1].control.push(again);
@@ -129,12 +136,20 @@ fn a_diverged_rollout_renders_as_diverged_never_as_nan() {
     // a NaN margin and a NaN % headline.
     let cfg = config();
     let mut rs = results(&cfg);
-    for n in rs[0].systems[0].nrmse.iter_mut().filter(|n| {
-        matches!(n.method, slk_train::experiment::Method::Shared | slk_train::experiment::Method::Persistence)
-    }) {
-        n.values[0] = None;
+    use slk_train::experiment::Method;
+    for n in rs[0].systems[0].nrmse.iter_mut() {
+        match n.method {
+            // Diverged, for a baseline, a floor and the individual model (the L5 table).
+            Method::Shared | Method::Persistence | Method::Individual => n.values[0] = None,
+            _ => {}
+        }
+    }
+    // A baseline that predicts perfectly: an improvement over it is undefined, not −inf.
+    for n in rs[1].systems[0].nrmse.iter_mut().filter(|n| n.method == Method::Shared) {
+        n.values[0] = Some(0.0);
     }
     rs[0].check(&cfg).unwrap();
+    rs[1].check(&cfg).unwrap();
     let report = slk_train::output::Report::build(&cfg, &rs);
     for text in [report.markdown(), report.details_markdown()] {
         assert!(!text.contains("NaN") && !text.split(|c: char| !c.is_alphanumeric()).any(|w| w == "inf"));

@@ -18,6 +18,7 @@ use slk_model::train::{LinkedData, collect_over_link, train_individual_linked, t
 
 /// One method trained on one share of one system's data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EfficiencyPoint {
     /// Share of the system's trajectories used (1: all of them).
     pub fraction: f64,
@@ -38,6 +39,7 @@ pub struct EfficiencyPoint {
 
 /// One target system's curve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EfficiencySystem {
     /// System id.
     pub system: u8,
@@ -52,11 +54,68 @@ pub struct EfficiencySystem {
 
 /// The curves of one cell at one seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EfficiencyResult {
     /// The unit (the cell at one seed).
     pub unit: Unit,
     /// One entry per target system.
     pub systems: Vec<EfficiencySystem>,
+}
+
+impl EfficiencyResult {
+    /// Checks that these curves can have been computed with `cfg`: the unit is one of its
+    /// curve units, the systems are its target systems in order, every point's method is the
+    /// proposed or the individual one with at least one trajectory, and every NRMSE is finite
+    /// and >= 0 and every relative score finite and >= 0. The error names the first field that
+    /// fails and its value (what `slk-train report` shows for a damaged `efficiency/` file).
+    pub fn check(&self, cfg: &Config) -> std::result::Result<(), String> {
+        if !efficiency_units(cfg).contains(&self.unit) {
+            return Err(format!("unit {} is not one of the config's curve units", self.unit.name()));
+        }
+        let targets: Vec<u8> = cfg.system_ids().into_iter().filter(|&id| id != cfg.reference).collect();
+        let ids: Vec<u8> = self.systems.iter().map(|s| s.system).collect();
+        if ids != targets {
+            return Err(format!("systems {ids:?} are not the config's target systems {targets:?}"));
+        }
+        let nrmse = |field: String, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{field} = {v}: must be finite and >= 0"))
+            }
+        };
+        // A score relative to the reference exceeds 1 where the controller beats it.
+        let fraction = |field: String, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{field} = {v}: must be finite and >= 0"))
+            }
+        };
+        for (si, s) in self.systems.iter().enumerate() {
+            nrmse(format!("systems[{si}].persistence"), s.persistence)?;
+            nrmse(format!("systems[{si}].dmdc[0]"), s.dmdc.0)?;
+            fraction(format!("systems[{si}].dmdc[1]"), s.dmdc.1)?;
+            for (pi, p) in s.points.iter().enumerate() {
+                let at = |rest: &str| format!("systems[{si}].points[{pi}].{rest}");
+                if !matches!(p.method, Method::Proposed | Method::Individual) {
+                    return Err(format!(
+                        "{} = {}: must be proposed or individual",
+                        at("method"),
+                        p.method.name()
+                    ));
+                }
+                if p.trajectories == 0 {
+                    return Err(format!("{} = 0: must be >= 1", at("trajectories")));
+                }
+                nrmse(at("nrmse"), p.nrmse)?;
+                for (ki, (_, v)) in p.scores.iter().enumerate() {
+                    fraction(at(&format!("scores[{ki}]")), *v)?;
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The cells the curves are computed in, as (d, SNR, L5 weight): the headline cell (d = 2,

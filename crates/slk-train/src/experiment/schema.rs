@@ -177,6 +177,14 @@ impl UnitResult {
                 }
             }
             for (xi, (m, x)) in s.samples.iter().enumerate() {
+                if x.bits < x.attempted {
+                    return Err(at(format!(
+                        "samples[{xi}] ({}): {} bits for {} packets sent (each carries at least one)",
+                        m.name(),
+                        x.bits,
+                        x.attempted
+                    )));
+                }
                 if x.delivered > x.attempted {
                     return Err(at(format!(
                         "samples[{xi}] ({}): {} packets delivered of {} sent",
@@ -235,6 +243,16 @@ impl UnitResult {
                 ];
                 if let Some((name, got, sent)) = links.into_iter().find(|l| l.1 > l.2) {
                     return Err(format!("{}: {got} delivered of {sent} sent", f(name)));
+                }
+                let bits = [
+                    ("uplink_bits", c.summary.uplink_bits, c.summary.uplink_packets),
+                    ("downlink_bits", c.summary.downlink_bits, c.summary.downlink_packets),
+                ];
+                if let Some((name, bits, sent)) = bits.into_iter().find(|b| b.1 < b.2) {
+                    return Err(format!(
+                        "{} = {bits} for {sent} packets sent: each carries at least one bit",
+                        f(name)
+                    ));
                 }
                 if c.summary.packet_inputs == 0 {
                     return Err(format!("{} = 0: must be >= 1", f("packet_inputs")));

@@ -151,8 +151,12 @@ impl Experiment {
             .map(|u| {
                 let path = self.efficiency_path(u);
                 let text = read_text(&path)?;
-                serde_json::from_str(&text)
-                    .map_err(|e| Error::Data(format!("{}: damaged efficiency file ({e})", path.display())))
+                let r: EfficiencyResult = serde_json::from_str(&text)
+                    .map_err(|e| Error::Data(format!("{}: damaged efficiency file ({e})", path.display())))?;
+                r.check(&self.config).map_err(|why| {
+                    Error::Data(format!("{}: does not match the run's config.toml: {why}", path.display()))
+                })?;
+                Ok(r)
             })
             .collect()
     }

@@ -317,7 +317,10 @@ fn fig2(dir: &Path, cell: &crate::output::Cell, tag: &str, groups: &[String]) ->
             let v = cell
                 .systems
                 .iter()
-                .map(|s| s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[0].mean))
+                // A diverged rollout has no bar.
+                .map(|s| {
+                    s.nrmse.iter().find(|n| n.method == m).map(|n| n.values[0].mean).filter(|v| v.is_finite())
+                })
                 .collect();
             (m.name().to_string(), v)
         })

@@ -158,7 +158,8 @@ fn headline_of(config: &Config, c: &Cell, ours: Method) -> Vec<Headline> {
     let mut out = Vec::new();
     let p1 = nrmse_mean(c, ours, 0);
     for b in [Method::Individual, Method::Shared] {
-        if let (Some(p), Some(q)) = (p1, nrmse_mean(c, b, 0)) {
+        // A baseline NRMSE of 0 leaves the improvement undefined.
+        if let (Some(p), Some(q)) = (p1, nrmse_mean(c, b, 0).filter(|&q| q > 0.0)) {
             out.push(Headline {
                 quantity: format!(
                     "{}: prediction improvement (depth 1, mean NRMSE over systems)",

@@ -697,7 +697,11 @@ impl Report {
                                         .find(|x| x.method == m && x.controller == k)
                                         .map(|x| x.score.mean),
                                 };
-                                v.map_or("—".into(), |v| format!("{v:.2}"))
+                                match v {
+                                    None => "—".into(),
+                                    Some(v) if !v.is_finite() => "diverged".into(),
+                                    Some(v) => format!("{v:.2}"),
+                                }
                             })
                             .collect();
                         let _ = write!(s, " {} |", vals.join(" / "));
